@@ -1,0 +1,38 @@
+# pls_planner parameters: read by the ROS 2 node (--ros-args --params-file) and by every `pls`
+# command (--config). Units are in the names.
+pls_planner:
+  ros__parameters:
+    robot:
+      urdf_path: ""            # empty: the shipped urdf/ur10e.urdf
+      tf_prefix: ""
+      tool_frame: tool0
+    collision:
+      padding_m: 0.01          # safety margin robot vs obstacles and other arms
+      self_padding_m: 0.0
+      use_capsules: true       # URDF cylinders checked as capsules over the same segment
+      base_vs_obstacles: false # the mounted base and shoulder column are not checked vs static obstacles
+      always_in_contact_samples: 2000
+    range_shaping:             # paper III-E: bounds around (current, target) plus per-joint padding
+      enabled: true
+      padding_rad: [1.0, 1.0, 0.8, 0.6, 0.6, 0.6]
+    planning:
+      planner: rrtconnect
+      time_limit_s: 1.0
+      resolution_rad: 0.05     # joint-space L2 step between checked states on an edge
+      range_rad: 0.0           # RRTConnect extension step; 0: OMPL's default (20% of the extent)
+      straight_line_first: true
+      reference_planner: bitstar
+      reference_time_limit_s: 2.0
+      shortcut: false
+      seed: 0
+    trajectory:
+      acceleration_limit_rad_s2: 5.0
+      jerk_limit_rad_s3: 50.0
+      velocity_scale: 1.0
+      sample_period_s: 0.02
+    ik:
+      restarts: 32
+      max_iterations: 150
+      position_tolerance_m: 0.0001
+      rotation_tolerance_rad: 0.001
+      damping: 0.000001

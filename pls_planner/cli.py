@@ -1,0 +1,201 @@
+"""``pls``: the command line. ``main(argv) -> int``; every subcommand reads the same config file
+as the node (``--config``, default ``config/pls_planner.yaml``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Sequence
+
+from .config import default_config_path, load_config, share_dir
+from .errors import PlsError
+
+log = logging.getLogger("pls")
+
+
+def _add_config(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default=None, help=f"parameter file (default {default_config_path()})")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def _cmd_check(args) -> int:
+    from .collision import CollisionWorld, validate_problem
+    from .robot import Robot
+    from .scene import RecordError, iter_problems
+
+    cfg = load_config(args.config)
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    bad = 0
+    for item in iter_problems(args.problems):
+        if isinstance(item, RecordError):
+            print(f"{item.problem_id}\tinvalid\t{item}")
+            bad += 1
+            continue
+        v = validate_problem(CollisionWorld(robot, item.scene, cfg.collision), item)
+        print(f"{item.id}\t{'valid' if v.ok else 'invalid'}" + ("" if v.ok else f"\t{v.reason}"))
+        bad += int(not v.ok)
+    return 1 if bad else 0
+
+
+def _cmd_plan(args) -> int:
+    from .collision import CollisionWorld, validate_problem
+    from .planning import plan
+    from .robot import Robot
+    from .scene import RecordError, iter_problems
+
+    cfg = load_config(args.config)
+    pcfg = replace(cfg.planning, planner=args.planner or cfg.planning.planner,
+                   time_limit_s=args.time_limit_s or cfg.planning.time_limit_s,
+                   seed=args.seed if args.seed is not None else cfg.planning.seed)
+    shaping = None if args.no_range_shaping else cfg.range_shaping
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
+    try:
+        for item in iter_problems(args.problems):
+            if isinstance(item, RecordError):
+                log.error("%s", item)
+                rec = {"id": item.problem_id, "run": 0, "status": "invalid", "reason": str(item)}
+                out.write(json.dumps(rec) + "\n")
+                continue
+            world = CollisionWorld(robot, item.scene, cfg.collision)
+            v = validate_problem(world, item)
+            for run in range(args.runs):
+                if not v.ok:
+                    rec = {"id": item.id, "run": run, "status": "invalid", "reason": v.reason, "time_s": 0.0,
+                           "checks": 0, "path_length_rad": 0.0, "path": []}
+                else:
+                    res = plan(world, item.start, item.goal, pcfg, shaping=shaping)
+                    rec = {"id": item.id, "run": run, "status": res.status.value, "time_s": round(res.time_s, 6),
+                           "checks": res.checks, "path_length_rad": round(res.path_length_rad, 6),
+                           "planner": res.planner, "path": [[round(float(x), 6) for x in q] for q in res.path]}
+                out.write(json.dumps(rec) + "\n")
+                out.flush()
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from . import bench
+    from .scene import load_problems
+
+    cfg = load_config(args.config)
+    if args.what == "collision":
+        print(bench.format_collision(bench.bench_collision(cfg, n_states=args.states)))
+    else:
+        problems, errors = load_problems(args.problems)
+        for e in errors:
+            log.error("%s", e)
+        if args.limit:
+            problems = problems[: args.limit]
+        r = bench.bench_plan(problems, cfg, runs=args.runs)
+        print(bench.format_plan(r))
+        if args.json:
+            Path(args.json).write_text(json.dumps(r, indent=2))
+    return 0
+
+
+def _cmd_problems(args) -> int:
+    from .problem_sets import generate_problems
+    from .scene import write_problems
+
+    cfg = load_config(args.config)
+    problems = generate_problems(args.family, args.count, args.seed, cfg, prefix=args.prefix,
+                                 solve_time_limit_s=args.solve_time_limit_s)
+    write_problems(args.out, problems)
+    print(f"wrote {len(problems)} problems to {args.out}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    """Plan the bundled example problem and print the result (until the node demo exists)."""
+    from .collision import CollisionWorld
+    from .planning import plan
+    from .robot import Robot
+    from .scene import load_problems
+    from .trajectory import time_parameterize
+
+    cfg = load_config(args.config)
+    path = share_dir() / "data" / "problems" / "example.jsonl"
+    problems, _ = load_problems(path)
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    for prob in problems:
+        world = CollisionWorld(robot, prob.scene, cfg.collision)
+        for label, shaping in (("full range", None), ("range shaped", cfg.range_shaping)):
+            res = plan(world, prob.start, prob.goal, cfg.planning, shaping=shaping)
+            print(f"{prob.id} [{label}]: {res.status.value} by {res.planner} in {res.time_s * 1e3:.1f} ms, "
+                  f"{res.checks} collision checks, path {res.path_length_rad:.2f} rad over {len(res.path)} waypoints")
+            if res.solved:
+                traj = time_parameterize(res.path, robot.velocity_limits, cfg.trajectory)
+                print(f"    trajectory: {len(traj.times_s)} points, {traj.duration_s:.2f} s, "
+                      f"final velocity {abs(traj.velocities[-1]).max():.1e} rad/s")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pls", description="PLS planner tools for the UR10e")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("check", help="validate a problem file: one line per problem")
+    p.add_argument("problems")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_check)
+
+    p = sub.add_parser("plan", help="plan every problem of a file; JSON Lines, one per run")
+    p.add_argument("problems")
+    p.add_argument("--planner", choices=["rrtconnect", "bitstar"])
+    p.add_argument("--time-limit-s", type=float)
+    p.add_argument("--runs", type=int, default=1)
+    p.add_argument("--seed", type=int, help="OMPL's process-wide seed (0: OMPL picks)")
+    p.add_argument("--no-range-shaping", action="store_true", help="plan over the full joint range")
+    p.add_argument("--out", help="output file (default stdout)")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_plan)
+
+    p = sub.add_parser("bench", help="benchmarks: collision checking, planning")
+    p.add_argument("what", choices=["collision", "plan"])
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
+    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--limit", type=int, default=0, help="first N problems only")
+    p.add_argument("--states", type=int, default=20000)
+    p.add_argument("--json", help="also write the figures as JSON here")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_bench)
+
+    p = sub.add_parser("problems", help="generate a seeded problem set")
+    p.add_argument("--family", default="mixed")
+    p.add_argument("--count", type=int, default=50)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--prefix", default="p")
+    p.add_argument("--solve-time-limit-s", type=float, default=2.0)
+    p.add_argument("--out", required=True)
+    _add_config(p)
+    p.set_defaults(fn=_cmd_problems)
+
+    p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_demo)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if getattr(args, "verbose", False) else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.fn(args) or 0)
+    except PlsError as exc:
+        log.error("%s", exc)
+        return 2
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        log.error("%s", exc)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""Configuration: frozen dataclasses loaded from ``config/*.yaml``.
+
+One file serves the node and the CLIs: ``config/pls_planner.yaml`` is a ROS 2 parameter file
+(``pls_planner: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
+block, so ``ros2 run ... --params-file`` and ``pls plan --config`` see the same values. A plain
+mapping without the ROS wrapper is accepted too. Units are in the names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import ConfigError
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+NODE_NAME = "pls_planner"
+
+
+def share_dir() -> Path:
+    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, or the
+    installed ``share/pls_planner`` of a colcon workspace."""
+    if (PACKAGE_ROOT / "urdf").is_dir():
+        return PACKAGE_ROOT
+    try:  # installed by colcon: data files live in the ament share directory
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("pls_planner"))
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the source layout
+        return PACKAGE_ROOT
+
+
+def default_config_path() -> Path:
+    return share_dir() / "config" / "pls_planner.yaml"
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The planned arm. ``urdf_path`` empty: the shipped ``urdf/ur10e.urdf``."""
+
+    urdf_path: str = ""
+    tf_prefix: str = ""
+    tool_frame: str = "tool0"
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """Collision world (paper III-A). Distances [m]."""
+
+    padding_m: float = 0.01  # safety margin robot vs obstacles and other arms
+    self_padding_m: float = 0.0  # margin between the robot's own links
+    use_capsules: bool = True  # check URDF cylinders as capsules over the same segment
+    base_vs_obstacles: bool = False  # the mounted base never moves: skip base-vs-static pairs
+    always_in_contact_samples: int = 2000  # random configs used to find always-touching pairs
+
+
+@dataclass(frozen=True)
+class RangeShapingConfig:
+    """Planning range shaping (paper III-E): per-joint paddings [rad] around (current, target);
+    larger for the joints near the base."""
+
+    enabled: bool = True
+    padding_rad: tuple[float, ...] = (1.0, 1.0, 0.8, 0.6, 0.6, 0.6)
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """Sampling-based planning with OMPL."""
+
+    planner: str = "rrtconnect"  # rrtconnect | bitstar
+    time_limit_s: float = 1.0
+    resolution_rad: float = 0.05  # max joint-space L2 step between checked states on an edge
+    range_rad: float = 0.0  # RRTConnect extension step; 0 lets OMPL choose
+    straight_line_first: bool = True
+    reference_planner: str = "bitstar"
+    reference_time_limit_s: float = 2.0
+    shortcut: bool = False  # OMPL path simplification after solving
+    seed: int = 0  # 0: OMPL's own seed
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Time parameterization (ruckig)."""
+
+    acceleration_limit_rad_s2: float = 5.0
+    jerk_limit_rad_s3: float = 50.0
+    velocity_scale: float = 1.0  # fraction of the URDF velocity limits
+    sample_period_s: float = 0.02
+
+
+@dataclass(frozen=True)
+class IkConfig:
+    """Numerical IK for a tool0 pose in the base frame."""
+
+    restarts: int = 32
+    max_iterations: int = 150
+    position_tolerance_m: float = 1e-4
+    rotation_tolerance_rad: float = 1e-3
+    damping: float = 1e-6
+
+
+@dataclass(frozen=True)
+class PlsConfig:
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
+    range_shaping: RangeShapingConfig = field(default_factory=RangeShapingConfig)
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    ik: IkConfig = field(default_factory=IkConfig)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+def _build(cls, data: Mapping[str, Any], where: str):
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        f = known[name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, f"{where}.{name}")
+        elif isinstance(default, tuple):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f"{where}.{name}: expected a list, got {value!r}")
+            kwargs[name] = tuple(float(v) for v in value)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}.{name}: expected true/false, got {value!r}")
+            kwargs[name] = value
+        elif isinstance(default, (int, float)) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{where}.{name}: expected a number, got {value!r}")
+            kwargs[name] = type(default)(value)
+        else:
+            kwargs[name] = str(value)
+    return cls(**kwargs)
+
+
+def _validate(cfg: PlsConfig) -> None:
+    def positive(where: str, value: float) -> None:
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{where} must be a positive number, got {value!r}")
+
+    def non_negative(where: str, value: float) -> None:
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"{where} must be >= 0, got {value!r}")
+
+    non_negative("collision.padding_m", cfg.collision.padding_m)
+    non_negative("collision.self_padding_m", cfg.collision.self_padding_m)
+    positive("planning.time_limit_s", cfg.planning.time_limit_s)
+    positive("planning.resolution_rad", cfg.planning.resolution_rad)
+    positive("planning.reference_time_limit_s", cfg.planning.reference_time_limit_s)
+    non_negative("planning.range_rad", cfg.planning.range_rad)
+    for name in ("planner", "reference_planner"):
+        value = getattr(cfg.planning, name)
+        if value not in ("rrtconnect", "bitstar"):
+            raise ConfigError(f"planning.{name} must be 'rrtconnect' or 'bitstar', got {value!r}")
+    if len(cfg.range_shaping.padding_rad) != 6:
+        raise ConfigError("range_shaping.padding_rad needs 6 values, one per joint "
+                          f"(got {len(cfg.range_shaping.padding_rad)})")
+    for v in cfg.range_shaping.padding_rad:
+        non_negative("range_shaping.padding_rad", v)
+    positive("trajectory.acceleration_limit_rad_s2", cfg.trajectory.acceleration_limit_rad_s2)
+    positive("trajectory.jerk_limit_rad_s3", cfg.trajectory.jerk_limit_rad_s3)
+    positive("trajectory.sample_period_s", cfg.trajectory.sample_period_s)
+    if not (0 < cfg.trajectory.velocity_scale <= 1.0):
+        raise ConfigError(f"trajectory.velocity_scale must be in (0, 1], got {cfg.trajectory.velocity_scale}")
+    if cfg.ik.restarts < 1 or cfg.ik.max_iterations < 1:
+        raise ConfigError("ik.restarts and ik.max_iterations must be >= 1")
+
+
+def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> PlsConfig:
+    """Build a :class:`PlsConfig` from a mapping; unknown sections beyond the core's (the node's
+    own ``node`` section, for example) are left to their readers."""
+    core = {k: v for k, v in data.items() if k in {f.name for f in fields(PlsConfig)}}
+    return _build(PlsConfig, core, where)
+
+
+def read_parameters(path: str | Path | None = None) -> dict[str, Any]:
+    """The ``ros__parameters`` mapping of a ROS 2 parameter file (or a plain mapping)."""
+    p = Path(path) if path else default_config_path()
+    if not p.is_file():
+        raise ConfigError(f"config file not found: {p}")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level")
+    if NODE_NAME in data and isinstance(data[NODE_NAME], dict):
+        data = data[NODE_NAME].get("ros__parameters", {})
+    elif "/**" in data and isinstance(data["/**"], dict):
+        data = data["/**"].get("ros__parameters", {})
+    return data
+
+
+def load_config(path: str | Path | None = None) -> PlsConfig:
+    """Load the core configuration; ``path`` None: the shipped ``config/pls_planner.yaml``."""
+    return config_from_mapping(read_parameters(path), where=str(path or default_config_path()))

@@ -1,0 +1,178 @@
+"""Seeded scene families and start/goal sampling for datasets, problem sets and benchmarks.
+
+Families (robot base at the origin on a table whose top is z = 0):
+- ``tabletop``: random boxes and cylinders on the table;
+- ``shelf``: a shelf unit (boards, sides, back) in front of the robot, plus clutter;
+- ``two_arm``: a second UR10e across or beside the table at a random configuration (the
+  paper's two-arm situation, IV-B), plus clutter;
+- ``cage``: pillars and a low roof around the workspace (narrow passages);
+- ``mixed``: one of the above per scene.
+
+Every scene is a :class:`~pls_planner.scene.Scene`, so any request can be re-planned with
+``pls plan``. Start and goal are uniform within [-2pi, 2pi] on every joint; the goal is drawn
+in the start's connected piece of the shoulder-lift and elbow ranges (the table and the elbow's
+self-collision at +-pi split those joints' ranges into pieces that no path joins), then the
+caller keeps the pair only if a planner solves it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .collision import CollisionWorld
+from .robot import Robot
+from .scene import Obstacle, OtherArm, Scene
+
+FAMILIES = ("tabletop", "shelf", "two_arm", "cage", "mixed")
+TABLE = Obstacle("box", (0.2, 0.0, -0.03, 0.0, 0.0, 0.0, 1.0), size=(2.4, 1.6, 0.06))
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+
+
+def clutter(rng: np.random.Generator, n: int, r_min: float = 0.35, r_max: float = 1.1) -> list[Obstacle]:
+    out = []
+    for _ in range(n):
+        ang = rng.uniform(-math.pi, math.pi)
+        rad = rng.uniform(r_min, r_max)
+        x, y = rad * math.cos(ang), rad * math.sin(ang)
+        if rng.random() < 0.6:
+            sx, sy, sz = rng.uniform(0.05, 0.25), rng.uniform(0.05, 0.25), rng.uniform(0.05, 0.5)
+            out.append(Obstacle("box", (x, y, sz / 2, *_yaw_quat(rng.uniform(-math.pi, math.pi))), size=(sx, sy, sz)))
+        else:
+            r, length = rng.uniform(0.03, 0.10), rng.uniform(0.1, 0.6)
+            out.append(Obstacle("cylinder", (x, y, length / 2, 0.0, 0.0, 0.0, 1.0), radius=r, length=length))
+    return out
+
+
+def _shelf(rng: np.random.Generator) -> list[Obstacle]:
+    yaw = rng.uniform(-math.pi, math.pi)
+    dist = rng.uniform(0.75, 1.0)
+    width, depth = rng.uniform(0.7, 1.0), rng.uniform(0.35, 0.45)
+    levels = int(rng.integers(2, 4))
+    height = rng.uniform(0.9, 1.3)
+    c, s = math.cos(yaw), math.sin(yaw)
+    q = _yaw_quat(yaw)
+
+    def at(lx: float, ly: float, z: float) -> tuple[float, float, float]:
+        # shelf frame: x from the robot outwards, y along the shelf
+        return (dist * c + lx * c - ly * s, dist * s + lx * s + ly * c, z)
+
+    t = 0.02
+    parts = [Obstacle("box", (*at(depth / 2, 0.0, height / 2), *q), size=(t, width, height)),  # back
+             Obstacle("box", (*at(0.0, width / 2, height / 2), *q), size=(depth, t, height)),
+             Obstacle("box", (*at(0.0, -width / 2, height / 2), *q), size=(depth, t, height))]
+    for k in range(levels + 1):
+        z = 0.05 + k * (height - 0.05) / levels
+        parts.append(Obstacle("box", (*at(0.0, 0.0, z), *q), size=(depth, width, t)))
+    return parts
+
+
+def _cage(rng: np.random.Generator) -> list[Obstacle]:
+    n = int(rng.integers(4, 7))
+    r_ring = rng.uniform(0.55, 0.85)
+    phase = rng.uniform(0, 2 * math.pi)
+    out = []
+    for k in range(n):
+        a = phase + 2 * math.pi * k / n
+        length = rng.uniform(0.9, 1.4)
+        out.append(Obstacle("cylinder", (r_ring * math.cos(a), r_ring * math.sin(a), length / 2, 0, 0, 0, 1),
+                            radius=rng.uniform(0.04, 0.07), length=length))
+    z_roof = rng.uniform(1.05, 1.35)
+    out.append(Obstacle("box", (0.0, 0.0, z_roof, 0, 0, 0, 1), size=(2 * r_ring, 2 * r_ring, 0.04)))
+    return out
+
+
+def other_arm_base(rng: np.random.Generator) -> tuple[float, ...]:
+    """A second UR10e across the table (facing us) or beside it."""
+    if rng.random() < 0.6:
+        x, y, yaw = rng.uniform(1.3, 1.6), rng.uniform(-0.3, 0.3), math.pi
+    else:
+        side = 1 if rng.random() < 0.5 else -1
+        x, y, yaw = rng.uniform(0.2, 0.6), side * rng.uniform(1.2, 1.5), -side * math.pi / 2
+    return (x, y, 0.0, *_yaw_quat(yaw + rng.uniform(-0.2, 0.2)))
+
+
+def make_scene(family: str, rng: np.random.Generator, robot: Robot | None = None) -> Scene:
+    """A random scene of ``family``. The other arm, when present, is placed at a configuration
+    free of the table and of itself (needs ``robot`` for that check)."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown scene family {family!r}; known: {list(FAMILIES)}")
+    if family == "mixed":
+        family = str(rng.choice(FAMILIES[:-1]))
+    obstacles = [TABLE]
+    arms: list[OtherArm] = []
+    if family == "tabletop":
+        obstacles += clutter(rng, int(rng.integers(3, 9)))
+    elif family == "shelf":
+        obstacles += _shelf(rng) + clutter(rng, int(rng.integers(0, 3)), 0.35, 0.6)
+    elif family == "cage":
+        obstacles += _cage(rng)
+    elif family == "two_arm":
+        obstacles += clutter(rng, int(rng.integers(0, 4)), 0.4, 0.9)
+        base = other_arm_base(rng)
+        arms.append(OtherArm(base, tuple(other_arm_configuration(rng, robot, base))))
+    return Scene(tuple(obstacles), tuple(arms))
+
+
+def other_arm_configuration(rng: np.random.Generator, robot: Robot | None, base_pose) -> np.ndarray:
+    """A random configuration of the other arm above the table and free of self-collision."""
+    if robot is None:
+        return np.array([rng.uniform(-math.pi, math.pi), -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0])
+    probe = CollisionWorld(robot, Scene((TABLE,)))
+    for _ in range(200):
+        q = sample_configuration(rng, robot)
+        # the other arm's base is at its own origin; check it in its own frame
+        if probe.is_valid(q):
+            return q
+    return np.array([0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0])
+
+
+def sample_configuration(rng: np.random.Generator, robot: Robot) -> np.ndarray:
+    return rng.uniform(robot.lower, robot.upper)
+
+
+# The shoulder-lift range splits at the table plane (q2 = 0, +-pi, 2pi...) and the elbow's
+# at its fold (q3 = +-pi). The goal is drawn in the start's piece of each.
+_LIFT_CUTS = (-2 * math.pi, -math.pi, 0.0, math.pi, 2 * math.pi)
+_ELBOW_CUTS = (-2 * math.pi, -math.pi, math.pi, 2 * math.pi)
+
+
+def _piece(v: float, cuts: tuple[float, ...]) -> tuple[float, float]:
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        if lo <= v <= hi:
+            return lo, hi
+    return cuts[0], cuts[-1]
+
+
+def sample_goal_near_piece(rng: np.random.Generator, robot: Robot, start: np.ndarray) -> np.ndarray:
+    g = sample_configuration(rng, robot)
+    g[1] = rng.uniform(*_piece(float(start[1]), _LIFT_CUTS))
+    g[2] = rng.uniform(*_piece(float(start[2]), _ELBOW_CUTS))
+    return g
+
+
+@dataclass(frozen=True)
+class StartGoal:
+    start: np.ndarray
+    goal: np.ndarray
+    tries: int
+
+
+def sample_start_goal(rng: np.random.Generator, world: CollisionWorld, max_tries: int = 2000,
+                      min_distance_rad: float = 1.0) -> StartGoal | None:
+    """A collision-free (start, goal) pair at least ``min_distance_rad`` apart (L2), or None."""
+    robot = world.robot
+    for k in range(1, max_tries + 1):
+        s = sample_configuration(rng, robot)
+        if not world.is_valid(s):
+            continue
+        for _ in range(20):
+            g = sample_goal_near_piece(rng, robot, s)
+            if np.linalg.norm(g - s) >= min_distance_rad and world.is_valid(g):
+                return StartGoal(s, g, k)
+    return None
