@@ -112,6 +112,25 @@ def _cmd_problems(args) -> int:
     return 0
 
 
+def _cmd_dataset(args) -> int:
+    from . import dataset
+
+    if args.action == "generate":
+        cfg = load_config(args.config)
+        dcfg = dataset.load_dataset_config(args.dataset_config)
+        if args.seed is not None:
+            dcfg = replace(dcfg, seed=args.seed)
+        m = dataset.generate(args.out, args.requests, dcfg, cfg, workers=args.workers,
+                             ray_address=args.ray_address, max_shards=args.max_shards)
+        n = sum(s["requests"] for s in m["shards"].values())
+        pairs = sum(s["labels"] for s in m["shards"].values())
+        print(f"{args.out}: {len(m['shards'])} shards, {n} requests, {pairs} labelled pairs")
+        return 0
+    r = dataset.stats(args.out, png=args.png or str(Path(args.out) / "planning_times.png"))
+    print(json.dumps(r, indent=2))
+    return 0
+
+
 def _cmd_demo(args) -> int:
     """Plan the bundled example problem and print the result (until the node demo exists)."""
     from .collision import CollisionWorld
@@ -177,6 +196,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.set_defaults(fn=_cmd_problems)
 
+    p = sub.add_parser("dataset", help="generate a dataset or print its statistics")
+    p.add_argument("action", choices=["generate", "stats"])
+    p.add_argument("out", nargs="?", help="dataset directory (stats)")
+    p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
+    p.add_argument("--requests", type=int, default=100)
+    p.add_argument("--dataset-config", default=None, help="default config/dataset.yaml")
+    p.add_argument("--seed", type=int, help="override the dataset seed")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    p.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local': start one here)")
+    p.add_argument("--max-shards", type=int, default=None, help="stop after this many new shards")
+    p.add_argument("--png", help="histogram path (stats; default DIR/planning_times.png)")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_dataset)
+
     p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
     _add_config(p)
     p.set_defaults(fn=_cmd_demo)
@@ -185,6 +218,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "command", "") == "dataset":
+        args.out = args.out_opt or args.out
+        if not args.out:
+            build_parser().error("dataset: give the directory (stats DIR, or generate --out DIR)")
     logging.basicConfig(level=logging.DEBUG if getattr(args, "verbose", False) else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     try:

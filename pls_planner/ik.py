@@ -114,6 +114,7 @@ def _descend(model: pin.Model, data: pin.Data, fid: int, target: pin.SE3, q: np.
     since_best = 0
     pos_err = np.inf
     polish = _POLISH_ITERATIONS
+    q_ok = None
     for it in range(1, cfg.max_iterations + 1):
         pin.computeJointJacobians(model, data, q)  # forward kinematics included
         oMf = pin.updateFramePlacement(model, data, fid)
@@ -122,7 +123,8 @@ def _descend(model: pin.Model, data: pin.Data, fid: int, target: pin.SE3, q: np.
         pos_err = float(np.linalg.norm(target.translation - oMf.translation))
         rot_err = float(np.linalg.norm(err[3:]))  # angle of oMf^-1 * target's rotation
         if pos_err < cfg.position_tolerance_m and rot_err < cfg.rotation_tolerance_rad:
-            polish -= 1  # a few more Gauss-Newton steps: duplicates then agree to ~1e-9 rad
+            q_ok = q  # within tolerance; a few more Gauss-Newton steps make duplicates agree
+            polish -= 1
             if polish < 0 or (pos_err < 1e-10 and rot_err < 1e-10):
                 return q, it, pos_err
         total = pos_err + 0.1 * rot_err
@@ -139,7 +141,7 @@ def _descend(model: pin.Model, data: pin.Data, fid: int, target: pin.SE3, q: np.
         if step > _MAX_STEP_RAD:
             dq *= _MAX_STEP_RAD / step
         q = q + dq
-    return None, it, pos_err
+    return q_ok, it, pos_err
 
 
 def solve_ik(robot: Robot, target: pin.SE3 | np.ndarray, current: np.ndarray, cfg: IkConfig,

@@ -23,7 +23,7 @@ A nonzero start velocity ``v0`` (the arm is moving when the plan starts):
   (or, when ``v0`` points along the first segment and the brake overshoots its end, goes back
   to ``path[1]``) and follows the path. The brake line is the only part off the polyline;
   :attr:`Trajectory.brake_distance_rad` is its length, the bound on the deviation. With the
-  default limits, braking from 1 rad/s moves about 0.12 rad. A ``v0`` above the scaled
+  default limits, braking one joint from 1 rad/s moves it 0.15 rad (in 0.3 s). A ``v0`` above the scaled
   velocity limit is braked with the acceleration and jerk limits only (the first samples then
   exceed the velocity limit: the arm already moves that fast).
 """
@@ -53,8 +53,8 @@ class Trajectory:
 
     ``times_s``: (T,) time from start [s], starts at 0, strictly increasing; ``positions``:
     (T, 6) [rad]; ``velocities``: (T, 6) [rad/s]; ``accelerations``: (T, 6) [rad/s^2].
-    ``brake_distance_rad``: length [rad] of the initial brake move off the path (0 when the
-    start velocity was zero or along the first segment).
+    ``brake_distance_rad``: length [rad] of the initial brake move along the start velocity,
+    a bound on the deviation from the path (0 when no brake move was needed).
     """
 
     times_s: np.ndarray
@@ -104,7 +104,6 @@ class _Move:
     origin: np.ndarray  # (6,) [rad]
     direction: np.ndarray  # (6,) unit
     profile: ruckig.Trajectory  # 1-DoF profile of s [rad]
-    end: np.ndarray  # (6,) exact end position [rad]
 
     @property
     def duration(self) -> float:
@@ -207,7 +206,7 @@ class _Parameterizer:
         d = q1 - q0
         length = float(np.linalg.norm(d))
         u = d / length
-        return _Move(q0, u, self.position_move(length, u, s_dot0), q1)
+        return _Move(q0, u, self.position_move(length, u, s_dot0))
 
 
 def _at(move: _Move, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -267,7 +266,7 @@ def time_parameterize(path: np.ndarray, velocity_limits: np.ndarray, cfg: Trajec
             prof = par.brake(speed, u_v)
             s_b = float(prof.at_time(prof.duration)[0][0])
             q_b = pts[0] + s_b * u_v
-            moves.append(_Move(pts[0], u_v, prof, q_b))
+            moves.append(_Move(pts[0], u_v, prof))
             brake_distance = s_b
             log.debug("start velocity %.3g rad/s: braking %.3g rad off the path", speed, s_b)
             # back along the brake line: to path[1] when it lies on it, else to path[0]

@@ -1,0 +1,68 @@
+"""The `pls` command line on real files: check, plan (output format, invalid records), demo."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pls_planner.cli import main
+from pls_planner.config import share_dir
+
+PROBLEMS = share_dir() / "data" / "problems" / "cluttered50.jsonl"
+
+
+@pytest.fixture()
+def mixed_file(tmp_path):
+    lines = PROBLEMS.read_text().splitlines()[:2]
+    bad_goal = json.loads(lines[0])
+    bad_goal["id"] = "below_table"
+    bad_goal["goal"] = [0.0, 1.2, 0.0, 0.0, 0.0, 0.0]
+    path = tmp_path / "mixed.jsonl"
+    path.write_text("\n".join([lines[0], json.dumps(bad_goal), '{"id": "trunc', lines[1]]) + "\n")
+    return path
+
+
+def test_check_reports_every_problem(mixed_file, capsys):
+    assert main(["check", str(mixed_file)]) == 1
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 4
+    assert out[0].endswith("\tvalid") and out[3].endswith("\tvalid")
+    assert out[1].startswith("below_table\tinvalid") and "'goal'" in out[1] and "collision" in out[1]
+    assert out[2].startswith("line 3\tinvalid") and "not valid JSON" in out[2]
+
+
+def test_plan_writes_one_record_per_run(mixed_file, tmp_path):
+    out = tmp_path / "runs.jsonl"
+    assert main(["plan", str(mixed_file), "--runs", "2", "--time-limit-s", "1.0", "--out", str(out)]) == 0
+    recs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["id"], r["run"]) for r in recs] == [("p000", 0), ("p000", 1), ("below_table", 0), ("below_table", 1),
+                                                    ("line 3", 0), ("p001", 0), ("p001", 1)]
+    for r in recs:
+        assert {"id", "run", "status"} <= set(r)
+        if r["id"].startswith("p0"):
+            assert r["status"] == "solved" and r["checks"] > 0 and r["time_s"] > 0
+            assert r["path_length_rad"] > 0 and all(len(q) == 6 for q in r["path"])
+        else:
+            assert r["status"] == "invalid"
+
+
+def test_plan_bitstar_and_full_range(tmp_path):
+    one = tmp_path / "one.jsonl"
+    one.write_text(PROBLEMS.read_text().splitlines()[0] + "\n")
+    out = tmp_path / "o.jsonl"
+    assert main(["plan", str(one), "--planner", "bitstar", "--time-limit-s", "0.3", "--no-range-shaping",
+                 "--out", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    assert rec["status"] == "solved" and rec["planner"] == "bitstar"
+
+
+def test_missing_file_is_a_clear_error(tmp_path, caplog):
+    assert main(["check", str(tmp_path / "nope.jsonl")]) == 2
+    assert "nope.jsonl" in caplog.text
+
+
+def test_demo_plans_the_bundled_problem(capsys):
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    assert "example [full range]: solved" in out and "trajectory:" in out
