@@ -1,5 +1,6 @@
 """ament_python package: `colcon build` in a ROS 2 Jazzy workspace, or `pip install -e .`."""
 
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -7,8 +8,14 @@ from setuptools import find_packages, setup
 PACKAGE = "pls_planner"
 
 
-def data(folder: str, pattern: str = "*"):
-    return (f"share/{PACKAGE}/{folder}", [f for f in glob(f"{folder}/{pattern}")])
+def tree(folder: str, pattern: str = "*"):
+    """data_files entries installing ``folder`` (files matching ``pattern``, subfolders kept)
+    under share/pls_planner."""
+    by_dir: dict[str, list[str]] = {}
+    for f in glob(f"{folder}/**/{pattern}", recursive=True):
+        if os.path.isfile(f):
+            by_dir.setdefault(os.path.dirname(f), []).append(f)
+    return [(f"share/{PACKAGE}/{d}", sorted(files)) for d, files in sorted(by_dir.items())]
 
 
 setup(
@@ -18,10 +25,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        data("config", "*.yaml"),
-        data("urdf", "*.urdf"),
-        data("models"),
-        data("data/problems", "*.jsonl"),
+        *tree("config", "*.yaml"),
+        *tree("urdf", "*.urdf"),
+        *tree("models"),
+        *tree("data/problems", "*.jsonl"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -14,7 +14,7 @@ pls_planner:
       always_in_contact_samples: 2000
     range_shaping:             # paper III-E: bounds around (current, target) plus per-joint padding
       enabled: true
-      padding_rad: [1.0, 1.0, 0.8, 0.6, 0.6, 0.6]
+      padding_rad: [1.6, 1.6, 1.3, 1.0, 1.0, 1.0]
     planning:
       planner: rrtconnect
       time_limit_s: 1.0

@@ -55,9 +55,11 @@ def bench_collision(cfg: PlsConfig, n_states: int = 20000, seed: int = 0) -> dic
     rng = np.random.default_rng(seed)
     qs = rng.uniform(robot.lower, robot.upper, (n_states, 6))
     free = qs[world.valid_batch(qs)]
+    world.is_valid(qs[0])  # build the broad-phase structure before timing
     single_us = _rate(world.is_valid, qs) * 1e6
-    exhaustive_us = _rate(world.is_valid_exhaustive, qs[: n_states // 4]) * 1e6
     single_free_us = _rate(world.is_valid, free) * 1e6
+    exhaustive_us = _rate(world.is_valid_exhaustive, qs[: n_states // 4]) * 1e6
+    exhaustive_free_us = _rate(world.is_valid_exhaustive, free[: n_states // 4]) * 1e6
     t0 = time.perf_counter()
     world.collisions_batch(qs)
     batch_us = (time.perf_counter() - t0) / len(qs) * 1e6
@@ -82,7 +84,7 @@ def bench_collision(cfg: PlsConfig, n_states: int = 20000, seed: int = 0) -> dic
         "obstacles": len(scene.obstacles), "other_arms": len(scene.other_arms),
         "pairs_world": world.n_world_pairs, "pairs_self": world.n_self_pairs,
         "single_us": single_us, "single_checks_per_s": 1e6 / single_us,
-        "single_free_us": single_free_us, "exhaustive_us": exhaustive_us,
+        "single_free_us": single_free_us, "exhaustive_us": exhaustive_us, "exhaustive_free_us": exhaustive_free_us,
         "batch_us": batch_us, "batch_free_us": batch_free_us,
         "in_planner_us_per_check": in_planner_us, "planner_problems_solved": solved,
         "free_fraction": len(free) / len(qs),
@@ -95,13 +97,13 @@ def format_collision(r: dict) -> str:
              f"scene: {r['obstacles']} obstacles + {r['other_arms']} other arm; "
              f"{r['pairs_world']} robot-world pairs, {r['pairs_self']} self pairs; "
              f"{100 * r['free_fraction']:.0f}% of uniform states free",
-             f"single state (broad phase) : {r['single_us']:6.1f} us/check  = {r['single_checks_per_s'] / 1e3:6.1f}k checks/s"
-             f"   (free states only: {r['single_free_us']:.1f} us)",
-             f"single state (every pair)  : {r['exhaustive_us']:6.1f} us/check  (baseline; broad phase is "
-             f"{r['exhaustive_us'] / r['single_us']:.2f}x faster)",
-             f"pooled batch (1 thread)    : {r['batch_us']:6.1f} us/state   (free states only: {r['batch_free_us']:.1f} us)"
-             f"  = {r['single_us'] / r['batch_us']:.2f}x single",
-             f"inside RRTConnect          : {r['in_planner_us_per_check']:6.1f} us/check (wall time / checks over "
+             f"single state, broad phase : {r['single_us']:6.1f} us/check = {1e3 / r['single_us']:5.1f}k checks/s (uniform states)"
+             f" | {r['single_free_us']:5.1f} us = {1e3 / r['single_free_us']:5.1f}k/s (free states)",
+             f"single state, every pair  : {r['exhaustive_us']:6.1f} us/check (uniform) | {r['exhaustive_free_us']:5.1f} us (free)"
+             f"   baseline: broad phase is {r['exhaustive_free_us'] / r['single_free_us']:.2f}x faster on free states",
+             f"pooled batch, 1 thread    : {r['batch_us']:6.1f} us/state (uniform) | {r['batch_free_us']:5.1f} us (free)"
+             f" = {r['single_free_us'] / r['batch_free_us']:.2f}x faster than single",
+             f"inside RRTConnect         : {r['in_planner_us_per_check']:6.1f} us/check (wall time / checks over "
              f"{r['planner_problems_solved']} solved problems, all overheads included)"]
     return "\n".join(lines)
 

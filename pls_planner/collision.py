@@ -206,13 +206,19 @@ class CollisionWorld:
     # -- checks -----------------------------------------------------------------------------
     def is_valid(self, q: np.ndarray) -> bool:
         """True when ``q`` (6,) is within limits and collision-free. Counts one check."""
-        self.counter.states += 1
         if not self.robot.within_limits(q):
+            self.counter.states += 1
             return False
+        return not self.collides(q)
+
+    def collides(self, q: np.ndarray) -> bool:
+        """True when ``q`` (6,) is in collision (broad phase, stops at the first pair); no
+        limit check (the planner samples inside its bounds). Counts one check."""
+        self.counter.states += 1
         if self._manager is None:
             self._manager = pin.TreeBroadPhaseManager_DynamicAABBTreeCollisionManager(
                 self.model, self.geom_model, self.geom_data)
-        return not pin.computeCollisions(self.model, self.data, self._manager, np.asarray(q, dtype=float), True)
+        return pin.computeCollisions(self.model, self.data, self._manager, np.asarray(q, dtype=float), True)
 
     def is_valid_exhaustive(self, q: np.ndarray) -> bool:
         """Same answer as :meth:`is_valid`, every pair narrow-phase checked (no broad phase);
@@ -251,7 +257,7 @@ class CollisionWorld:
     def valid_batch(self, qs: np.ndarray) -> np.ndarray:
         """(B, 6) -> (B,) True where within limits and collision-free."""
         qs = np.asarray(qs, dtype=float)
-        ok = np.all((qs >= self.robot.lower - 1e-9) & (qs <= self.robot.upper + 1e-9), axis=-1)
+        ok = np.all((qs >= self.robot.lower - 1e-9) & (qs <= self.robot.upper + 1e-9), axis=-1)  # (B,)
         return ok & ~self.collisions_batch(qs)
 
     def motion_states(self, q0: np.ndarray, q1: np.ndarray, resolution_rad: float) -> np.ndarray:

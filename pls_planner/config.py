@@ -65,7 +65,7 @@ class RangeShapingConfig:
     larger for the joints near the base."""
 
     enabled: bool = True
-    padding_rad: tuple[float, ...] = (1.0, 1.0, 0.8, 0.6, 0.6, 0.6)
+    padding_rad: tuple[float, ...] = (1.6, 1.6, 1.3, 1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)

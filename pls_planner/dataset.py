@@ -94,6 +94,10 @@ class DatasetConfig:
     split_test: float = 0.1
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # types first: a float shard_size or runs fails only mid-run
+            v, want = getattr(self, f.name), {"int": (int,), "float": (int, float), "dict": (dict,)}[f.type]
+            if isinstance(v, bool) or not isinstance(v, want):
+                raise ConfigError(f"dataset.{f.name} must be of type {f.type}, got {v!r}")
         for name in ("shard_size", "runs", "max_waypoints", "max_attempts"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"dataset.{name} must be >= 1, got {getattr(self, name)}")
@@ -281,6 +285,8 @@ def generate(out: str | Path, n_requests: int, dcfg: DatasetConfig, cfg: PlsConf
     """
     if n_requests < 0:
         raise ConfigError(f"--requests must be >= 0, got {n_requests}")
+    if max_shards is not None and max_shards < 0:
+        raise ConfigError(f"--max-shards must be >= 0, got {max_shards}")
     out = Path(out)
     _check_out_dir(out)
     manifest = read_manifest(out)

@@ -178,7 +178,8 @@ def plan(world: CollisionWorld, start: Sequence[float], goal: Sequence[float],
         rb.setHigh(j, high)
     space.setBounds(rb)
     si = ob.SpaceInformation(space)
-    si.setStateValidityChecker(lambda st: world.is_valid(
+    # sampled states lie inside the bounds (within the limits): collision only
+    si.setStateValidityChecker(lambda st: not world.collides(
         np.fromiter((st[i] for i in range(NDOF)), dtype=float, count=NDOF)))
     validator = _BatchMotionValidator(si, world, cfg.resolution_rad)
     si.setMotionValidator(validator)

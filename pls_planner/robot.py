@@ -96,6 +96,8 @@ class Robot:
         self.lower = np.array(self.model.lowerPositionLimit, dtype=float)
         self.upper = np.array(self.model.upperPositionLimit, dtype=float)
         self.velocity_limits = np.array(self.model.velocityLimit, dtype=float)
+        self._lo_tol = self.lower - 1e-9
+        self._hi_tol = self.upper + 1e-9
         self.base_frame = tf_prefix + "base_link"
         self.segments = self._segments()
 
@@ -129,7 +131,8 @@ class Robot:
         return arr.copy()
 
     def within_limits(self, q: np.ndarray) -> bool:
-        return bool(np.all(q >= self.lower - 1e-9) and np.all(q <= self.upper + 1e-9))
+        """True when every joint of ``q`` (..., 6) lies within the position limits."""
+        return not ((q < self._lo_tol).any() or (q > self._hi_tol).any())
 
     def joint_indices(self, names: Sequence[str], strict: bool = False) -> np.ndarray:
         """Index into ``names`` of each robot joint (6,). Names not ours are ignored unless
