@@ -36,3 +36,14 @@ pls_planner:
       position_tolerance_m: 0.0001
       rotation_tolerance_rad: 0.001
       damping: 0.000001
+    pls:                       # the PLS loop (paper III-D)
+      model_dir: models/pls_v1
+      selection: goal_oriented # goal_oriented | best_effort | random
+      distribution: lognormal  # lognormal | normal
+      t_d_s: 0.05              # time budget t_d for one subgoal plan
+      confidence: 0.95
+      conformal: true
+      batch_size: 64
+      max_trials: 10           # generation trials per problem (the paper's limit)
+      direct_to_goal: true
+      subgoal_time_limit_s: 1.0

@@ -81,6 +81,8 @@ def _cmd_plan(args) -> int:
 
 
 def _cmd_bench(args) -> int:
+    if args.what == "models":
+        return _cmd_bench_models(args)
     from . import bench
     from .scene import load_problems
 
@@ -156,6 +158,46 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    """Train the PLS CVAE and estimators (pls_planner.learning.train) into a model directory."""
+    import yaml
+
+    from .errors import ConfigError
+    from .learning.config import load_learning_config
+    from .learning.train import format_metrics, train
+    from .robot import Robot
+
+    overrides: dict = {}
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set expects SECTION.KEY=VALUE, got {item!r}")
+        node = overrides
+        *parents, leaf = key.split(".")
+        for k in parents:
+            node = node.setdefault(k, {})
+        node[leaf] = yaml.safe_load(value)
+    lcfg = load_learning_config(args.learning_config, overrides)
+    cfg = load_config(args.config)
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
+    print(f"{r.model_dir}: best epoch {r.best_epoch} of {r.epochs_run} ({r.stopped})")
+    print(format_metrics(r.metrics))
+    return 0
+
+
+def _cmd_bench_models(args) -> int:
+    """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
+    from .learning.bench import bench_models, format_bench
+
+    model = args.model or str(share_dir() / "models" / "pls_v0")
+    r = bench_models(model, n=args.candidates, repeats=args.repeats)
+    print(format_bench(r))
+    if args.json:
+        Path(args.json).write_text(json.dumps(r, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pls", description="PLS planner tools for the UR10e")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -177,7 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_plan)
 
     p = sub.add_parser("bench", help="benchmarks: collision checking, planning")
-    p.add_argument("what", choices=["collision", "plan"])
+    p.add_argument("what", choices=["collision", "plan", "models"])
+    p.add_argument("--model", help="models: model directory (default models/pls_v0)")
+    p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
+    p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
     p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--limit", type=int, default=0, help="first N problems only")
@@ -209,6 +254,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", help="histogram path (stats; default DIR/planning_times.png)")
     _add_config(p)
     p.set_defaults(fn=_cmd_dataset)
+
+    p = sub.add_parser("train", help="train the subgoal CVAE and time estimators into a model directory")
+    p.add_argument("--data", required=True, help="dataset directory (pls dataset generate --out)")
+    p.add_argument("--out", required=True, help="model directory, e.g. models/pls_v0 (resumes its checkpoint)")
+    p.add_argument("--learning-config", default=None, help="default config/learning.yaml")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a learning.yaml value, e.g. --set train.epochs=5 (repeatable)")
+    p.add_argument("--fresh", action="store_true", help="ignore a checkpoint in --out and start over")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_train)
 
     p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
     _add_config(p)

@@ -105,6 +105,22 @@ class IkConfig:
 
 
 @dataclass(frozen=True)
+class SubgoalConfig:
+    """The PLS loop (paper III-D, III-E, IV-A)."""
+
+    model_dir: str = "models/pls_v1"  # relative paths resolve against the package share dir
+    selection: str = "goal_oriented"  # goal_oriented | best_effort | random
+    distribution: str = "lognormal"  # lognormal | normal
+    t_d_s: float = 0.05  # time budget t_d for one subgoal plan [s]
+    confidence: float = 0.95  # t95's level
+    conformal: bool = True  # apply the split-conformal correction to t95
+    batch_size: int = 64  # CVAE candidates per generation
+    max_trials: int = 10  # generation trials per problem (the paper's limit)
+    direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
+    subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
+
+
+@dataclass(frozen=True)
 class PlsConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
@@ -112,6 +128,7 @@ class PlsConfig:
     planning: PlanningConfig = field(default_factory=PlanningConfig)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     ik: IkConfig = field(default_factory=IkConfig)
+    pls: SubgoalConfig = field(default_factory=SubgoalConfig)
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -176,6 +193,16 @@ def _validate(cfg: PlsConfig) -> None:
     positive("trajectory.sample_period_s", cfg.trajectory.sample_period_s)
     if not (0 < cfg.trajectory.velocity_scale <= 1.0):
         raise ConfigError(f"trajectory.velocity_scale must be in (0, 1], got {cfg.trajectory.velocity_scale}")
+    if cfg.pls.selection not in ("goal_oriented", "best_effort", "random"):
+        raise ConfigError(f"pls.selection must be goal_oriented, best_effort or random, got {cfg.pls.selection!r}")
+    if cfg.pls.distribution not in ("lognormal", "normal"):
+        raise ConfigError(f"pls.distribution must be lognormal or normal, got {cfg.pls.distribution!r}")
+    positive("pls.t_d_s", cfg.pls.t_d_s)
+    positive("pls.subgoal_time_limit_s", cfg.pls.subgoal_time_limit_s)
+    if not (0.5 <= cfg.pls.confidence < 1.0):
+        raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
+    if cfg.pls.batch_size < 1 or cfg.pls.max_trials < 1:
+        raise ConfigError("pls.batch_size and pls.max_trials must be >= 1")
     if cfg.ik.restarts < 1 or cfg.ik.max_iterations < 1:
         raise ConfigError("ik.restarts and ik.max_iterations must be >= 1")
 

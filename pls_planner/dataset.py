@@ -45,6 +45,7 @@ log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
+FEASIBILITY_TIME_LIMIT_S = 3.0  # RRTConnect budget that decides whether a start/goal pair is kept
 
 REQUEST_SCHEMA = pa.schema([
     ("request_id", pa.string()),
@@ -95,8 +96,8 @@ class DatasetConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):  # types first: a float shard_size or runs fails only mid-run
-            v, want = getattr(self, f.name), {"int": (int,), "float": (int, float), "dict": (dict,)}[f.type]
-            if isinstance(v, bool) or not isinstance(v, want):
+            v, want = getattr(self, f.name), {"int": (int,), "float": (int, float), "dict": (dict,)}.get(f.type)
+            if want and (isinstance(v, bool) or not isinstance(v, want)):
                 raise ConfigError(f"dataset.{f.name} must be of type {f.type}, got {v!r}")
         for name in ("shard_size", "runs", "max_waypoints", "max_attempts"):
             if getattr(self, name) < 1:
@@ -172,9 +173,16 @@ def make_request(index: int, dcfg: DatasetConfig, cfg: PlsConfig, robot: Robot) 
         sg = sample_start_goal(rng, world, min_distance_rad=dcfg.min_distance_rad)
         if sg is None:
             continue
+        # Feasibility decides which attempt a request uses, so it must not hinge on a short
+        # time limit: RRTConnect with a generous budget (infeasible pairs fail at any budget,
+        # feasible ones mostly solve in milliseconds). Then BIT* for the reference path, the
+        # feasibility path (shortcut) where BIT* finds none within its budget.
+        feas = plan(world, sg.start, sg.goal, replace(label_cfg, time_limit_s=FEASIBILITY_TIME_LIMIT_S, shortcut=True))
+        if not feas.solved:
+            continue
         ref = reference_path(world, sg.start, sg.goal, ref_cfg)
         if not ref.solved:
-            continue
+            ref = feas
         wps = densify(ref.path, dcfg.waypoint_step_rad)[1:]  # the start itself is no subgoal
         if len(wps) > dcfg.max_waypoints:
             keep = np.unique(np.round(np.linspace(0, len(wps) - 1, dcfg.max_waypoints)).astype(int))

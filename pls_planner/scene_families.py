@@ -49,9 +49,19 @@ def clutter(rng: np.random.Generator, n: int, r_min: float = 0.35, r_max: float 
     return out
 
 
-def _shelf(rng: np.random.Generator) -> list[Obstacle]:
-    yaw = rng.uniform(-math.pi, math.pi)
-    dist = rng.uniform(0.75, 1.0)
+@dataclass(frozen=True)
+class Slot:
+    """A reachable place inside a shelf compartment: ``point`` (3,) [m] in the base frame and
+    ``inward`` (3,) unit direction into the shelf (the tool's approach axis)."""
+
+    point: np.ndarray
+    inward: np.ndarray
+
+
+def shelf(rng: np.random.Generator, yaw: float | None = None, dist: float | None = None) -> tuple[list[Obstacle], list[Slot]]:
+    """A shelf unit facing the robot (boards, sides, back) and the centres of its compartments."""
+    yaw = rng.uniform(-math.pi, math.pi) if yaw is None else yaw
+    dist = rng.uniform(0.75, 1.0) if dist is None else dist
     width, depth = rng.uniform(0.7, 1.0), rng.uniform(0.35, 0.45)
     levels = int(rng.integers(2, 4))
     height = rng.uniform(0.9, 1.3)
@@ -66,10 +76,16 @@ def _shelf(rng: np.random.Generator) -> list[Obstacle]:
     parts = [Obstacle("box", (*at(depth / 2, 0.0, height / 2), *q), size=(t, width, height)),  # back
              Obstacle("box", (*at(0.0, width / 2, height / 2), *q), size=(depth, t, height)),
              Obstacle("box", (*at(0.0, -width / 2, height / 2), *q), size=(depth, t, height))]
-    for k in range(levels + 1):
-        z = 0.05 + k * (height - 0.05) / levels
+    boards = [0.05 + k * (height - 0.05) / levels for k in range(levels + 1)]
+    for z in boards:
         parts.append(Obstacle("box", (*at(0.0, 0.0, z), *q), size=(depth, width, t)))
-    return parts
+    slots = [Slot(np.array(at(-0.05, ly, 0.5 * (lo + hi))), np.array([c, s, 0.0]))
+             for lo, hi in zip(boards[:-1], boards[1:]) for ly in (-width / 4, width / 4)]
+    return parts, slots
+
+
+def _shelf(rng: np.random.Generator) -> list[Obstacle]:
+    return shelf(rng)[0]
 
 
 def _cage(rng: np.random.Generator) -> list[Obstacle]:

@@ -1,0 +1,18 @@
+"""Learned subgoals and temporal estimates for PLS (paper III-B, III-C).
+
+Modules, one concern each:
+
+- :mod:`.config`: :class:`~.config.LearningConfig` (``config/learning.yaml``);
+- :mod:`.encoding`: workspace occupancy voxels of a scene, positional encoding;
+- :mod:`.fk_torch`: differentiable batched forward kinematics (g_FK of III-B);
+- :mod:`.distributions`: normal / log-normal NLL (right-censored), empirical parameters, t95;
+- :mod:`.models`: the CVAE (encoder q(z|x,c), decoder f(z,c)) and the time/check estimators;
+- :mod:`.calibration`: coverage of t95 and the split-conformal correction;
+- :mod:`.data`: the Parquet dataset as training tensors (voxels cached per request);
+- :mod:`.train`: ``train(cfg, data_dir, out_dir)``, the one path to a shipped model;
+- :mod:`.model_file`: ``models/NAME/`` (``weights.pt`` + ``model.json``) save / load;
+- :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class;
+- :mod:`.bench`: timing of the scene encoding and of a 64-candidate batch.
+
+Importing this package imports nothing heavy; torch is imported by the modules that need it.
+"""

@@ -1,0 +1,148 @@
+"""The Parquet dataset (:mod:`pls_planner.dataset`) as training tensors.
+
+Per split: the requests' voxel grids (computed once per request and kept in memory as uint8),
+starts and goals; the CVAE targets (waypoints that pass the subgoal time filter, paper III-B);
+and every labelled pair (kinds start, goal and sub) with its runs for the time estimators
+(III-C). Runs are padded to the longest run list with a mask; a failed run is right-censored
+at the dataset's ``label_time_limit_s`` (its time) and at its recorded count (its checks: a
+lower bound when the planner was stopped).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..dataset import read_dataset, read_manifest, scene_of
+from ..errors import ConfigError
+from .config import LearningConfig
+from .encoding import VoxelEncoder
+
+log = logging.getLogger(__name__)
+
+KIND_CODES = {"start": 0, "goal": 1, "sub": 2}
+
+
+@dataclass
+class SplitData:
+    """One split. R requests, M CVAE targets, P labelled pairs of N (padded) runs."""
+
+    name: str
+    request_ids: list[str]
+    voxels: torch.Tensor  # (R, nx, ny, nz) uint8
+    starts: torch.Tensor  # (R, 6) float32 [rad]
+    goals: torch.Tensor  # (R, 6)
+    sg_req: torch.Tensor  # (M,) int64 request index of each CVAE target
+    sg_x: torch.Tensor  # (M, 6) waypoints [rad]
+    n_waypoints: int  # waypoints before the time filter
+    lab_req: torch.Tensor  # (P,) int64
+    lab_kind: torch.Tensor  # (P,) int64, KIND_CODES
+    lab_from: torch.Tensor  # (P, 6)
+    lab_to: torch.Tensor  # (P, 6)
+    times: torch.Tensor  # (P, N) float32 [s]; censored runs hold the limit
+    checks: torch.Tensor  # (P, N) float32
+    censored: torch.Tensor  # (P, N) bool
+    mask: torch.Tensor  # (P, N) bool, True for recorded runs
+
+    @property
+    def n_requests(self) -> int:
+        return len(self.request_ids)
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.lab_req.shape[0])
+
+    @property
+    def n_targets(self) -> int:
+        return int(self.sg_req.shape[0])
+
+    def fingerprint(self) -> str:
+        return hashlib.sha256("\n".join(self.request_ids).encode()).hexdigest()[:16]
+
+
+def label_time_limit(data_dir: str | Path) -> float:
+    m = read_manifest(Path(data_dir))
+    try:
+        return float(m["dataset_config"]["label_time_limit_s"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{data_dir}: manifest.json has no dataset_config.label_time_limit_s") from exc
+
+
+def _pad(rows: list[list], fill: float, dtype) -> np.ndarray:
+    n = max((len(r) for r in rows), default=0)
+    out = np.full((len(rows), n), fill, dtype=dtype)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
+
+
+def subgoal_mask(times: np.ndarray, success: np.ndarray, mask: np.ndarray, max_time_s: float,
+                 quantile: float) -> np.ndarray:
+    """(P,) True where the ``quantile`` of a pair's runs (failures = +inf) is <= ``max_time_s``."""
+    t = np.where(success, times, np.inf)
+    t = np.where(mask, t, np.nan)
+    with np.errstate(invalid="ignore"):
+        q = np.nanquantile(t, quantile, axis=1, method="linear")
+    return np.nan_to_num(q, nan=np.inf) <= max_time_s
+
+
+def load_splits(data_dir: str | Path, cfg: LearningConfig, encoder: VoxelEncoder,
+                splits: tuple[str, ...] = ("train", "val", "test")) -> dict[str, SplitData]:
+    """Read the dataset in ``data_dir`` once (checksums verified) and build each split."""
+    import pyarrow.compute as pc
+
+    req, lab = read_dataset(data_dir)
+    limit = label_time_limit(data_dir)
+    return {s: _split(s, req.filter(pc.equal(req["split"], s)), lab.filter(pc.equal(lab["split"], s)), limit, cfg,
+                      encoder) for s in splits}
+
+
+def _split(split: str, req, lab, limit: float, cfg: LearningConfig, encoder: VoxelEncoder) -> SplitData:
+    """One split from its request and label tables (``cfg.train.max_requests``: first N requests)."""
+    rows = req.to_pylist()
+    if cfg.train.max_requests:
+        rows = rows[: cfg.train.max_requests]
+    ids = [r["request_id"] for r in rows]
+    index = {rid: i for i, rid in enumerate(ids)}
+    vox = np.zeros((len(rows), *encoder.shape), dtype=np.uint8)
+    for i, r in enumerate(rows):
+        vox[i] = encoder.occupancy(scene_of(r))
+    starts = np.array([r["start"] for r in rows], dtype=np.float32).reshape(-1, 6)
+    goals = np.array([r["goal"] for r in rows], dtype=np.float32).reshape(-1, 6)
+
+    labels = [r for r in lab.to_pylist() if r["request_id"] in index]
+    times = _pad([r["times_s"] for r in labels], 0.0, np.float64)
+    checks = _pad([r["checks"] for r in labels], 0.0, np.float64)
+    success = _pad([r["success"] for r in labels], True, bool)
+    mask = _pad([[True] * len(r["times_s"]) for r in labels], False, bool)
+    censored = mask & ~success
+    times = np.where(censored, limit, times)
+
+    # CVAE targets: waypoints whose start -> waypoint label passes the time filter (III-B)
+    keep = subgoal_mask(np.array(times), success, mask, cfg.train.subgoal_max_time_s, cfg.train.subgoal_time_quantile)
+    ok = {(r["request_id"], r["to_index"]) for r, k in zip(labels, keep) if r["kind"] == "start" and k}
+    sg_req, sg_x, n_wp = [], [], 0
+    for i, r in enumerate(rows):
+        for j, w in enumerate(r["waypoints"]):
+            n_wp += 1
+            if (r["request_id"], j) in ok:
+                sg_req.append(i)
+                sg_x.append(w)
+    log.info("split %s: %d requests, %d labelled pairs, %d of %d waypoints pass the %.3g s filter (q=%.2f)",
+             split, len(rows), len(labels), len(sg_x), n_wp, cfg.train.subgoal_max_time_s,
+             cfg.train.subgoal_time_quantile)
+    f32 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
+    return SplitData(
+        name=split, request_ids=ids, voxels=torch.from_numpy(vox), starts=f32(starts), goals=f32(goals),
+        sg_req=torch.as_tensor(np.asarray(sg_req, dtype=np.int64)), sg_x=f32(np.asarray(sg_x).reshape(-1, 6)),
+        n_waypoints=n_wp,
+        lab_req=torch.as_tensor(np.array([index[r["request_id"]] for r in labels], dtype=np.int64)),
+        lab_kind=torch.as_tensor(np.array([KIND_CODES.get(r["kind"], 2) for r in labels], dtype=np.int64)),
+        lab_from=f32(np.array([r["from_q"] for r in labels]).reshape(-1, 6)),
+        lab_to=f32(np.array([r["to_q"] for r in labels]).reshape(-1, 6)),
+        times=f32(times), checks=f32(checks), censored=torch.from_numpy(censored), mask=torch.from_numpy(mask))

@@ -1,0 +1,208 @@
+"""The PLS rollout (paper III-D, III-E, IV-A): generate -> select -> range-shape -> plan, from
+the current state to a subgoal, repeated from the subgoal until the goal is reached or
+``max_trials`` generations are spent. Plans straight to the goal when the goal's predicted
+t95 fits t_d; every variant does so, the random one included: the variants differ in how they
+choose subgoals, not in how they finish.
+
+:class:`PlsPlanner` serves one cycle at a time (:meth:`PlsPlanner.step`, what the node calls on
+its timer) and whole problems (:meth:`PlsPlanner.solve`, what the evaluation calls).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from .collision import CollisionWorld
+from .config import PlsConfig, SubgoalConfig
+from .planning import PlanResult, PlanStatus, path_length, plan
+from .robot import NDOF, Robot
+from .scene import Problem, Scene
+from .selection import Choice, Selection, select
+
+log = logging.getLogger(__name__)
+
+
+class SubgoalModelLike(Protocol):
+    """What the rollout needs of the learned models (``learning.inference.SubgoalModel``)."""
+
+    def encode(self, scene: Scene) -> Any: ...
+
+    def sample(self, embedding: Any, start: np.ndarray, goal: np.ndarray, n: int,
+               rng: np.random.Generator) -> np.ndarray: ...
+
+    def t95(self, embedding: Any, from_q: np.ndarray, to_q: np.ndarray, dist: str = "lognormal",
+            confidence: float = 0.95, conformal: bool = True) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Variant:
+    """An evaluation variant in the paper's naming: B best-effort, G goal-oriented, Random;
+    L log-normal, N normal; S range shaping. ``RRTConnect`` plans start -> goal directly."""
+
+    name: str
+    selection: Selection | None  # None: plain RRTConnect to the goal
+    distribution: str = "lognormal"
+    shaping: bool = True
+
+    @staticmethod
+    def parse(name: str) -> "Variant":
+        n = name.strip()
+        if n.lower() == "rrtconnect":
+            return Variant("RRTConnect", None, shaping=False)
+        if n.lower() == "random":
+            return Variant("Random", Selection.RANDOM, "lognormal", True)
+        parts = n.split("-")
+        if len(parts) not in (2, 3) or parts[0] not in ("B", "G") or parts[1] not in ("L", "N") or (
+                len(parts) == 3 and parts[2] != "S"):
+            raise ValueError(f"unknown variant {name!r}; use RRTConnect, Random or B|G-L|N[-S], e.g. G-L-S")
+        return Variant(n, Selection.BEST_EFFORT if parts[0] == "B" else Selection.GOAL_ORIENTED,
+                       "lognormal" if parts[1] == "L" else "normal", len(parts) == 3)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One cycle: the target planned to (a subgoal, or the goal itself), its prediction and its
+    measured planning. ``t95_start_s``/``t95_goal_s``: predicted t95 from the current state and
+    from the goal [s] (nan when not predicted); ``inference_s``: generation + prediction +
+    candidate checks [s]; ``plan``: the RRTConnect result to the target."""
+
+    kind: str  # "subgoal" | "goal"
+    target: np.ndarray
+    t95_start_s: float
+    t95_goal_s: float
+    fits: bool
+    n_valid: int
+    n_fitting: int
+    inference_s: float
+    plan: PlanResult
+    candidates: np.ndarray = field(default_factory=lambda: np.zeros((0, NDOF)), repr=False)
+
+    @property
+    def solved(self) -> bool:
+        return self.plan.solved
+
+
+@dataclass(frozen=True)
+class PlsResult:
+    """A whole problem. ``path``: (N, 6) joint path through every reached subgoal;
+    ``planning_time_s``: sum of the subgoal planning times (the paper's path time);
+    ``total_time_s``: including generation and prediction."""
+
+    reached_goal: bool
+    steps: tuple[Step, ...]
+    path: np.ndarray
+    trials: int
+    total_time_s: float
+
+    @property
+    def planning_time_s(self) -> float:
+        return float(sum(s.plan.time_s for s in self.steps))
+
+    @property
+    def checks(self) -> int:
+        return int(sum(s.plan.checks for s in self.steps))
+
+    @property
+    def path_length_rad(self) -> float:
+        return path_length(self.path)
+
+
+@dataclass
+class Context:
+    """Per-scene state: the collision world and the environment embedding."""
+
+    world: CollisionWorld
+    embedding: Any
+
+
+class PlsPlanner:
+    """PLS over a learned model. ``model``: see :class:`SubgoalModelLike`; ``cfg``: the whole
+    config (``cfg.pls`` for the loop, ``cfg.planning`` and ``cfg.range_shaping`` for RRTConnect)."""
+
+    def __init__(self, robot: Robot, model: SubgoalModelLike, cfg: PlsConfig):
+        self.robot = robot
+        self.model = model
+        self.cfg = cfg
+
+    def context(self, scene: Scene, world: CollisionWorld | None = None) -> Context:
+        w = world if world is not None else CollisionWorld(self.robot, scene, self.cfg.collision)
+        return Context(w, self.model.encode(scene))
+
+    def _plan(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
+              time_limit_s: float) -> PlanResult:
+        return plan(ctx.world, current, target, self.cfg.planning,
+                    shaping=self.cfg.range_shaping if shaping else None, time_limit_s=time_limit_s)
+
+    def step(self, ctx: Context, current: Sequence[float], goal: Sequence[float], rng: np.random.Generator,
+             variant: Variant | None = None, pcfg: SubgoalConfig | None = None, allow_direct: bool = True) -> Step:
+        """One cycle from ``current`` towards ``goal`` (6,) [rad]: plan to the goal when its
+        predicted t95 fits t_d, else generate a batch, select a subgoal and plan to it."""
+        p = pcfg or self.cfg.pls
+        v = variant or Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled)
+        cur = np.asarray(current, dtype=float)
+        g = np.asarray(goal, dtype=float)
+        t0 = time.perf_counter()
+        t_goal = float(self.model.t95(ctx.embedding, cur[None], g[None], v.distribution, p.confidence, p.conformal)[0])
+        if allow_direct and p.direct_to_goal and t_goal <= p.t_d_s:
+            inf = time.perf_counter() - t0
+            res = self._plan(ctx, cur, g, v.shaping, p.subgoal_time_limit_s)
+            return Step("goal", g, t_goal, 0.0, True, 1, 1, inf, res)
+        cands = np.clip(self.model.sample(ctx.embedding, cur, g, p.batch_size, rng), self.robot.lower, self.robot.upper)
+        valid = ctx.world.valid_batch(cands)
+        ts = self.model.t95(ctx.embedding, np.repeat(cur[None], len(cands), 0), cands, v.distribution,
+                            p.confidence, p.conformal)
+        tg = None
+        if v.selection is Selection.GOAL_ORIENTED:
+            tg = self.model.t95(ctx.embedding, np.repeat(g[None], len(cands), 0), cands, v.distribution,
+                                p.confidence, p.conformal)
+        choice: Choice = select(v.selection, valid, ts, tg, p.t_d_s, rng)
+        inf = time.perf_counter() - t0
+        if not choice.found:
+            res = PlanResult(PlanStatus.INVALID, reason="no collision-free candidate", time_s=0.0)
+            return Step("subgoal", cur, np.nan, np.nan, False, 0, 0, inf, res, cands)
+        k = choice.index
+        target = cands[k]
+        res = self._plan(ctx, cur, target, v.shaping, p.subgoal_time_limit_s)
+        return Step("subgoal", target, float(ts[k]), float(tg[k]) if tg is not None else np.nan, choice.fits,
+                    choice.n_valid, choice.n_fitting, inf, res, cands)
+
+    def solve(self, problem: Problem, rng: np.random.Generator, variant: Variant | None = None,
+              ctx: Context | None = None) -> PlsResult:
+        """Roll out PLS on ``problem`` until the goal is reached or ``max_trials`` generation
+        trials are spent. A failed subgoal plan costs its trial and the rollout stays put."""
+        t0 = time.perf_counter()
+        ctx = ctx or self.context(problem.scene)
+        p = self.cfg.pls
+        v = variant or Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled)
+        cur = np.asarray(problem.start, dtype=float)
+        goal = np.asarray(problem.goal, dtype=float)
+        if v.selection is None:
+            res = self._plan(ctx, cur, goal, v.shaping, self.cfg.planning.time_limit_s)
+            st = Step("goal", goal, np.nan, np.nan, True, 1, 1, 0.0, res)
+            return PlsResult(res.solved, (st,), res.path if res.solved else cur[None], 0, time.perf_counter() - t0)
+        steps: list[Step] = []
+        path = [cur]
+        trials = 0
+        reached = False
+        while trials < p.max_trials:
+            st = self.step(ctx, cur, goal, rng, v)
+            steps.append(st)
+            if st.kind == "subgoal":
+                trials += 1
+            if st.solved:
+                path.extend(st.plan.path[1:])
+                cur = st.target.copy()
+                if st.kind == "goal" or np.linalg.norm(cur - goal) < 1e-6:
+                    reached = True
+                    break
+        return PlsResult(reached, tuple(steps), np.array(path), trials, time.perf_counter() - t0)
+
+
+def with_budget(cfg: PlsConfig, **changes) -> PlsConfig:
+    """A copy of ``cfg`` with ``pls`` fields changed."""
+    return replace(cfg, pls=replace(cfg.pls, **changes))
