@@ -107,8 +107,14 @@ def _cmd_problems(args) -> int:
     from .scene import write_problems
 
     cfg = load_config(args.config)
-    problems = generate_problems(args.family, args.count, args.seed, cfg, prefix=args.prefix,
-                                 solve_time_limit_s=args.solve_time_limit_s)
+    if args.family == "hard":
+        from .problem_sets import generate_hard_problems
+
+        problems = generate_hard_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
+                                          min_time_s=args.min_time_s)
+    else:
+        problems = generate_problems(args.family, args.count, args.seed, cfg, prefix=args.prefix,
+                                     solve_time_limit_s=args.solve_time_limit_s)
     write_problems(args.out, problems)
     print(f"wrote {len(problems)} problems to {args.out}")
     return 0
@@ -131,6 +137,34 @@ def _cmd_dataset(args) -> int:
     r = dataset.stats(args.out, png=args.png or str(Path(args.out) / "planning_times.png"))
     print(json.dumps(r, indent=2))
     return 0
+
+
+def _resolve_model_dir(path: str) -> Path:
+    p = Path(path)
+    return p if p.is_absolute() or p.exists() else share_dir() / p
+
+
+def _cmd_eval(args) -> int:
+    from .evaluation import DEFAULT_VARIANTS, evaluate
+    from .learning.inference import SubgoalModel
+    from .scene import load_problems
+
+    cfg = load_config(args.config)
+    problems, errors = load_problems(args.problems)
+    for e in errors:
+        log.error("%s", e)
+    runs = args.runs
+    if args.quick:
+        problems, runs = problems[: args.quick_problems], min(runs, 2)
+    model = SubgoalModel.load(_resolve_model_dir(args.model or cfg.pls.model_dir))
+    variants = [v for v in args.variants.split(",") if v] if args.variants else list(DEFAULT_VARIANTS)
+    summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
+                       seed=args.seed)
+    Path(args.out, "command.txt").write_text("pls " + " ".join(sys.argv[1:] if args.argv is None else args.argv) + "\n")
+    print(Path(args.out, "tables.md").read_text())
+    for e in errors:
+        print(f"unreadable record left out: {e}")
+    return 0 if summary["problems"] else 1
 
 
 def _cmd_demo(args) -> int:
@@ -181,7 +215,7 @@ def _cmd_train(args) -> int:
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
-    print(f"{r.model_dir}: best epoch {r.best_epoch} of {r.epochs_run} ({r.stopped})")
+    print(f"{r.model_dir}: {r.stopped}")
     print(format_metrics(r.metrics))
     return 0
 
@@ -232,7 +266,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_bench)
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
-    p.add_argument("--family", default="mixed")
+    p.add_argument("--family", default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
+                   "problems whose RRTConnect runs all take >= --min-time-s")
+    p.add_argument("--runs", type=int, default=5, help="hard: RRTConnect runs that must all be slow")
+    p.add_argument("--min-time-s", type=float, default=0.05, help="hard: the slowness threshold")
     p.add_argument("--count", type=int, default=50)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--prefix", default="p")
@@ -265,6 +302,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.set_defaults(fn=_cmd_train)
 
+    p = sub.add_parser("eval", help="Tables I and II of the paper: PLS variants vs RRTConnect")
+    p.add_argument("problems")
+    p.add_argument("--variants", default="", help="comma-separated, e.g. RRTConnect,Random,B-L,B-N,B-L-S,B-N-S,G-L-S,G-N-S")
+    p.add_argument("--runs", type=int, default=10)
+    p.add_argument("--out", required=True)
+    p.add_argument("--model", help="model directory (default: pls.model_dir of the config)")
+    p.add_argument("--select-hard", action="store_true", help="keep problems whose RRTConnect runs all take >= 0.05 s")
+    p.add_argument("--quick", action="store_true", help="few problems, 2 runs: finishes in a few minutes")
+    p.add_argument("--quick-problems", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    _add_config(p)
+    p.set_defaults(fn=_cmd_eval, argv=None)
+
     p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
     _add_config(p)
     p.set_defaults(fn=_cmd_demo)
@@ -273,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "command", "") == "eval":
+        args.argv = list(argv) if argv is not None else None
     if getattr(args, "command", "") == "dataset":
         args.out = args.out_opt or args.out
         if not args.out:

@@ -39,7 +39,7 @@ from .errors import ConfigError
 from .planning import densify, plan, reference_path
 from .robot import Robot
 from .scene import Scene, parse_scene
-from .scene_families import FAMILIES, make_scene, sample_start_goal
+from .scene_families import FAMILIES, REACH_FAMILY, make_scene, reach_scene, sample_reach_start_goal, sample_start_goal
 
 log = logging.getLogger(__name__)
 
@@ -110,8 +110,9 @@ class DatasetConfig:
         if not self.families:
             raise ConfigError("dataset.families must name at least one scene family")
         for fam, w in self.families.items():
-            if fam not in FAMILIES or fam == "mixed":
-                raise ConfigError(f"dataset.families: unknown family {fam!r}; known: {list(FAMILIES[:-1])}")
+            known = [*FAMILIES[:-1], REACH_FAMILY]
+            if fam not in known:
+                raise ConfigError(f"dataset.families: unknown family {fam!r}; known: {known}")
             if not (isinstance(w, (int, float)) and w >= 0):
                 raise ConfigError(f"dataset.families.{fam}: weight must be >= 0, got {w!r}")
         if sum(self.families.values()) <= 0:
@@ -168,9 +169,14 @@ def make_request(index: int, dcfg: DatasetConfig, cfg: PlsConfig, robot: Robot) 
         scene_seed = dcfg.seed * 10_000_000 + index * 100 + attempt
         rng = np.random.default_rng(scene_seed)
         family = str(rng.choice(fams, p=weights))
-        scene = make_scene(family, rng, robot)
-        world = CollisionWorld(robot, scene, cfg.collision)
-        sg = sample_start_goal(rng, world, min_distance_rad=dcfg.min_distance_rad)
+        if family == REACH_FAMILY:
+            scene, slots_a, slots_b = reach_scene(rng, robot)
+            world = CollisionWorld(robot, scene, cfg.collision)
+            sg = sample_reach_start_goal(rng, world, slots_a, slots_b, cfg.ik)
+        else:
+            scene = make_scene(family, rng, robot)
+            world = CollisionWorld(robot, scene, cfg.collision)
+            sg = sample_start_goal(rng, world, min_distance_rad=dcfg.min_distance_rad)
         if sg is None:
             continue
         # Feasibility decides which attempt a request uses, so it must not hinge on a short

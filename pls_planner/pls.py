@@ -133,7 +133,7 @@ class PlsPlanner:
         w = world if world is not None else CollisionWorld(self.robot, scene, self.cfg.collision)
         return Context(w, self.model.encode(scene))
 
-    def _plan(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
+    def plan_to(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
               time_limit_s: float) -> PlanResult:
         return plan(ctx.world, current, target, self.cfg.planning,
                     shaping=self.cfg.range_shaping if shaping else None, time_limit_s=time_limit_s)
@@ -150,7 +150,7 @@ class PlsPlanner:
         t_goal = float(self.model.t95(ctx.embedding, cur[None], g[None], v.distribution, p.confidence, p.conformal)[0])
         if allow_direct and p.direct_to_goal and t_goal <= p.t_d_s:
             inf = time.perf_counter() - t0
-            res = self._plan(ctx, cur, g, v.shaping, p.subgoal_time_limit_s)
+            res = self.plan_to(ctx, cur, g, v.shaping, p.subgoal_time_limit_s)
             return Step("goal", g, t_goal, 0.0, True, 1, 1, inf, res)
         cands = np.clip(self.model.sample(ctx.embedding, cur, g, p.batch_size, rng), self.robot.lower, self.robot.upper)
         valid = ctx.world.valid_batch(cands)
@@ -167,7 +167,7 @@ class PlsPlanner:
             return Step("subgoal", cur, np.nan, np.nan, False, 0, 0, inf, res, cands)
         k = choice.index
         target = cands[k]
-        res = self._plan(ctx, cur, target, v.shaping, p.subgoal_time_limit_s)
+        res = self.plan_to(ctx, cur, target, v.shaping, p.subgoal_time_limit_s)
         return Step("subgoal", target, float(ts[k]), float(tg[k]) if tg is not None else np.nan, choice.fits,
                     choice.n_valid, choice.n_fitting, inf, res, cands)
 
@@ -182,7 +182,7 @@ class PlsPlanner:
         cur = np.asarray(problem.start, dtype=float)
         goal = np.asarray(problem.goal, dtype=float)
         if v.selection is None:
-            res = self._plan(ctx, cur, goal, v.shaping, self.cfg.planning.time_limit_s)
+            res = self.plan_to(ctx, cur, goal, v.shaping, self.cfg.planning.time_limit_s)
             st = Step("goal", goal, np.nan, np.nan, True, 1, 1, 0.0, res)
             return PlsResult(res.solved, (st,), res.path if res.solved else cur[None], 0, time.perf_counter() - t0)
         steps: list[Step] = []

@@ -55,19 +55,6 @@ def generate_problems(family: str, count: int, seed: int, cfg: PlsConfig, *, pre
     return out
 
 
-def _slot_pose(slot, roll: float):
-    """Tool pose reaching into ``slot``: tool z along the inward direction, rolled by ``roll``."""
-    import pinocchio as pin
-
-    z = slot.inward / np.linalg.norm(slot.inward)
-    down = np.array([0.0, 0.0, -1.0])
-    x = down - z * (down @ z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    r = np.column_stack([x, y, z]) @ pin.rpy.rpyToMatrix(0.0, 0.0, roll)
-    return pin.SE3(r, slot.point - 0.12 * z)
-
-
 def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str = "h", runs: int = 5,
                            min_time_s: float = 0.05, solve_time_limit_s: float = 5.0,
                            progress: bool = True, max_attempts: int = 100000) -> list[Problem]:
@@ -75,9 +62,7 @@ def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str
     solves it and takes >= ``min_time_s``. Searched for deliberately: the tool reaches into a
     compartment of one shelf at the start and into another shelf's compartment at the goal
     (narrow passages and wide joint travel), sometimes beside a second arm."""
-    from .ik import solve_ik
-    from .scene import OtherArm, Scene
-    from .scene_families import TABLE, other_arm_base, other_arm_configuration, shelf
+    from .scene_families import reach_scene, sample_reach_start_goal
 
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
@@ -88,25 +73,13 @@ def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str
         scene_seed = seed * 1_000_003 + attempts
         attempts += 1
         rng = np.random.default_rng(scene_seed)
-        yaw_a = rng.uniform(-np.pi, np.pi)
-        yaw_b = yaw_a + rng.choice([-1, 1]) * rng.uniform(0.6 * np.pi, np.pi)
-        obs_a, slots_a = shelf(rng, yaw_a)
-        obs_b, slots_b = shelf(rng, yaw_b)
-        arms = ()
-        if rng.random() < 0.3:
-            base = other_arm_base(rng)
-            arms = (OtherArm(base, tuple(other_arm_configuration(rng, robot, base))),)
-        scene = Scene((TABLE, *obs_a, *obs_b), arms)
+        scene, slots_a, slots_b = reach_scene(rng, robot)
         world = CollisionWorld(robot, scene, cfg.collision)
-        qs = []
-        for slots in (slots_a, slots_b):
-            slot = slots[int(rng.integers(len(slots)))]
-            ik = solve_ik(robot, _slot_pose(slot, rng.uniform(-0.5, 0.5)), rng.uniform(-np.pi, np.pi, 6), cfg.ik,
-                          world=world, seed=int(rng.integers(1 << 30)))
-            if not ik.solved:
-                break
-            qs.append(ik.solutions[int(rng.integers(len(ik.solutions)))])
-        if len(qs) < 2 or world.motion_valid(qs[0], qs[1], pcfg.resolution_rad):
+        sg = sample_reach_start_goal(rng, world, slots_a, slots_b, cfg.ik)
+        if sg is None:
+            continue
+        qs = [sg.start, sg.goal]
+        if world.motion_valid(qs[0], qs[1], pcfg.resolution_rad):
             continue
         times = []
         for _ in range(runs):

@@ -21,12 +21,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from .collision import CollisionWorld
+from .config import IkConfig
 from .robot import Robot
 from .scene import Obstacle, OtherArm, Scene
 
 FAMILIES = ("tabletop", "shelf", "two_arm", "cage", "mixed")
+REACH_FAMILY = "shelf_reach"  # two shelves; start and goal reach into compartments (see reach_scene)
 TABLE = Obstacle("box", (0.2, 0.0, -0.03, 0.0, 0.0, 0.0, 1.0), size=(2.4, 1.6, 0.06))
 
 
@@ -79,7 +82,7 @@ def shelf(rng: np.random.Generator, yaw: float | None = None, dist: float | None
     boards = [0.05 + k * (height - 0.05) / levels for k in range(levels + 1)]
     for z in boards:
         parts.append(Obstacle("box", (*at(0.0, 0.0, z), *q), size=(depth, width, t)))
-    slots = [Slot(np.array(at(-0.05, ly, 0.5 * (lo + hi))), np.array([c, s, 0.0]))
+    slots = [Slot(np.array(at(0.05, ly, 0.5 * (lo + hi))), np.array([c, s, 0.0]))
              for lo, hi in zip(boards[:-1], boards[1:]) for ly in (-width / 4, width / 4)]
     return parts, slots
 
@@ -165,6 +168,13 @@ def _piece(v: float, cuts: tuple[float, ...]) -> tuple[float, float]:
     return cuts[0], cuts[-1]
 
 
+def same_piece(a: np.ndarray, b: np.ndarray) -> bool:
+    """True when ``a`` and ``b`` (6,) lie in the same piece of the shoulder-lift and elbow ranges
+    (a necessary condition for a path between them)."""
+    return (_piece(float(a[1]), _LIFT_CUTS) == _piece(float(b[1]), _LIFT_CUTS)
+            and _piece(float(a[2]), _ELBOW_CUTS) == _piece(float(b[2]), _ELBOW_CUTS))
+
+
 def sample_goal_near_piece(rng: np.random.Generator, robot: Robot, start: np.ndarray) -> np.ndarray:
     g = sample_configuration(rng, robot)
     g[1] = rng.uniform(*_piece(float(start[1]), _LIFT_CUTS))
@@ -192,3 +202,54 @@ def sample_start_goal(rng: np.random.Generator, world: CollisionWorld, max_tries
             if np.linalg.norm(g - s) >= min_distance_rad and world.is_valid(g):
                 return StartGoal(s, g, k)
     return None
+
+
+def slot_pose(slot: Slot, roll: float) -> pin.SE3:
+    """Tool pose reaching into ``slot``: tool z along the inward direction, rolled by ``roll``."""
+    z = slot.inward / np.linalg.norm(slot.inward)
+    down = np.array([0.0, 0.0, -1.0])
+    x = down - z * (down @ z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    r = np.column_stack([x, y, z]) @ pin.rpy.rpyToMatrix(0.0, 0.0, roll)
+    return pin.SE3(r, slot.point - 0.05 * z)
+
+
+def reach_into(world: CollisionWorld, slots: list[Slot], rng: np.random.Generator, ik_cfg: IkConfig,
+               near: np.ndarray | None, tries: int = 6) -> np.ndarray | None:
+    """A collision-free configuration with the tool in one of ``slots`` (tried in random order,
+    with a random roll), in the same lift/elbow piece as ``near`` when given; None if none."""
+    from .ik import solve_ik
+
+    for k in rng.permutation(len(slots))[:tries]:
+        ik = solve_ik(world.robot, slot_pose(slots[int(k)], rng.uniform(-0.6, 0.6)), rng.uniform(-np.pi, np.pi, 6),
+                      ik_cfg, world=world, seed=int(rng.integers(1 << 30)))
+        sols = [q for q in ik.solutions if near is None or same_piece(near, q)]
+        if sols:
+            return sols[int(rng.integers(len(sols)))]
+    return None
+
+
+def reach_scene(rng: np.random.Generator, robot: Robot) -> tuple[Scene, list[Slot], list[Slot]]:
+    """The ``shelf_reach`` family: two shelves 0.6pi-pi apart in yaw (wide joint travel between
+    them), sometimes a second arm; returns the scene and each shelf's compartment slots."""
+    yaw_a = rng.uniform(-math.pi, math.pi)
+    yaw_b = yaw_a + rng.choice([-1, 1]) * rng.uniform(0.6 * math.pi, math.pi)
+    obs_a, slots_a = shelf(rng, yaw_a)
+    obs_b, slots_b = shelf(rng, yaw_b)
+    arms: tuple[OtherArm, ...] = ()
+    if rng.random() < 0.3:
+        base = other_arm_base(rng)
+        arms = (OtherArm(base, tuple(other_arm_configuration(rng, robot, base))),)
+    return Scene((TABLE, *obs_a, *obs_b), arms), slots_a, slots_b
+
+
+def sample_reach_start_goal(rng: np.random.Generator, world: CollisionWorld, slots_a: list[Slot],
+                            slots_b: list[Slot], ik_cfg: IkConfig) -> StartGoal | None:
+    """Start with the tool in a compartment of shelf A, goal in one of shelf B (collision-free
+    IK solutions, the goal in the start's lift/elbow piece); None when IK finds none."""
+    start = reach_into(world, slots_a, rng, ik_cfg, None)
+    if start is None:
+        return None
+    goal = reach_into(world, slots_b, rng, ik_cfg, start)
+    return None if goal is None else StartGoal(start, goal, 1)

@@ -1,0 +1,243 @@
+"""The evaluation of paper IV-A: Table I (planning to one selected subgoal) and Table II
+(rolling out to the final goal), every variant and the RRTConnect baseline in the same process
+and run, collision checks next to every time.
+
+Outputs in DIR: ``summary.json`` (shape fixed, for other tools), ``details.json`` (checks,
+inference times, per-problem figures, invalid problems), ``tables.md`` (both tables laid out as
+in the paper), ``cdf.png`` (planning-time CDFs per variant) and ``histogram.png`` (like Fig. 5).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from .collision import CollisionWorld, validate_problem
+from .config import PlsConfig
+from .planning import plan, reference_path
+from .pls import PlsPlanner, SubgoalModelLike, Variant
+from .robot import Robot
+from .scene import Problem
+
+log = logging.getLogger(__name__)
+
+DEFAULT_VARIANTS = ("RRTConnect", "Random", "B-L", "B-N", "B-L-S", "B-N-S", "G-L-S", "G-N-S")
+THRESHOLDS_S = (0.05, 0.1, 0.2)
+
+
+def _fractions(times: Sequence[float]) -> dict:
+    a = np.asarray(times, dtype=float)
+    return {f"le_{t:g}": (float(np.mean(a <= t)) if a.size else math.nan) for t in THRESHOLDS_S}
+
+
+def _mean(x: Sequence[float]) -> float:
+    return float(np.mean(x)) if len(x) else math.nan
+
+
+@dataclass
+class _Acc:
+    t1_times: list = field(default_factory=list)
+    t1_checks: list = field(default_factory=list)
+    t2_success: list = field(default_factory=list)
+    t2_subgoal_times: list = field(default_factory=list)
+    t2_subgoal_checks: list = field(default_factory=list)
+    t2_path_times: list = field(default_factory=list)
+    t2_path_checks: list = field(default_factory=list)
+    t2_lengths: list = field(default_factory=list)
+    t2_inference_s: list = field(default_factory=list)
+    t2_steps: list = field(default_factory=list)
+
+
+def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfig, out_dir: str | Path,
+             variants: Sequence[str] = DEFAULT_VARIANTS, runs: int = 10, select_hard: bool = False,
+             hard_threshold_s: float = 0.05, seed: int = 0, progress: bool = True,
+             reference_time_limit_s: float | None = None) -> dict:
+    """Run both tables; write the outputs to ``out_dir``; return the summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    parsed = [Variant.parse(v) for v in variants]
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    planner = PlsPlanner(robot, model, cfg)
+    rng = np.random.default_rng(seed)
+    acc = {v.name: _Acc() for v in parsed}
+    base_cfg = replace(cfg.planning, planner="rrtconnect")
+    invalid, dropped_easy, per_problem, ref_lengths = [], [], [], []
+    bar = tqdm(problems, desc="eval", unit="problem", disable=not progress)
+    for prob in bar:
+        world = CollisionWorld(robot, prob.scene, cfg.collision)
+        v = validate_problem(world, prob)
+        if not v.ok:
+            invalid.append({"id": prob.id, "reason": v.reason})
+            continue
+        # the RRTConnect baseline, full range, N runs: also decides "hard"
+        base = [plan(world, prob.start, prob.goal, base_cfg) for _ in range(runs)]
+        if select_hard and not all(r.solved and r.time_s >= hard_threshold_s for r in base):
+            dropped_easy.append(prob.id)
+            continue
+        ref = reference_path(world, prob.start, prob.goal,
+                             replace(cfg.planning, reference_time_limit_s=reference_time_limit_s or cfg.planning.reference_time_limit_s))
+        if ref.solved:
+            ref_lengths.append(ref.path_length_rad)
+        ctx = planner.context(prob.scene, world)
+        row = {"id": prob.id, "rrt_mean_s": _mean([r.time_s for r in base]), "variants": {}}
+        for var in parsed:
+            a = acc[var.name]
+            if var.selection is None:
+                a.t1_times += [r.time_s for r in base]
+                a.t1_checks += [r.checks for r in base]
+                a.t2_success += [r.solved for r in base]
+                a.t2_subgoal_times += [r.time_s for r in base]
+                a.t2_subgoal_checks += [r.checks for r in base]
+                a.t2_path_times += [r.time_s for r in base if r.solved]
+                a.t2_path_checks += [r.checks for r in base if r.solved]
+                a.t2_lengths += [r.path_length_rad for r in base if r.solved]
+                continue
+            # Table I: one selected subgoal from the start, planned N times
+            st = planner.step(ctx, prob.start, prob.goal, rng, var, allow_direct=False)
+            if st.n_valid:
+                for _ in range(runs):
+                    r = planner.plan_to(ctx, np.asarray(prob.start), st.target, var.shaping, cfg.pls.subgoal_time_limit_s)
+                    a.t1_times.append(r.time_s)
+                    a.t1_checks.append(r.checks)
+            # Table II: N rollouts to the final goal
+            succ = []
+            for _ in range(runs):
+                res = planner.solve(prob, rng, var, ctx)
+                a.t2_success.append(res.reached_goal)
+                succ.append(res.reached_goal)
+                a.t2_subgoal_times += [s.plan.time_s for s in res.steps if s.n_valid]
+                a.t2_subgoal_checks += [s.plan.checks for s in res.steps if s.n_valid]
+                a.t2_inference_s += [s.inference_s for s in res.steps]
+                if res.reached_goal:
+                    a.t2_path_times.append(res.planning_time_s)
+                    a.t2_path_checks.append(res.checks)
+                    a.t2_lengths.append(res.path_length_rad)
+                    a.t2_steps.append(len(res.steps))
+            row["variants"][var.name] = {"success": _mean(succ)}
+        per_problem.append(row)
+    n = len(per_problem)
+    summary = {"problems": n, "runs": runs, "variants": {}, "reference_path_length_rad": _mean(ref_lengths)}
+    details = {"invalid": invalid, "dropped_not_hard": dropped_easy, "per_problem": per_problem, "variants": {}}
+    for var in parsed:
+        a = acc[var.name]
+        summary["variants"][var.name] = {
+            "table1": {**_fractions(a.t1_times), "mean_s": _mean(a.t1_times),
+                       "std_s": float(np.std(a.t1_times)) if a.t1_times else math.nan,
+                       "mean_checks": _mean(a.t1_checks)},
+            "table2": {"success": _mean(a.t2_success), **_fractions(a.t2_subgoal_times),
+                       "path_time_s": _mean(a.t2_path_times), "subgoal_time_s": _mean(a.t2_subgoal_times),
+                       "path_length_rad": _mean(a.t2_lengths)}}
+        details["variants"][var.name] = {
+            "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
+            "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
+            "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "details.json").write_text(json.dumps(details, indent=1))
+    (out / "tables.md").write_text(tables_markdown(summary, details))
+    plot_cdfs(details, out / "cdf.png")
+    plot_histogram(details, out / "histogram.png")
+    return summary
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
+
+
+def _num(x: float, fmt: str = "{:.3f}") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
+
+
+def tables_markdown(summary: dict, details: dict) -> str:
+    lines = [f"Problems: {summary['problems']}, runs per problem: {summary['runs']}. "
+             f"Invalid problems left out: {len(details['invalid'])}"
+             + (f" ({', '.join(i['id'] + ': ' + i['reason'] for i in details['invalid'])})" if details["invalid"] else "")
+             + (f". Not hard (dropped by --select-hard): {len(details['dropped_not_hard'])}" if details["dropped_not_hard"] else "")
+             + ".", "",
+             "**Table I: planning to one selected subgoal** (RRTConnect: start to goal)", "",
+             "| | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | mean [s] | std [s] | checks |",
+             "|---|---|---|---|---|---|---|"]
+    for name, v in summary["variants"].items():
+        t = v["table1"]
+        lines.append(f"| {name} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
+                     f"{_num(t['mean_s'])} | {_num(t['std_s'])} | {_num(t['mean_checks'], '{:.0f}')} |")
+    lines += ["", "**Table II: planning to final goals** (distribution over the subgoal plans; path time = sum of "
+              "subgoal planning times; length in joint space)", "",
+              "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | path checks | inference/step [ms] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, v in summary["variants"].items():
+        t, d = v["table2"], details["variants"][name]
+        lines.append(f"| {name} | {_pct(t['success'])} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
+                     f"{_num(t['path_time_s'])} | {_num(t['subgoal_time_s'])} | {_num(t['path_length_rad'], '{:.2f}')} | "
+                     f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} |")
+    lines += ["", f"Reference optimal planner (BIT*) path length: {_num(summary['reference_path_length_rad'], '{:.2f}')} rad.", ""]
+    return "\n".join(lines)
+
+
+def plot_cdfs(details: dict, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, key, title in ((axes[0], "t1_times_s", "Table I: to one selected subgoal"),
+                           (axes[1], "t2_subgoal_times_s", "Table II: every subgoal plan of the rollouts")):
+        for name, d in details["variants"].items():
+            t = np.sort(np.asarray(d[key], dtype=float))
+            if t.size:
+                ax.step(t, np.arange(1, t.size + 1) / t.size, where="post", label=name)
+        for thr in THRESHOLDS_S:
+            ax.axvline(thr, color="0.7", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_xlabel("planning time [s]")
+        ax.set_ylabel("fraction of plans")
+        ax.set_title(title)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def plot_histogram(details: dict, png: Path) -> None:
+    """Like the paper's Fig. 5: planning times of the RRTConnect baseline and of one PLS variant,
+    with normal and log-normal fits and their t95."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import stats as st
+
+    names = [n for n in details["variants"] if details["variants"][n]["t1_times_s"]]
+    pick = [n for n in names if n == "RRTConnect"] + [n for n in names if n != "RRTConnect"][-1:]
+    fig, axes = plt.subplots(1, max(1, len(pick)), figsize=(6 * max(1, len(pick)), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], pick):
+        t = np.asarray(details["variants"][name]["t1_times_s"], dtype=float)
+        t = t[t > 0]
+        ax.hist(t, bins=40, density=True, color="0.75", edgecolor="0.4")
+        xs = np.linspace(max(1e-5, t.min() * 0.5), np.quantile(t, 0.995) * 1.2, 300)
+        mu, sd = t.mean(), t.std(ddof=1) if t.size > 1 else 0.0
+        lm, ls = np.log(t).mean(), np.log(t).std(ddof=1) if t.size > 1 else 0.0
+        if sd > 0:
+            ax.plot(xs, st.norm.pdf(xs, mu, sd), "r-", label="normal")
+            ax.axvline(st.norm.ppf(0.95, mu, sd), color="r", ls="--", lw=1)
+        if ls > 0:
+            ax.plot(xs, st.lognorm.pdf(xs, ls, scale=np.exp(lm)), "g-", label="log-normal")
+            ax.axvline(np.exp(lm + 1.6449 * ls), color="g", ls="--", lw=1)
+        ax.set_title(f"{name}: Table I planning times")
+        ax.set_xlabel("planning time [s]")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def write_log(out: Path, text: str) -> None:
+    (Path(out) / "command.txt").write_text(text + "\n" + time.strftime("%Y-%m-%d %H:%M:%S") + "\n")
