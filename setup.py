@@ -40,6 +40,9 @@ setup(
     entry_points={
         "console_scripts": [
             "pls = pls_planner.cli:main",
+            "pls_planner = pls_planner.ros.node:main",
+            "pls_sim = pls_planner.ros.sim:main_driver",
+            "pls_other_arm = pls_planner.ros.sim:main_other_arm",
         ],
     },
 )

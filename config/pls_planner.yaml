@@ -47,3 +47,18 @@ pls_planner:
       max_trials: 10           # generation trials per problem (the paper's limit)
       direct_to_goal: true
       subgoal_time_limit_s: 1.0
+    node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
+      cycle_period_s: 0.1      # replanning timer
+      joint_states_topic: /joint_states
+      trajectory_topic: /scaled_joint_trajectory_controller/joint_trajectory
+      fallback_rrtconnect: false  # true: range-shaped RRTConnect straight to the goal (also used without a model)
+      goal_tolerance_rad: 0.01
+      hold_time_s: 0.1         # time_from_start of the hold point
+      check_time_margin_s: 0.1 # segment checks: the robot may run this much early or late
+      check_margin_growth: 0.3 # ... plus this per second of look-ahead (the other arm speeds up)
+      obstacles: ['{"type": "box", "size": [2.2, 1.6, 0.06], "pose": [0.7, 0.0, -0.031, 0.0, 0.0, 0.0, 1.0]}']
+      other_arm:
+        enabled: true
+        joint_states_topic: /other_arm/joint_states
+        tf_prefix: other_
+        base_pose: [1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]  # in our base frame, x y z qx qy qz qw

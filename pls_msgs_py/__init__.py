@@ -1,2 +1,26 @@
 """ROS message adapters <-> core types, duck-typed: they work on rclpy message objects and on
-rosbags message objects alike, and never import rclpy."""
+rosbags message objects alike, and never import rclpy.
+
+- :mod:`.convert`: messages -> numpy (joint states by name with tf_prefix, goal poses in the base
+  frame, goal joints, trajectories);
+- :mod:`.build`: numpy / core types -> messages through a factory (JointTrajectory segments and
+  holds, MarkerArray, DiagnosticArray, JointState, PoseStamped);
+- :mod:`.factory`: the factories (rosidl-generated classes or a rosbags typestore).
+"""
+
+from .build import (ERROR, OK, STALE, WARN, diagnostic_array, diagnostic_status, diagnostic_values,
+                    hold_trajectory, joint_state, joint_trajectory, markers, planner_diagnostics,
+                    pose_stamped)
+from .convert import (JointSample, joint_goal_to_q, joint_state_sample, joint_state_to_q,
+                      pose_stamped_to_matrix, pose_stamped_to_se3, pose_to_matrix, prefixed, stamp_to_s,
+                      trajectory_points)
+from .errors import FrameError, MessageError
+from .factory import GeneratedFactory, RosbagsFactory, as_factory, byte_value, msgtype_of
+
+__all__ = [
+    "OK", "WARN", "ERROR", "STALE", "diagnostic_array", "diagnostic_status", "diagnostic_values",
+    "hold_trajectory", "joint_state", "joint_trajectory", "markers", "planner_diagnostics", "pose_stamped",
+    "JointSample", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
+    "pose_stamped_to_se3", "pose_to_matrix", "prefixed", "stamp_to_s", "trajectory_points",
+    "FrameError", "MessageError", "GeneratedFactory", "RosbagsFactory", "as_factory", "byte_value", "msgtype_of",
+]

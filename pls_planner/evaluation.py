@@ -91,14 +91,16 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         for var in parsed:
             a = acc[var.name]
             if var.selection is None:
-                a.t1_times += [r.time_s for r in base]
-                a.t1_checks += [r.checks for r in base]
-                a.t2_success += [r.solved for r in base]
-                a.t2_subgoal_times += [r.time_s for r in base]
-                a.t2_subgoal_checks += [r.checks for r in base]
-                a.t2_path_times += [r.time_s for r in base if r.solved]
-                a.t2_path_checks += [r.checks for r in base if r.solved]
-                a.t2_lengths += [r.path_length_rad for r in base if r.solved]
+                runs_v = base if not var.shaping else [
+                    plan(world, prob.start, prob.goal, base_cfg, shaping=cfg.range_shaping) for _ in range(runs)]
+                a.t1_times += [r.time_s for r in runs_v]
+                a.t1_checks += [r.checks for r in runs_v]
+                a.t2_success += [r.solved for r in runs_v]
+                a.t2_subgoal_times += [r.time_s for r in runs_v]
+                a.t2_subgoal_checks += [r.checks for r in runs_v]
+                a.t2_path_times += [r.time_s for r in runs_v if r.solved]
+                a.t2_path_checks += [r.checks for r in runs_v if r.solved]
+                a.t2_lengths += [r.path_length_rad for r in runs_v if r.solved]
                 continue
             # Table I: one selected subgoal from the start, planned N times
             st = planner.step(ctx, prob.start, prob.goal, rng, var, allow_direct=False)

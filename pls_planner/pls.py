@@ -54,6 +54,8 @@ class Variant:
         n = name.strip()
         if n.lower() == "rrtconnect":
             return Variant("RRTConnect", None, shaping=False)
+        if n.lower() == "rrtconnect-s":  # range-shaped RRTConnect straight to the goal (ablation)
+            return Variant("RRTConnect-S", None, shaping=True)
         if n.lower() == "random":
             return Variant("Random", Selection.RANDOM, "lognormal", True)
         parts = n.split("-")

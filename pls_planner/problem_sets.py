@@ -56,12 +56,14 @@ def generate_problems(family: str, count: int, seed: int, cfg: PlsConfig, *, pre
 
 
 def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str = "h", runs: int = 5,
-                           min_time_s: float = 0.05, solve_time_limit_s: float = 5.0,
+                           min_time_s: float = 0.05, solve_time_limit_s: float = 5.0, shaped_too: bool = True,
                            progress: bool = True, max_attempts: int = 100000) -> list[Problem]:
     """Hard problems as in the paper (IV-A): every one of ``runs`` full-range RRTConnect runs
     solves it and takes >= ``min_time_s``. Searched for deliberately: the tool reaches into a
     compartment of one shelf at the start and into another shelf's compartment at the goal
-    (narrow passages and wide joint travel), sometimes beside a second arm."""
+    (narrow passages and wide joint travel), sometimes beside a second arm. ``shaped_too``: the
+    range-shaped RRTConnect runs must all take >= ``min_time_s`` as well, so that range shaping
+    alone (paper III-E) does not make the problem easy."""
     from .scene_families import reach_scene, sample_reach_start_goal
 
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
@@ -81,17 +83,23 @@ def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str
         qs = [sg.start, sg.goal]
         if world.motion_valid(qs[0], qs[1], pcfg.resolution_rad):
             continue
-        times = []
+        times, shaped = [], []
         for _ in range(runs):
             res = plan(world, qs[0], qs[1], pcfg)
             if not res.solved or res.time_s < min_time_s:
                 break
             times.append(res.time_s)
-        if len(times) < runs:
+            if shaped_too:
+                res = plan(world, qs[0], qs[1], pcfg, shaping=cfg.range_shaping)
+                if res.solved and res.time_s < min_time_s:
+                    break
+                shaped.append(res.time_s)
+        if len(times) < runs or (shaped_too and len(shaped) < runs):
             continue
         out.append(Problem(f"{prefix}{len(out):03d}", scene, tuple(map(float, qs[0])), tuple(map(float, qs[1])),
                            meta={"family": "shelf_reach", "scene_seed": scene_seed,
-                                 "rrt_times_s": [round(t, 4) for t in times]}))
+                                 "rrt_times_s": [round(t, 4) for t in times],
+                                 "rrt_shaped_times_s": [round(t, 4) for t in shaped]}))
         bar.update(1)
     bar.close()
     log.info("%d hard problems from %d attempts", len(out), attempts)

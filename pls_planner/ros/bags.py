@@ -1,0 +1,403 @@
+"""rosbag2 recording and replay with rosbags (MCAP, bag version 9, readable by Jazzy's
+``ros2 bag``), no rosbag2_py needed.
+
+- :class:`BagRecorder`: raw (serialized) rclpy subscriptions written into a bag as they arrive;
+  given topics or every topic discovered on the graph.
+- :class:`BagPlayer`: publishes a bag's messages with their original timing (optionally
+  restamping header stamps onto the present, keeping their offsets).
+- :func:`replay_into_node`: replay a bag's input topics into a running node while recording what
+  it publishes.
+- :func:`read_bag`: every message of a bag, deserialized (rosbags message objects), offline.
+
+CLI: ``python -m pls_planner.ros.bags record --out DIR [TOPIC ...]`` and
+``python -m pls_planner.ros.bags replay BAG [--topics T ...] [--record-out DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from pls_msgs_py.factory import GeneratedFactory
+
+__all__ = ["BagRecorder", "BagPlayer", "replay_into_node", "read_bag", "deserialize", "typestore", "open_writer",
+           "EXCLUDED_TOPICS"]
+
+log = logging.getLogger(__name__)
+EXCLUDED_TOPICS = ("/rosout", "/parameter_events")
+_TYPESTORE = None
+_GEN = GeneratedFactory()
+
+
+def typestore():
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+def open_writer(path: str | Path) -> Writer:
+    """An open MCAP rosbag2 writer (version 9) at ``path`` (must not exist)."""
+    w = Writer(Path(path), version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    return w
+
+
+def _qos(reliable: bool, depth: int = 100) -> QoSProfile:
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST, depth=depth)
+
+
+class BagRecorder:
+    """Record ``topics`` (name -> type, e.g. ``{"/joint_states": "sensor_msgs/msg/JointState"}``)
+    of ``node``'s graph into a new bag at ``path``; ``topics`` None: every topic, discovered every
+    ``discover_period_s`` (``exclude`` left out). Subscriptions are raw: the CDR bytes are stored
+    unchanged, stamped with the node's clock at receipt. Call :meth:`close` when done."""
+
+    def __init__(self, node: Node, path: str | Path, topics: Mapping[str, str] | None = None,
+                 exclude: Sequence[str] = EXCLUDED_TOPICS, discover_period_s: float = 0.25, callback_group: Any = None):
+        self.node = node
+        self.path = Path(path)
+        self.exclude = set(exclude)
+        self._writer = open_writer(self.path)
+        self._lock = threading.Lock()
+        self._conns: dict[str, Any] = {}
+        self._subs: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self._closed = False
+        # reentrant: a burst on one topic does not wait for another topic's write
+        self._group = callback_group if callback_group is not None else ReentrantCallbackGroup()
+        self._timer = None
+        if topics is not None:
+            for name, msgtype in topics.items():
+                self.add(name, msgtype)
+        else:
+            self.discover()
+            self._timer = node.create_timer(discover_period_s, self.discover, callback_group=callback_group)
+
+    def add(self, topic: str, msgtype: str) -> None:
+        """Subscribe to ``topic`` and record it (no-op when it is recorded already)."""
+        with self._lock:
+            if topic in self._subs or self._closed:
+                return
+            ts = typestore()
+            if msgtype not in ts.types:
+                log.warning("not recording %s: type %s unknown to the rosbags typestore", topic, msgtype)
+                self._subs[topic] = None
+                return
+            self._conns[topic] = self._writer.add_connection(topic, msgtype, typestore=ts)
+            self.counts[topic] = 0
+        cls = _GEN.cls(msgtype)
+        pubs = self.node.get_publishers_info_by_topic(topic)
+        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs) if pubs else True
+        sub = self.node.create_subscription(cls, topic, lambda data, t=topic: self._write(t, data), _qos(reliable, 1000),
+                                            raw=True, callback_group=self._group)
+        with self._lock:
+            self._subs[topic] = sub
+
+    def wait_for_publishers(self, timeout_s: float = 10.0, topics: Iterable[str] | None = None) -> bool:
+        """Wait until each recorded (or given) topic's subscription has matched a publisher."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            with self._lock:
+                subs = {t: s for t, s in self._subs.items() if s is not None and (topics is None or t in topics)}
+            if subs and all(s.get_publisher_count() > 0 for s in subs.values()):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def discover(self) -> None:
+        for name, types in self.node.get_topic_names_and_types():
+            if name in self.exclude or name in self._subs or not types:
+                continue
+            self.add(name, types[0])
+
+    def _write(self, topic: str, data: bytes) -> None:
+        t_ns = self.node.get_clock().now().nanoseconds
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.write(self._conns[topic], t_ns, bytes(data))
+            self.counts[topic] += 1
+
+    def drain(self, quiet_s: float = 0.3, timeout_s: float = 10.0) -> None:
+        """Wait until no message has arrived for ``quiet_s`` (what is queued gets written)."""
+        t_end = time.monotonic() + timeout_s
+        last = -1
+        t_quiet = time.monotonic()
+        while time.monotonic() < t_end:
+            n = sum(self.counts.values())
+            if n != last:
+                last, t_quiet = n, time.monotonic()
+            elif time.monotonic() - t_quiet >= quiet_s:
+                return
+            time.sleep(0.02)
+
+    def close(self) -> Path:
+        if self._timer is not None:
+            self._timer.cancel()
+            self.node.destroy_timer(self._timer)
+        with self._lock:
+            if self._closed:
+                return self.path
+            self._closed = True
+            subs = [s for s in self._subs.values() if s is not None]
+            self._writer.close()
+        for s in subs:
+            self.node.destroy_subscription(s)
+        return self.path
+
+
+def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> dict[str, list[tuple[int, Any]]]:
+    """topic -> [(receipt time [ns], message)], deserialized with the Jazzy typestore."""
+    ts = typestore()
+    want = set(topics) if topics is not None else None
+    out: dict[str, list[tuple[int, Any]]] = {}
+    with Reader(Path(path)) as reader:
+        conns = [c for c in reader.connections if want is None or c.topic in want]
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            out.setdefault(conn.topic, []).append((t_ns, deserialize(raw, conn.msgtype)))
+    return out
+
+
+def deserialize(raw: bytes | memoryview, msgtype: str) -> Any:
+    """CDR bytes -> rosbags message, ignoring trailing bytes after the message. rclpy's serializer
+    (Fast CDR) leaves some bytes past the end of some messages (a JointState of 60 payload bytes
+    comes out as 64 + 4, a JointTrajectory with 12 more), which ROS ignores but rosbags' strict
+    size check (at most 3 bytes of padding) rejects."""
+    from rosbags.serde import SerdeError
+
+    ts = typestore()
+    try:
+        return ts.deserialize_cdr(raw, msgtype)
+    except SerdeError as exc:
+        if "size mismatch" not in str(exc):
+            raise
+    msgdef = ts.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if bool(bytes(raw[1:2]) == b"\x01") else msgdef.deserialize_cdr_be
+    message, _pos = func(memoryview(bytes(raw))[4:], 0, msgdef.cls, ts)
+    return message
+
+
+def _restamp(msg: Any, offset_ns: int) -> bool:
+    """Shift a non-zero header stamp by ``offset_ns``; True when changed."""
+    hdr = getattr(msg, "header", None)
+    if hdr is None:
+        return False
+    st = hdr.stamp
+    ns = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    if ns == 0:
+        return False
+    ns += offset_ns
+    st.sec, st.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    return True
+
+
+class BagPlayer:
+    """Publish the messages of the bag at ``path`` on ``node`` with their original timing (bag
+    receipt times; ``rate`` speeds it up). ``topics``: only these (default: all); ``remap``: topic
+    renames; ``restamp``: header stamps are moved by the same offset as the timing (bag start ->
+    playback start), so they lie on the present clock."""
+
+    def __init__(self, node: Node, path: str | Path, topics: Iterable[str] | None = None,
+                 remap: Mapping[str, str] | None = None, rate: float = 1.0, restamp: bool = True):
+        if rate <= 0:
+            raise ValueError(f"rate must be > 0, got {rate}")
+        self.node = node
+        self.path = Path(path)
+        self.rate = rate
+        self.restamp = restamp
+        self.remap = dict(remap or {})
+        ts = typestore()
+        want = set(topics) if topics is not None else None
+        self.messages: list[tuple[int, str, str, bytes]] = []
+        with Reader(self.path) as reader:
+            conns = [c for c in reader.connections if want is None or c.topic in want]
+            for conn, t_ns, raw in reader.messages(connections=conns):
+                self.messages.append((t_ns, conn.topic, conn.msgtype, bytes(raw)))
+        self.messages.sort(key=lambda m: m[0])
+        self._pubs: dict[str, Any] = {}
+        for _t, topic, msgtype, _raw in self.messages:
+            if topic not in self._pubs:
+                self._pubs[topic] = node.create_publisher(_GEN.cls(msgtype), self.remap.get(topic, topic), _qos(True, 1000))
+        self._ts = ts
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.published = 0
+        self.counts: dict[str, int] = {}  # published per topic
+        self.start_ns = 0  # node clock at the first message
+        self.offset_ns = 0  # playback clock - bag clock
+
+    @property
+    def topics(self) -> list[str]:
+        return list(self._pubs)
+
+    @property
+    def duration_s(self) -> float:
+        return (self.messages[-1][0] - self.messages[0][0]) * 1e-9 / self.rate if self.messages else 0.0
+
+    def wait_for_subscribers(self, timeout_s: float = 10.0, topics: Iterable[str] | None = None) -> bool:
+        """Wait until each (given) topic has a subscriber, so the first messages are not lost."""
+        names = list(topics) if topics is not None else list(self._pubs)
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if all(self._pubs[t].get_subscription_count() > 0 for t in names if t in self._pubs):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def play(self, delay_s: float = 0.0) -> None:
+        """Play in the calling thread until done or :meth:`stop`."""
+        if not self.messages:
+            return
+        clock = self.node.get_clock()
+        bag0 = self.messages[0][0]
+        wall0 = time.monotonic() + delay_s
+        self.start_ns = clock.now().nanoseconds + int(delay_s * 1e9)
+        self.offset_ns = self.start_ns - bag0
+        for t_ns, topic, msgtype, raw in self.messages:
+            due = wall0 + (t_ns - bag0) * 1e-9 / self.rate
+            while not self._stop.is_set():
+                left = due - time.monotonic()
+                if left <= 0:
+                    break
+                time.sleep(min(left, 0.05))
+            if self._stop.is_set():
+                return
+            data = raw
+            if self.restamp:
+                msg = deserialize(raw, msgtype)
+                # stamps follow the playback clock (rate 1: the same offset as the timing)
+                now_ns = clock.now().nanoseconds
+                if _restamp(msg, now_ns - t_ns if self.rate != 1.0 else self.offset_ns):
+                    data = bytes(self._ts.serialize_cdr(msg, msgtype))
+            self._pubs[topic].publish(data)
+            self.published += 1
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def start(self, delay_s: float = 0.0) -> None:
+        self._thread = threading.Thread(target=self.play, args=(delay_s,), daemon=True, name="bag-player")
+        self._thread.start()
+
+    def join(self, timeout_s: float | None = None) -> bool:
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            return not self._thread.is_alive()
+        return True
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.join(2.0)
+
+
+def replay_into_node(node: Node, bag_in: str | Path, bag_out: str | Path, input_topics: Iterable[str] | None,
+                     record_topics: Mapping[str, str] | None = None, *, rate: float = 1.0, tail_s: float = 1.0,
+                     wait_s: float = 10.0, until=None) -> tuple[BagPlayer, BagRecorder]:
+    """Replay ``input_topics`` of ``bag_in`` from ``node`` (spun by the caller's executor) into
+    whatever subscribes (the planner node), recording ``record_topics`` (None: every topic) into
+    ``bag_out``. Waits up to ``wait_s`` for the player's subscribers and the recorder's
+    publishers, plays with the original timing, waits until what was played is recorded, then up
+    to ``tail_s`` more (ending early once ``until()`` is true), and closes the bag. Returns the
+    player and the closed recorder."""
+    player = BagPlayer(node, bag_in, input_topics, rate=rate)
+    recorder = BagRecorder(node, bag_out, record_topics)
+    try:
+        if not player.wait_for_subscribers(wait_s):
+            log.warning("replay: not every input topic has a subscriber")
+        if record_topics is not None and not recorder.wait_for_publishers(wait_s):
+            log.warning("replay: not every recorded topic has a publisher")
+        player.play()
+        t_drain = time.monotonic() + 5.0  # until what was played has been recorded
+        while time.monotonic() < t_drain and any(recorder.counts.get(t, n) < n for t, n in player.counts.items()):
+            time.sleep(0.02)
+        t_end = time.monotonic() + tail_s
+        while time.monotonic() < t_end and not (until is not None and until()):
+            time.sleep(0.05)
+        recorder.drain(quiet_s=0.1, timeout_s=2.0)
+    finally:
+        recorder.close()
+    return player, recorder
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``record``: until SIGINT/SIGTERM, then what is still queued is written (until no message
+    arrives for 0.3 s) before the bag is closed. ``replay``: play, optionally recording meanwhile."""
+    import signal
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import remove_ros_args
+
+    argv_full = sys.argv if argv is None else ["bags", *argv]
+    ap = argparse.ArgumentParser(prog="python -m pls_planner.ros.bags")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("record", help="record topics (default: all) into a new MCAP bag until Ctrl-C")
+    r.add_argument("--out", required=True)
+    r.add_argument("topics", nargs="*", help="topic names (types are looked up on the graph)")
+    p = sub.add_parser("replay", help="play a bag with its original timing")
+    p.add_argument("bag")
+    p.add_argument("--topics", nargs="*", default=None)
+    p.add_argument("--rate", type=float, default=1.0)
+    p.add_argument("--record-out", default=None, help="record every topic meanwhile into this bag")
+    args = ap.parse_args(remove_ros_args(argv_full)[1:])
+    logging.basicConfig(level=logging.INFO, format="[bags] %(message)s", stream=sys.stderr)
+    stop = threading.Event()
+    rclpy.init(args=argv_full, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_a: stop.set())
+    node = rclpy.create_node("pls_bags")
+    ex = SingleThreadedExecutor()  # the cheapest per message: recording is raw callbacks only
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    rec = None
+    try:
+        if args.cmd == "record":
+            topics = None
+            if args.topics:
+                time.sleep(1.0)  # discovery
+                graph = dict(node.get_topic_names_and_types())
+                missing = [t for t in args.topics if t not in graph]
+                if missing:
+                    log.error("topics not on the graph: %s", missing)
+                    return 1
+                topics = {t: graph[t][0] for t in args.topics}
+            rec = BagRecorder(node, args.out, topics)
+            log.info("recording into %s", args.out)
+            while not stop.wait(0.2):
+                pass
+        else:
+            if args.record_out:
+                rec = BagRecorder(node, args.record_out, None)
+            player = BagPlayer(node, args.bag, args.topics, rate=args.rate)
+            log.info("playing %d messages over %.1f s on %s", len(player.messages), player.duration_s, player.topics)
+            player.wait_for_subscribers(5.0)
+            player.start()
+            while not stop.wait(0.1) and not player.join(0.0):
+                pass
+            player.stop()
+    finally:
+        if rec is not None:
+            rec.drain()
+            log.info("wrote %s: %s", rec.close(), rec.counts)
+        ex.shutdown(timeout_sec=2.0)
+        th.join(2.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""The node's cycle in closed loop without ROS: :class:`PlannerCore` + :class:`TrajectoryFollower`
+(our arm) + :class:`OtherArmScript` (the other arm), in real time on one thread, and the
+offline evaluation shared with the demo and the bag tests (collisions and clearance over
+recorded motion; segments checked densely in time against the recorded other arm).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from pls_msgs_py import as_factory, joint_state
+
+from ..collision import CollisionWorld
+from ..config import CollisionConfig, PlsConfig
+from ..robot import Robot
+from ..scene import Obstacle, OtherArm, Scene
+from ..trajectory import Trajectory
+from .core import PlannerCore
+from .follower import TrajectoryFollower
+from .scenario import OTHER_BASE_POSE, OTHER_JOINTS, OtherArmScript
+
+__all__ = ["ClosedLoopLog", "run_closed_loop", "interpolate_states", "collisions_over_time", "check_segments_against"]
+
+
+@dataclass
+class ClosedLoopLog:
+    times: list[float] = field(default_factory=list)
+    own_q: list[np.ndarray] = field(default_factory=list)
+    other_q: list[np.ndarray] = field(default_factory=list)
+    segments: list[tuple[float, Trajectory]] = field(default_factory=list)  # (start time, trajectory)
+    holds: list[float] = field(default_factory=list)
+    cycle_s: list[float] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+    reached_s: float = math.nan
+
+
+def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, script: OtherArmScript | None,
+                    duration_s: float, goal_at_s: float = 0.0, state_rate_hz: float = 125.0,
+                    stop_when_reached: bool = True, command_delay_s: float = 0.0) -> ClosedLoopLog:
+    """Run ``core`` against a simulated arm starting at ``start`` and the other arm following
+    ``script`` (times relative to the run's start), in real time; the goal is given at
+    ``goal_at_s``; commands reach the simulated controller ``command_delay_s`` after they are
+    issued (latency). The core's clock must be ``time.monotonic``."""
+    f = as_factory(None)
+    names = core.robot.joint_names
+    follower = TrajectoryFollower(names, start)
+    t0 = core.clock()
+    log = ClosedLoopLog()
+    dt_state = 1.0 / state_rate_hz
+    t_fed = t0 - 0.2
+    goal_given = False
+    next_cycle = t0
+
+    queue: list[tuple[float, Any]] = []
+
+    def execute(cmd) -> None:  # the controller receives each command command_delay_s after it is issued
+        queue.append((core.clock() + command_delay_s, cmd))
+        if command_delay_s <= 0:
+            deliver()
+
+    def deliver() -> None:
+        while queue and queue[0][0] <= core.clock():
+            _t, cmd = queue.pop(0)
+            apply(cmd)
+
+    def apply(cmd) -> None:
+        t_cmd = core.clock()
+        if cmd.kind == "hold":
+            follower.set_trajectory(t_cmd, names, [core.settings.hold_time_s or 1e-3], cmd.q[None], np.zeros((1, 6)))
+            log.holds.append(t_cmd - t0)
+        else:
+            tr = cmd.trajectory
+            follower.set_trajectory(t_cmd, names, tr.times_s, tr.positions, tr.velocities)
+            log.segments.append((t_cmd - t0, tr))
+
+    core.command_sink = execute
+    while True:
+        deliver()
+        now = core.clock()
+        if now - t0 > duration_s:
+            break
+        # states up to now at the state rate
+        t = t_fed + dt_state
+        while t <= now:
+            q, v = follower.state(t)
+            core.on_joint_state(joint_state(f, names, q, v, stamp_s=t), recv_s=t)
+            if script is not None:
+                qo, vo = script.at(t - t0)
+                core.on_other_joint_state(joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), recv_s=t)
+            t_fed = t
+            t += dt_state
+        if not goal_given and now - t0 >= goal_at_s:
+            core.set_goal_q(goal)
+            goal_given = True
+        if now >= next_cycle:
+            out = core.cycle()
+            log.cycle_s.append(out.cycle_s)
+            if out.message and (not log.messages or log.messages[-1] != out.message):
+                log.messages.append(f"{now - t0:6.2f} {out.message}")
+            next_cycle += core.settings.cycle_period_s
+            if next_cycle < core.clock():
+                next_cycle = core.clock()
+        tnow = core.clock()
+        q, _ = follower.state(tnow)
+        log.times.append(tnow - t0)
+        log.own_q.append(q)
+        log.other_q.append(script.at(tnow - t0)[0] if script is not None else np.zeros(6))
+        if core.goal_reached and math.isnan(log.reached_s):
+            log.reached_s = tnow - t0
+            if stop_when_reached:
+                break
+        time.sleep(max(0.0, min(dt_state, next_cycle - core.clock())))
+    return log
+
+
+def interpolate_states(times: np.ndarray, qs: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Linear interpolation of recorded states (T,), (T, n) at times ``t`` (clamped)."""
+    times = np.asarray(times, dtype=float)
+    qs = np.asarray(qs, dtype=float)
+    return np.stack([np.interp(t, times, qs[:, j]) for j in range(qs.shape[1])], axis=-1)
+
+
+def collisions_over_time(robot: Robot, obstacles: Sequence[Obstacle], times: np.ndarray, own_q: np.ndarray,
+                         other_q: np.ndarray | None, other_base: Sequence[float] = OTHER_BASE_POSE,
+                         padding_m: float = 0.0, clearance_every: int = 1) -> dict[str, Any]:
+    """Collisions (no padding by default) and the smallest clearance of our arm against the
+    obstacles and the other arm at each recorded time. ``own_q``, ``other_q``: (T, 6) at
+    ``times`` (T,). Returns {'collisions': colliding samples, 'collision_times_s': [...] (first
+    10), 'min_clearance_m', 'min_clearance_other_m'}."""
+    arms = (OtherArm(tuple(other_base), tuple(other_q[0])),) if other_q is not None else ()
+    world = CollisionWorld(robot, Scene(tuple(obstacles), arms), CollisionConfig(padding_m=padding_m))
+    other_only = CollisionWorld(robot, Scene((), arms), CollisionConfig(padding_m=padding_m)) if arms else None
+    hits = []
+    clear = math.inf
+    clear_other = math.inf
+    for k, (t, q) in enumerate(zip(times, own_q)):
+        if arms:
+            world.set_other_arm_q(0, other_q[k])
+            other_only.set_other_arm_q(0, other_q[k])
+        if world.collides(q):
+            hits.append(float(t))
+        if k % clearance_every == 0:
+            clear = min(clear, world.clearance(q))
+            if other_only is not None:
+                clear_other = min(clear_other, other_only.clearance(q))
+    return {"collisions": len(hits), "collision_times_s": hits[:10], "min_clearance_m": float(clear),
+            "min_clearance_other_m": float(clear_other)}
+
+
+def check_segments_against(robot: Robot, cfg: PlsConfig, obstacles: Sequence[Obstacle],
+                           segments: Sequence[tuple[float, np.ndarray, np.ndarray]], other_times: np.ndarray,
+                           other_q: np.ndarray, other_base: Sequence[float] = OTHER_BASE_POSE,
+                           dt_s: float = 0.01, padding_m: float | None = None) -> list[dict[str, Any]]:
+    """Check each published segment (start time, times (P,), positions (P, 6)) densely in time
+    (``dt_s``) against the recorded motion of the other arm (linear interpolation of
+    ``other_q`` at ``other_times``), until the next segment replaces it. Returns one record per
+    segment: {'start_s', 'end_s', 'collision_free', 'first_hit_s', 'states'}."""
+    pad = cfg.collision.padding_m if padding_m is None else padding_m
+    world = CollisionWorld(robot, Scene(tuple(obstacles), (OtherArm(tuple(other_base), tuple(other_q[0])),)),
+                           CollisionConfig(padding_m=pad))
+    out = []
+    starts = [s[0] for s in segments]
+    for i, (t0, times, pos) in enumerate(segments):
+        end = t0 + float(times[-1])
+        if i + 1 < len(starts):
+            end = min(end, starts[i + 1])
+        n = max(2, int(math.ceil((end - t0) / dt_s)) + 1)
+        ts = np.linspace(t0, end, n)
+        q_own = interpolate_states(np.asarray(times) + t0, np.asarray(pos), ts)
+        q_oth = interpolate_states(other_times, other_q, ts)
+        hit = math.nan
+        for t, qa, qb in zip(ts, q_own, q_oth):
+            world.set_other_arm_q(0, qb)
+            if world.collides(qa):
+                hit = float(t)
+                break
+        out.append({"start_s": float(t0), "end_s": float(end), "collision_free": math.isnan(hit),
+                    "first_hit_s": hit, "states": int(n)})
+    return out

@@ -1,0 +1,511 @@
+"""The replanning cycle of the node, without ROS (paper IV-B, two-arm experiment).
+
+:class:`PlannerCore` owns the collision world (static obstacles + the other arm at its latest
+state), the state estimates of both arms, the goal and the segment being executed. The node
+feeds it messages and calls :meth:`PlannerCore.cycle` on its timer; the cycle returns the
+commands to publish (a hold, a new segment) and what to report (status, values, markers).
+
+One cycle:
+
+1. take a pending goal (a new goal preempts the old one; a rejected goal is reported and the
+   old goal kept);
+2. without fresh states of both arms: hold if a segment runs, plan nothing;
+3. re-check the running segment from now to its end against the other arm's latest state and
+   its constant velocity extrapolation; on a predicted collision publish a hold and replan;
+4. when no segment runs (finished, held, new goal): stop if the goal is reached, else plan one
+   step from the state the arm rests at -- one PLS step (a subgoal, or the goal when its t95
+   fits) or, in fallback mode, range-shaped RRTConnect straight to the goal -- time-parameterize
+   it, check it over time the same way, and publish it; up to ``max_plan_attempts`` tries.
+
+Segments start and end at rest; the arm is held before a preempting plan, so every plan starts
+from rest at the current state.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from pls_msgs_py import joint_state_sample
+
+from ..collision import CollisionWorld
+from ..config import PlsConfig
+from ..errors import PlsError
+from ..planning import PlanResult, PlanStatus, plan
+from ..pls import PlsPlanner, Step
+from ..robot import Robot, pose_to_se3
+from ..scene import Obstacle, OtherArm, Scene
+from ..trajectory import Trajectory, time_parameterize
+from .goals import GoalDecision, joint_goal, pose_goal
+from .motion import ArmStateEstimator, MotionCheck, Prediction, check_segment, hold_trajectory
+from .params import NodeSettings
+
+__all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "OK", "WARN", "ERROR"]
+
+OK, WARN, ERROR = 0, 1, 2
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Command:
+    """What to publish: ``kind`` 'hold' (stay at ``q``) or 'trajectory' (``trajectory``)."""
+
+    kind: str
+    q: np.ndarray
+    trajectory: Trajectory | None = None
+    reason: str = ""
+
+
+@dataclass
+class ActiveSegment:
+    """The segment the controller executes: started at ``start_s`` (node clock); a hold is a
+    one-sample trajectory."""
+
+    trajectory: Trajectory
+    start_s: float
+    target: np.ndarray
+    kind: str  # 'subgoal' | 'goal' | 'retreat' | 'hold'
+
+    @property
+    def end_s(self) -> float:
+        return self.start_s + self.trajectory.duration_s
+
+    @property
+    def is_hold(self) -> bool:
+        return self.kind == "hold"
+
+
+@dataclass(frozen=True)
+class MarkerData:
+    """Marker geometry of a cycle [m, base frame]."""
+
+    candidates: np.ndarray | None = None  # (N, 3) tool positions
+    subgoal_segments: np.ndarray | None = None  # (S, 2, 3)
+    subgoal_tool: np.ndarray | None = None  # (3,)
+    tool_path: np.ndarray | None = None  # (M, 3)
+    goal_tool: np.ndarray | None = None  # (3,)
+
+
+@dataclass
+class CycleOutput:
+    commands: list[Command] = field(default_factory=list)  # issued this cycle (already sent to command_sink)
+    level: int = OK
+    message: str = ""
+    values: dict[str, Any] = field(default_factory=dict)
+    markers: MarkerData | None = None
+    predicted_t95_s: float = math.nan
+    planning_time_s: float = math.nan
+    cycle_s: float = 0.0
+    events: list[str] = field(default_factory=list)
+
+
+class PlannerCore:
+    """See the module docstring. ``model``: a loaded SubgoalModel (or anything with its
+    encode/sample/t95), None for RRTConnect fallback; ``clock``: seconds on the clock of the
+    state messages' receipt times (the node's clock)."""
+
+    def __init__(self, robot: Robot, cfg: PlsConfig, settings: NodeSettings, obstacles: tuple[Obstacle, ...] = (),
+                 model: Any = None, clock: Callable[[], float] = time.monotonic, logger: Any = None):
+        self.robot = robot
+        self.cfg = cfg
+        self.settings = settings
+        self.clock = clock
+        self.log = logger or log
+        self.obstacles = tuple(obstacles)
+        self.static_world = CollisionWorld(robot, Scene(self.obstacles), cfg.collision)
+        if settings.other_arm_enabled:
+            pose = tuple(float(v) for v in settings.other_arm_base_pose)
+            pose_to_se3(pose)  # validates
+            scene = Scene(self.obstacles, (OtherArm(pose, (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)),))
+        else:
+            scene = Scene(self.obstacles)
+        self.world = CollisionWorld(robot, scene, cfg.collision)
+        self.other_kin = robot.copy()
+        self.model = model
+        self.pls = PlsPlanner(robot, model, cfg) if model is not None and not settings.fallback_rrtconnect else None
+        self.rng = np.random.default_rng(settings.seed or None)
+        self.own = ArmStateEstimator(window_s=0.05, use_reported_velocity=True)
+        self.other = ArmStateEstimator(window_s=settings.other_arm_velocity_window_s)
+        self.goal: np.ndarray | None = None
+        self.goal_source = ""
+        self.goal_reached = False
+        self.goal_seq = 0
+        self.goal_status: tuple[int, str] = (OK, "no goal")
+        self.segment: ActiveSegment | None = None
+        self.last_step: Step | None = None
+        self.rest_states: deque[np.ndarray] = deque(maxlen=4)  # where segments started from rest
+        self._swept: CollisionWorld | None = None
+        self._pending: list[tuple[str, Any, float]] = []
+        self._lock = threading.Lock()
+        self.command_sink: Callable[[Command], None] | None = None  # called as each command is issued
+        self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0}
+
+    def reconfigure(self, cfg: PlsConfig, settings: NodeSettings, model: Any = None) -> None:
+        """Apply changed parameters between cycles (the robot, obstacles and other arm's base stay);
+        the goal, the state estimates and the running segment are kept."""
+        if cfg.collision != self.cfg.collision:
+            self.static_world = CollisionWorld(self.robot, self.static_world.scene, cfg.collision)
+            self.world = CollisionWorld(self.robot, self.world.scene, cfg.collision)
+        self.cfg = cfg
+        self.settings = settings
+        self.other.window_s = settings.other_arm_velocity_window_s
+        if model is not None:
+            self.model = model
+        self.pls = PlsPlanner(self.robot, self.model, cfg) if self.model is not None and not settings.fallback_rrtconnect else None
+
+    # -- inputs (any thread) -------------------------------------------------------------------
+    def on_joint_state(self, msg: Any, recv_s: float | None = None) -> None:
+        """The planned arm's joint states (other joints in the message are ignored). Raises the
+        typed errors of :func:`pls_msgs_py.joint_state_sample` on a bad message."""
+        s = joint_state_sample(msg, self.robot.joint_names)
+        self.own.update(self.clock() if recv_s is None else recv_s, s.q, s.stamp_s, s.v)
+
+    def on_other_joint_state(self, msg: Any, recv_s: float | None = None) -> None:
+        s = joint_state_sample(msg, _ur_names(self.robot), self.settings.other_arm_tf_prefix,
+                              what="other arm joint_states")
+        self.other.update(self.clock() if recv_s is None else recv_s, s.q, s.stamp_s, s.v)
+
+    def submit_goal(self, kind: str, msg: Any) -> None:
+        """A goal message, ``kind`` 'joints' (JointState) or 'pose' (PoseStamped); handled at
+        the next cycle, where it preempts the current goal."""
+        if kind not in ("joints", "pose"):
+            raise ValueError(f"goal kind must be 'joints' or 'pose', got {kind!r}")
+        with self._lock:
+            self._pending.append((kind, msg, self.clock()))
+
+    def set_goal_q(self, q: np.ndarray) -> GoalDecision:
+        """Set a goal configuration directly (validated like a message goal)."""
+        from .goals import validate_goal_q
+
+        d = validate_goal_q(self.robot, self.static_world, q, "joints", self.world)
+        self._apply_goal(d)
+        return d
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _apply_goal(self, d: GoalDecision) -> None:
+        self.goal_seq += 1
+        if d.accepted:
+            self.goal = d.q.copy()
+            self.goal_source = d.source
+            self.goal_reached = False
+            self.goal_status = (OK, f"goal {self.goal_seq} accepted ({d.source})" + (f": {d.note}" if d.note else ""))
+        else:
+            self.goal_status = (ERROR, f"goal {self.goal_seq} rejected: {d.reason}")
+
+    def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        latest = self.own.latest()
+        if latest is None:
+            return None
+        return latest[1], self.own.velocity()
+
+    def other_prediction(self, stationary: bool = False) -> Prediction | None:
+        if not self.settings.other_arm_enabled:
+            return None
+        return self.other.prediction(self.robot.lower, self.robot.upper, self.settings.other_arm_horizon_s, stationary)
+
+    def _check(self, traj: Trajectory, start_s: float, from_s: float, pred: Prediction | None,
+               tail_s: float | None = None) -> MotionCheck:
+        tail = self.settings.check_tail_s if tail_s is None else tail_s
+        return check_segment(self.world, traj, start_s, from_s, pred, tail_s=tail,
+                             max_dt_s=self.settings.check_dt_s, resolution_rad=self.cfg.planning.resolution_rad,
+                             time_margin_s=self.settings.check_time_margin_s,
+                             margin_growth=self.settings.check_margin_growth)
+
+    def tool(self, q: np.ndarray) -> np.ndarray:
+        return self.robot.fk(q, self.cfg.robot.tool_frame)[:3, 3].copy()
+
+    # -- the cycle ----------------------------------------------------------------------------
+    def cycle(self) -> CycleOutput:
+        t_cycle = time.perf_counter()
+        out = CycleOutput()
+        self.stats["cycles"] += 1
+        try:
+            self._cycle(out)
+        except PlsError as exc:  # a broken contract inside planning: report, hold, keep running
+            self.log.error(f"cycle failed: {exc}")
+            out.level, out.message = ERROR, f"cycle failed: {exc}"
+            st = self.own_state()
+            if st is not None and self.segment is not None and not self.segment.is_hold:
+                self._hold(out, st[0], f"cycle failed: {exc}")
+        out.cycle_s = time.perf_counter() - t_cycle
+        out.values.update({
+            "goal_status": self.goal_status[1],
+            "goal": self.goal if self.goal is not None else "none",
+            "goal_reached": self.goal_reached,
+            "segments": self.stats["segments"], "holds": self.stats["holds"],
+            "rejected_segments": self.stats["rejected_segments"],
+            "mode": "pls" if self.pls is not None else "rrtconnect",
+        })
+        return out
+
+    def _emit(self, out: CycleOutput, cmd: Command) -> None:
+        out.commands.append(cmd)
+        if self.command_sink is not None:
+            self.command_sink(cmd)  # published now, not at the end of the cycle
+
+    def _hold(self, out: CycleOutput, q: np.ndarray, reason: str) -> None:
+        latest = self.own.latest()  # the freshest state, not the cycle's snapshot
+        if latest is not None:
+            q = latest[1]
+        self._emit(out, Command("hold", q.copy(), None, reason))
+        self.segment = ActiveSegment(hold_trajectory(q), self.clock(), q.copy(), "hold")
+        self.stats["holds"] += 1
+        out.events.append(f"hold: {reason}")
+
+    def _cycle(self, out: CycleOutput) -> None:
+        s = self.settings
+        now = self.clock()
+        with self._lock:
+            pending, self._pending = self._pending, []
+        own = self.own_state()
+        preempt = False
+        for kind, msg, _t in pending:
+            if kind == "joints":
+                d = joint_goal(msg, self.robot, self.static_world, self.world)
+            else:
+                d = pose_goal(msg, self.robot, self.static_world, own[0] if own else None, self.cfg.ik,
+                              self.cfg.robot.tool_frame, self.world, seed=s.seed)
+            self._apply_goal(d)
+            out.events.append(self.goal_status[1])
+            if d.accepted:  # separate call sites: rclpy loggers keep one severity per site
+                self.log.info(self.goal_status[1])
+            else:
+                self.log.warning(self.goal_status[1])
+            preempt |= d.accepted
+        # inputs fresh?
+        if own is None:
+            out.level, out.message = WARN, "waiting for joint states on " + s.joint_states_topic
+            return
+        q_now, v_now = own
+        own_age = now - self.own.last_receipt_s
+        pred = self.other_prediction()
+        other_age = now - self.other.last_receipt_s if pred is not None else 0.0
+        out.values.update({"joint_state_age_s": own_age, "q": q_now})
+        if pred is not None:
+            out.values.update({"other_arm_age_s": other_age, "other_arm_q": pred.q, "other_arm_speed_rad_s": pred.speed})
+        stale = ""
+        if own_age > s.joint_state_timeout_s:
+            stale = f"joint states are stale ({own_age:.2f} s old)"
+        elif s.other_arm_enabled and pred is None:
+            stale = "waiting for the other arm's joint states on " + s.other_arm_joint_states_topic
+        elif s.other_arm_enabled and other_age > s.other_arm_timeout_s:
+            stale = f"the other arm's joint states are stale ({other_age:.2f} s old)"
+        if pred is not None:
+            self.world.set_other_arm_q(0, pred.q)
+            out.values["clearance_m"] = self.world.clearance(q_now)
+        if self.goal is None:
+            out.level, out.message = self.goal_status if self.goal_status[0] != OK else (OK, "idle: no goal")
+            if stale:
+                out.level, out.message = WARN, stale
+            return
+        if stale:
+            out.level, out.message = WARN, f"{stale}: no new segment"
+            if self.segment is not None and not self.segment.is_hold and now < self.segment.end_s:
+                self._hold(out, q_now, stale)
+            return
+        # running segment still safe?
+        seg = self.segment
+        need_plan = preempt or seg is None
+        if seg is not None and not seg.is_hold and not preempt:
+            chk = self._check(seg.trajectory, seg.start_s, now, pred)
+            out.values["segment_check_states"] = chk.states
+            if not chk.ok:
+                why = chk.describe(now)
+                self.log.warning(f"{why}: hold and replan")
+                self._hold(out, q_now, why)
+                out.level, out.message = WARN, why
+                need_plan = True
+            elif now < seg.end_s:
+                out.level, out.message = OK, f"executing {seg.kind} segment ({seg.end_s - now:.2f} s left)"
+                out.values["segment_left_s"] = seg.end_s - now
+                expected = seg.trajectory.sample(now - seg.start_s)[0]
+                out.values["tracking_error_rad"] = float(np.max(np.abs(expected - q_now)))
+                return
+            else:
+                need_plan = True
+        elif preempt:
+            if seg is not None and not seg.is_hold and now < seg.end_s:
+                self._hold(out, q_now, "new goal: preempting the running segment")
+            need_plan = True
+        elif seg is not None and seg.is_hold:
+            need_plan = True
+        if not need_plan:
+            return
+        # from where: at rest at the current state (just held) or at the end of the last segment
+        q_start = q_now
+        if self.segment is not None and self.segment.is_hold:
+            q_start = self.segment.target
+        if np.max(np.abs(q_now - self.goal)) <= s.goal_tolerance_rad and float(np.max(np.abs(v_now))) < 0.05:
+            if not self.goal_reached:
+                out.events.append("goal reached")
+                self.log.info("goal reached")
+            self.goal_reached = True
+            self.segment = None
+            out.level, out.message = OK, "goal reached"
+            return
+        self._plan(out, q_start, pred)
+
+    def swept_world(self, pred: Prediction | None, q_start: np.ndarray) -> CollisionWorld | None:
+        """The scene with the other arm at ``plan_sweep_samples`` predicted states over the next
+        ``plan_sweep_s`` (now included), for planning around where it is going, not only where it
+        is. Predicted states that collide with the start or the goal are left out (they are placed
+        at the latest state): such conflicts are resolved by timing, which the segment check
+        verifies. None when the other arm stands still or sweeping is off."""
+        s = self.settings
+        k = int(s.plan_sweep_samples)
+        if pred is None or not pred.moving or k < 2 or s.plan_sweep_s <= 0 or self.goal is None:
+            return None
+        if self._swept is None or len(self._swept.scene.other_arms) != k or self._swept.cfg != self.cfg.collision:
+            base = self.world.scene.other_arms[0]
+            self._swept = CollisionWorld(self.robot, Scene(self.obstacles, tuple(OtherArm(base.base_pose, base.q)
+                                                                                for _ in range(k))), self.cfg.collision)
+        now = self.clock()
+        qs = [pred.at(now + s.plan_sweep_s * i / (k - 1)) for i in range(k)]
+        try:
+            for i in range(1, k):
+                self.world.set_other_arm_q(0, qs[i])
+                if not (self.world.is_valid(q_start) and self.world.is_valid(self.goal)):
+                    qs[i] = qs[0]
+        finally:
+            self.world.set_other_arm_q(0, pred.q)
+        for i, q in enumerate(qs):
+            self._swept.set_other_arm_q(i, q)
+        return self._swept
+
+    def _plan_once(self, q_start: np.ndarray, budget_s: float, world: CollisionWorld) -> tuple[PlanResult, Step | None, np.ndarray, str]:
+        """One plan from ``q_start`` in ``world``: a PLS step, or RRTConnect to the goal."""
+        if self.pls is not None:
+            ctx = self.pls.context(world.scene, world)
+            st = self.pls.step(ctx, q_start, self.goal, self.rng)
+            return st.plan, st, st.target, st.kind
+        res = plan(world, q_start, self.goal, self.cfg.planning, shaping=self.cfg.range_shaping, time_limit_s=budget_s)
+        return res, None, self.goal, "goal"
+
+    def _plan(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None) -> None:
+        s = self.settings
+        reasons = []
+        # first around the other arm's predicted sweep, then against its latest state, or, after a
+        # segment predicted to hit it, against its state at that moment
+        sweep = self.swept_world(pred, q_start)
+        other_q = None
+        for attempt in range(s.max_plan_attempts):
+            world = self.world
+            if attempt == 0 and sweep is not None:
+                world = sweep
+            elif other_q is not None:
+                self.world.set_other_arm_q(0, other_q)
+            try:
+                res, step, target, kind = self._plan_once(q_start, s.fallback_time_limit_s, world)
+            finally:
+                if other_q is not None and pred is not None:
+                    self.world.set_other_arm_q(0, pred.q)
+            out.values["plan_world"] = "sweep" if world is sweep else ("predicted" if other_q is not None else "latest")
+            self.stats["plans"] += 1
+            self.last_step = step
+            out.planning_time_s = res.time_s
+            if step is not None:
+                out.predicted_t95_s = step.t95_start_s
+                out.values.update({"inference_s": step.inference_s, "target_kind": step.kind,
+                                   "t95_goal_s": step.t95_goal_s, "fits": step.fits,
+                                   "candidates_valid": step.n_valid, "candidates_fitting": step.n_fitting})
+                out.markers = self._markers(step, None)
+            out.values.update({"target": target, "plan_status": res.status.value, "plan_checks": res.checks,
+                               "planner": res.planner, "attempt": attempt + 1})
+            if not res.solved:
+                reasons.append(f"{kind} plan {res.status.value}: {res.reason}")
+                if res.status is PlanStatus.INVALID and "start" in res.reason:
+                    if other_q is None and world is self.world:
+                        break  # the arm itself is in collision: replanning from here cannot help
+                    other_q = None  # in collision with a predicted state: back to the latest one
+                continue
+            traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)
+            t_pub = self.clock()
+            chk = self._check(traj, t_pub, t_pub, pred)
+            if not chk.ok:
+                self.stats["rejected_segments"] += 1
+                reasons.append(f"{kind} segment rejected: {chk.describe(t_pub)}")
+                other_q = chk.other_q_hit if chk.cause == "extrapolated" else None
+                continue
+            self._accept(out, q_start, traj, target, kind, step, res, chk)
+            return
+        why = "; ".join(reasons[-2:]) or "no plan"
+        out.level = WARN
+        out.message = (f"{out.message}; " if out.message else "") + f"no collision-free segment: {why}"
+        if self._retreat(out, q_start, pred):
+            return
+        if self.segment is None or not self.segment.is_hold:
+            st = self.own_state()
+            if st is not None and float(np.max(np.abs(st[1]))) > 1e-3:
+                self._hold(out, st[0], "no collision-free segment")
+
+    def _accept(self, out: CycleOutput, q_start: np.ndarray, traj: Trajectory, target: np.ndarray, kind: str,
+                step: Step | None, res: PlanResult, chk: MotionCheck) -> None:
+        self._emit(out, Command("trajectory", q_start.copy(), traj))
+        self.segment = ActiveSegment(traj, self.clock(), np.asarray(target, dtype=float).copy(), kind)
+        self.stats["segments"] += 1
+        if kind != "retreat" and (not self.rest_states or np.max(np.abs(self.rest_states[-1] - q_start)) > 1e-3):
+            self.rest_states.append(q_start.copy())
+        out.markers = self._markers(step, traj)
+        out.level = WARN if out.level == WARN else OK
+        out.message = (f"{out.message}; " if out.message else "") + (
+            f"new {kind} segment: {traj.duration_s:.2f} s, planned in {res.time_s * 1e3:.1f} ms")
+        out.values.update({"segment_duration_s": traj.duration_s, "segment_check_states": chk.states,
+                           "target_kind": kind})
+
+    def _retreat(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None) -> bool:
+        """No segment towards the goal is safe. When staying at ``q_start`` is predicted to be hit
+        within ``threat_horizon_s`` too (the other arm follows its own path regardless), go back to
+        a state the arm rested at before (most recent first) if that segment is safe."""
+        s = self.settings
+        if pred is None or not pred.moving or s.threat_horizon_s <= 0:
+            return False
+        now = self.clock()
+        stay = self._check(hold_trajectory(q_start), now, now, pred, tail_s=s.threat_horizon_s)
+        out.values["threatened"] = not stay.ok
+        if stay.ok:
+            return False
+        self.log.warning(f"staying put: {stay.describe(now)}; retreating")
+        for q_back in reversed(self.rest_states):
+            if np.max(np.abs(q_back - q_start)) < 1e-3:
+                continue
+            res = plan(self.world, q_start, q_back, self.cfg.planning, shaping=self.cfg.range_shaping,
+                       time_limit_s=min(0.1, s.fallback_time_limit_s))
+            if not res.solved:
+                continue
+            traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)
+            t_pub = self.clock()
+            chk = self._check(traj, t_pub, t_pub, pred)
+            if chk.ok:
+                out.events.append(f"retreat: {stay.describe(now)}")
+                self._accept(out, q_start, traj, q_back, "retreat", None, res, chk)
+                return True
+        return False
+
+    def _markers(self, step: Step | None, traj: Trajectory | None) -> MarkerData:
+        cands = sub_seg = sub_tool = path = None
+        if step is not None:
+            if len(step.candidates):
+                cands = np.array([self.tool(q) for q in step.candidates])
+            sub_seg = self.robot.segment_points(step.target)
+            sub_tool = self.tool(step.target)
+        if traj is not None:
+            idx = np.unique(np.linspace(0, len(traj) - 1, min(len(traj), 40)).astype(int))
+            path = np.array([self.tool(traj.positions[k]) for k in idx])
+            if step is None:
+                sub_seg = self.robot.segment_points(traj.positions[-1])
+                sub_tool = self.tool(traj.positions[-1])
+        goal_tool = self.tool(self.goal) if self.goal is not None else None
+        return MarkerData(cands, sub_seg, sub_tool, path, goal_tool)
+
+
+def _ur_names(robot: Robot) -> tuple[str, ...]:
+    """The robot's joint names without its tf_prefix (the other arm gets its own prefix)."""
+    p = robot.tf_prefix
+    return tuple(n[len(p):] if p and n.startswith(p) else n for n in robot.joint_names)

@@ -1,0 +1,382 @@
+"""Motion of the arms over time, without ROS: the other arm's state estimate and constant
+velocity extrapolation, and the check of a time-parameterized segment against the other arm's
+latest state and its extrapolated motion (what the node runs every cycle).
+
+Times are seconds on one clock (the node's); joint vectors (6,) [rad].
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ..collision import CollisionWorld
+from ..robot import NDOF, pose_to_se3
+from ..trajectory import Trajectory
+
+__all__ = ["ArmStateEstimator", "Prediction", "MotionCheck", "check_segment", "sample_times", "hold_trajectory",
+           "CapsuleKinematics", "segment_distances", "capsule_distances"]
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Constant joint velocity extrapolation of an arm: ``q(t) = q + v (t - t_ref)``, with the time
+    offset capped at ``horizon_s`` (0: no cap) and the result clipped to [lower, upper]."""
+
+    t_ref: float
+    q: np.ndarray
+    v: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    horizon_s: float = 0.0
+
+    @property
+    def speed(self) -> float:
+        """Joint-space L2 speed [rad/s]."""
+        return float(np.linalg.norm(self.v))
+
+    @property
+    def moving(self) -> bool:
+        return self.speed > 1e-6
+
+    def at(self, t: float) -> np.ndarray:
+        dt = max(0.0, float(t) - self.t_ref)
+        if self.horizon_s > 0:
+            dt = min(dt, self.horizon_s)
+        q = self.q + self.v * dt
+        if self.lower is not None and self.upper is not None:
+            q = np.clip(q, self.lower, self.upper)
+        return q
+
+    def at_many(self, t: np.ndarray) -> np.ndarray:
+        """(N,) times -> (N, n) predicted configurations."""
+        dt = np.maximum(0.0, np.asarray(t, dtype=float) - self.t_ref)
+        if self.horizon_s > 0:
+            dt = np.minimum(dt, self.horizon_s)
+        q = self.q[None, :] + dt[:, None] * self.v[None, :]
+        if self.lower is not None and self.upper is not None:
+            q = np.clip(q, self.lower, self.upper)
+        return q
+
+    @staticmethod
+    def static(q: np.ndarray, t_ref: float = 0.0) -> "Prediction":
+        return Prediction(t_ref, np.asarray(q, dtype=float), np.zeros(len(q)))
+
+
+class ArmStateEstimator:
+    """Latest joint state of an arm and its joint velocity, estimated by a least-squares line
+    through the positions of the last ``window_s`` seconds (at least the last two states).
+
+    Each sample carries its header stamp and its receipt time. Velocities use the header stamps
+    when they are usable (non-zero, increasing, within ``max_clock_offset_s`` of the receipt
+    clock), else the receipt times. Thread-safe.
+    """
+
+    def __init__(self, window_s: float = 0.1, max_samples: int = 64, max_clock_offset_s: float = 1.0,
+                 use_reported_velocity: bool = False):
+        self.window_s = float(window_s)
+        self.max_clock_offset_s = float(max_clock_offset_s)
+        self.use_reported_velocity = use_reported_velocity
+        self._buf: deque[tuple[float, np.ndarray]] = deque(maxlen=max_samples)
+        self._recv_s = math.nan
+        self._reported_v: np.ndarray | None = None
+        self._lock = threading.Lock()
+
+    def reset(self) -> None:
+        with self._lock:
+            self._buf.clear()
+            self._recv_s = math.nan
+            self._reported_v = None
+
+    def update(self, recv_s: float, q: np.ndarray, stamp_s: float = 0.0, v: np.ndarray | None = None) -> None:
+        q = np.asarray(q, dtype=float).copy()
+        t = recv_s
+        if stamp_s > 0 and abs(stamp_s - recv_s) <= self.max_clock_offset_s:
+            t = stamp_s
+        with self._lock:
+            if self._buf and t <= self._buf[-1][0]:
+                if t == self._buf[-1][0]:
+                    self._buf[-1] = (t, q)  # same stamp: keep the newer positions
+                    self._recv_s = recv_s
+                    return
+                self._buf.clear()  # time went backwards (a bag restarted): start over
+            self._buf.append((t, q))
+            self._recv_s = recv_s
+            self._reported_v = None if v is None else np.asarray(v, dtype=float).copy()
+
+    @property
+    def has_state(self) -> bool:
+        with self._lock:
+            return bool(self._buf)
+
+    @property
+    def last_receipt_s(self) -> float:
+        with self._lock:
+            return self._recv_s
+
+    def latest(self) -> tuple[float, np.ndarray] | None:
+        with self._lock:
+            return (self._buf[-1][0], self._buf[-1][1].copy()) if self._buf else None
+
+    def velocity(self) -> np.ndarray:
+        """(n,) [rad/s]; zero with fewer than two states."""
+        with self._lock:
+            return self._velocity_locked()
+
+    def _velocity_locked(self) -> np.ndarray:
+        if not self._buf:
+            return np.zeros(NDOF)
+        if self.use_reported_velocity and self._reported_v is not None:
+            return self._reported_v.copy()
+        if len(self._buf) < 2:
+            return np.zeros_like(self._buf[-1][1])
+        t_last = self._buf[-1][0]
+        pts = [(t, q) for t, q in self._buf if t >= t_last - self.window_s]
+        if len(pts) < 2:
+            pts = list(self._buf)[-2:]
+        ts = np.array([p[0] for p in pts])
+        qs = np.array([p[1] for p in pts])
+        tc = ts - ts.mean()
+        den = float(tc @ tc)
+        if den <= 0:
+            return np.zeros(qs.shape[1])
+        return (tc @ (qs - qs.mean(axis=0))) / den
+
+    def prediction(self, lower: np.ndarray | None = None, upper: np.ndarray | None = None,
+                   horizon_s: float = 0.0, stationary: bool = False) -> Prediction | None:
+        """The constant velocity extrapolation from the latest state (None without a state).
+        ``stationary``: zero velocity (a stale arm assumed standing)."""
+        with self._lock:
+            if not self._buf:
+                return None
+            t, q = self._buf[-1]  # t: the header stamp when usable (on the node's clock), else receipt
+            v = np.zeros_like(q) if stationary else self._velocity_locked()
+            return Prediction(t, q.copy(), v, lower, upper, horizon_s)
+
+
+@dataclass(frozen=True)
+class MotionCheck:
+    """Outcome of :func:`check_segment`. ``t_hit_s``: absolute time of the first predicted
+    collision (nan when ok); ``cause``: 'static' (against the scene with the other arm at its
+    latest state), 'extrapolated' (against the other arm's predicted motion) or 'limits';
+    ``q_hit``: the robot's configuration then; ``states``: states checked."""
+
+    ok: bool
+    t_hit_s: float = math.nan
+    cause: str = ""
+    q_hit: np.ndarray | None = field(default=None, repr=False)
+    other_q_hit: np.ndarray | None = field(default=None, repr=False)
+    states: int = 0
+
+    def describe(self, now_s: float) -> str:
+        if self.ok:
+            return "segment clear"
+        what = {"static": "the scene and the other arm's latest state",
+                "extrapolated": "the other arm's extrapolated motion",
+                "limits": "the joint limits"}.get(self.cause, self.cause)
+        return f"predicted collision with {what} in {max(0.0, self.t_hit_s - now_s):.2f} s"
+
+
+def hold_trajectory(q: np.ndarray) -> Trajectory:
+    """A one-sample trajectory at rest at ``q``."""
+    q = np.asarray(q, dtype=float)
+    return Trajectory(np.zeros(1), q[None].copy(), np.zeros((1, len(q))), np.zeros((1, len(q))))
+
+
+def sample_times(traj: Trajectory, seg_start_s: float, t_from_s: float, tail_s: float,
+                 max_dt_s: float, resolution_rad: float, other_speed: float = 0.0) -> np.ndarray:
+    """Absolute times at which to check ``traj`` (started at ``seg_start_s``) from ``t_from_s``
+    to its end plus ``tail_s`` at rest: steps of at most ``max_dt_s``, and small enough that
+    neither the robot nor the other arm moves more than ``resolution_rad`` (L2) between two."""
+    end = seg_start_s + traj.duration_s + max(0.0, tail_s)
+    start = max(seg_start_s, t_from_s)
+    if end <= start:
+        return np.array([start])
+    vel = np.asarray(traj.velocities, dtype=float)
+    v_robot = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
+    speed = max(v_robot, other_speed, 1e-9)
+    dt = min(max_dt_s, resolution_rad / speed)
+    n = max(1, int(math.ceil((end - start) / dt)))
+    return start + (end - start) * np.arange(n + 1) / n
+
+
+class CapsuleKinematics:
+    """Batched world coordinates of a robot's collision capsules (the URDF cylinders as
+    capsules over the same segment, as :class:`CollisionWorld` checks them)."""
+
+    def __init__(self, robot, base_pose: pin.SE3 | None = None):
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.joint_ids = np.array([sg.joint_id for sg in robot.segments])
+        self.local = np.array([[[*sg.p0, 1.0], [*sg.p1, 1.0]] for sg in robot.segments])  # (S, 2, 4)
+        self.radii = np.array([sg.radius for sg in robot.segments])
+        self.base = np.asarray(base_pose.homogeneous if base_pose is not None else np.eye(4))
+
+    def points(self, qs: np.ndarray) -> np.ndarray:
+        """(N, 6) configurations -> (N, S, 2, 3) capsule axis end points [m]."""
+        qs = np.asarray(qs, dtype=float).reshape(-1, self.model.nq)
+        nj = self.model.njoints
+        mats = np.empty((len(qs), nj, 4, 4))
+        for k, q in enumerate(qs):
+            pin.forwardKinematics(self.model, self.data, q)
+            oMi = self.data.oMi
+            for j in range(nj):
+                mats[k, j] = oMi[j].homogeneous
+        world = np.einsum("ij,nsjk->nsik", self.base, mats[:, self.joint_ids])
+        return np.einsum("nsij,spj->nspi", world, self.local)[..., :3]
+
+
+def segment_distances(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Distance between segments [a0, a1] and [b0, b1] (broadcast over leading axes, last axis 3)."""
+    d1, d2, r = a1 - a0, b1 - b0, a0 - b0
+    a = np.einsum("...i,...i->...", d1, d1)
+    e = np.einsum("...i,...i->...", d2, d2)
+    f = np.einsum("...i,...i->...", d2, r)
+    c = np.einsum("...i,...i->...", d1, r)
+    b = np.einsum("...i,...i->...", d1, d2)
+    eps = 1e-12
+    denom = a * e - b * b
+    sc = np.where(denom > eps, np.clip((b * f - c * e) / np.where(denom > eps, denom, 1.0), 0.0, 1.0), 0.0)
+    tc = np.where(e > eps, (b * sc + f) / np.where(e > eps, e, 1.0), 0.0)
+    safe_a = np.where(a > eps, a, 1.0)
+    lo, hi = tc < 0.0, tc > 1.0
+    sc = np.where(lo, np.clip(-c / safe_a, 0.0, 1.0), np.where(hi, np.clip((b - c) / safe_a, 0.0, 1.0), sc))
+    sc = np.where(a > eps, sc, 0.0)
+    tc = np.clip(tc, 0.0, 1.0)
+    p = a0 + d1 * sc[..., None]
+    q = b0 + d2 * tc[..., None]
+    return np.linalg.norm(p - q, axis=-1)
+
+
+def capsule_distances(pa: np.ndarray, ra: np.ndarray, pb: np.ndarray, rb: np.ndarray,
+                      cutoff: float | None = None) -> np.ndarray:
+    """Smallest surface distance [m] between two sets of capsules per sample: ``pa`` (N, S, 2, 3)
+    with radii ``ra`` (S,), ``pb`` (N, T, 2, 3) with ``rb`` (T,) -> (N,) (negative: overlap).
+    ``cutoff``: samples whose bounding boxes are farther apart than this get the box distance
+    (a lower bound > cutoff) instead of the exact one (broad phase)."""
+    n = len(pa)
+    out = np.empty(n)
+    idx = np.arange(n)
+    if cutoff is not None:
+        lo_a = pa.reshape(n, -1, 3).min(axis=1) - ra.max()
+        hi_a = pa.reshape(n, -1, 3).max(axis=1) + ra.max()
+        lo_b = pb.reshape(n, -1, 3).min(axis=1) - rb.max()
+        hi_b = pb.reshape(n, -1, 3).max(axis=1) + rb.max()
+        gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a)), axis=1)
+        far = gap > cutoff
+        out[far] = gap[far]
+        idx = np.flatnonzero(~far)
+    if idx.size:
+        a0, a1 = pa[idx, :, None, 0], pa[idx, :, None, 1]  # (n, S, 1, 3)
+        b0, b1 = pb[idx, None, :, 0], pb[idx, None, :, 1]  # (n, 1, T, 3)
+        d = segment_distances(a0, a1, b0, b1) - ra[None, :, None] - rb[None, None, :]
+        out[idx] = d.reshape(len(idx), -1).min(axis=1)
+    return out
+
+
+_KIN_CACHE: "weakref.WeakKeyDictionary[CollisionWorld, dict]" = weakref.WeakKeyDictionary()
+_KIN_LOCK = threading.Lock()
+
+
+def _kinematics(world: CollisionWorld, arm: int) -> tuple[CapsuleKinematics, CapsuleKinematics]:
+    """Capsule kinematics of our arm and of other arm ``arm`` (same URDF, at its base pose) of
+    ``world``, built once per world and thread (pinocchio Data is not thread-safe)."""
+    key = (arm, threading.get_ident())
+    with _KIN_LOCK:
+        per_world = _KIN_CACHE.setdefault(world, {})
+        kin = per_world.get(key)
+        if kin is None:
+            base = pose_to_se3(world.scene.other_arms[arm].base_pose)
+            kin = (CapsuleKinematics(world.robot), CapsuleKinematics(world.robot, base))
+            per_world[key] = kin
+    return kin
+
+
+def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t_from_s: float,
+                  prediction: Prediction | None, *, arm: int = 0, tail_s: float = 0.0, max_dt_s: float = 0.05,
+                  resolution_rad: float = 0.05, time_margin_s: float = 0.0, margin_growth: float = 0.0) -> MotionCheck:
+    """Check the rest of segment ``traj`` (started at absolute time ``seg_start_s``), from
+    ``t_from_s`` to its end plus ``tail_s`` (the robot at rest at the end), densely in time:
+
+    1. every state against the scene with the other arm at its latest state (``world`` as it is);
+    2. when the other arm moves, every state at time t against the other arm at
+       ``prediction.at(t)``, and with a time margin m(t) = ``time_margin_s`` + ``margin_growth``
+       (t - ``t_from_s``) > 0 also at t - m, t - m/2, t + m/2 and t + m: the robot late or early
+       by up to m (command latency) and the other arm faster or slower than its present velocity
+       along its extrapolated path (it accelerates), an uncertainty growing with the horizon.
+
+    ``world`` is left with the other arm at ``prediction.q`` (its latest state). Returns the first
+    predicted collision in time order.
+    """
+    times = sample_times(traj, seg_start_s, t_from_s, tail_s, max_dt_s, resolution_rad,
+                         prediction.speed if prediction is not None else 0.0)
+    qs = np.array([traj.sample(t - seg_start_s)[0] for t in times])
+    robot = world.robot
+    in_limits = np.all((qs >= robot.lower - 1e-9) & (qs <= robot.upper + 1e-9), axis=1)
+    first_bad = None
+    cause = ""
+    if not in_limits.all():
+        first_bad, cause = int(np.argmin(in_limits)), "limits"
+    has_arm = prediction is not None and len(world.scene.other_arms) > arm
+    if has_arm:
+        world.set_other_arm_q(arm, prediction.q)
+    hits = world.collisions_batch(qs)
+    if hits.any():
+        k = int(np.argmax(hits))
+        if first_bad is None or k < first_bad:
+            first_bad, cause = k, "static"
+    states = len(qs)
+    other_hit = None
+    if has_arm and prediction.moving:
+        use_margin = time_margin_s > 0 or margin_growth > 0
+        stop = first_bad if first_bad is not None else len(qs)
+        if stop > 0 and world.cfg.use_capsules:
+            # capsules in numpy: our arm at t against the other arm at t + j m(t), j in offsets;
+            # the other arm's capsules are computed once on a time grid covering every window
+            own_kin, other_kin = _kinematics(world, arm)
+            pa = own_kin.points(qs[:stop])
+            m = time_margin_s + margin_growth * np.maximum(0.0, times[:stop] - t_from_s)
+            offsets = np.array([0.0, -1.0, 1.0, -0.5, 0.5]) if use_margin else np.array([0.0])
+            t_lo, t_hi = float(times[0] - m.max()), float(times[stop - 1] + m.max())
+            dt_grid = min(max_dt_s, resolution_rad / max(prediction.speed, 1e-9), 0.02)
+            n_grid = max(2, int(math.ceil((t_hi - t_lo) / dt_grid)) + 1)
+            grid = np.linspace(t_lo, t_hi, n_grid)
+            q_grid = prediction.at_many(grid)
+            pb = other_kin.points(q_grid)
+            states += stop + n_grid
+            first = stop
+            for j in offsets:
+                idx = np.clip(np.rint((times[:stop] + j * m - t_lo) / (grid[1] - grid[0])).astype(int), 0, n_grid - 1)
+                d = capsule_distances(pa, own_kin.radii, pb[idx], other_kin.radii, cutoff=world.cfg.padding_m)
+                bad = np.flatnonzero(d < world.cfg.padding_m)
+                if bad.size and bad[0] < first:
+                    first, other_hit = int(bad[0]), q_grid[idx[int(bad[0])]]
+            if first < stop:
+                first_bad, cause = first, "extrapolated"
+        else:
+            try:
+                for k in range(stop):
+                    hit = False
+                    m = time_margin_s + margin_growth * max(0.0, times[k] - t_from_s)
+                    offsets = (0.0, -m, m, -0.5 * m, 0.5 * m) if use_margin and m > 0 else (0.0,)
+                    for off in offsets:
+                        q_other = prediction.at(times[k] + off)
+                        world.set_other_arm_q(arm, q_other)
+                        states += 1
+                        if world.collides(qs[k]):
+                            hit = True
+                            break
+                    if hit:
+                        first_bad, cause, other_hit = k, "extrapolated", q_other
+                        break
+            finally:
+                world.set_other_arm_q(arm, prediction.q)
+    if first_bad is None:
+        return MotionCheck(True, states=states)
+    return MotionCheck(False, float(times[first_bad]), cause, qs[first_bad].copy(), other_hit, states)

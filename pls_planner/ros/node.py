@@ -1,0 +1,313 @@
+"""The ``pls_planner`` ROS 2 node: PLS replanning for a UR10e beside a moving second arm.
+
+Run: ``pls_planner --ros-args --params-file config/pls_planner.yaml`` (console script) or
+``python -m pls_planner.ros.node``.
+
+Topics (names are parameters, see :mod:`pls_planner.ros.params`):
+
+- in: ``/joint_states`` (sensor_msgs/JointState; other joints in it are ignored), the other arm's
+  ``/other_arm/joint_states`` (names with ``node.other_arm.tf_prefix``), ``~/goal_pose``
+  (geometry_msgs/PoseStamped of the tool in the robot base frame, solved by IK) and
+  ``~/goal_joints`` (sensor_msgs/JointState); a new goal preempts the old one;
+- out: ``/scaled_joint_trajectory_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory,
+  reliable), ``~/markers`` (visualization_msgs/MarkerArray), ``/diagnostics``
+  (diagnostic_msgs/DiagnosticArray: cycle time, predicted and measured planning time, status).
+
+The cycle itself is :class:`pls_planner.ros.core.PlannerCore` (no ROS in it); this module only
+wires it: parameters with descriptors and a validating ``add_on_set_parameters_callback``,
+subscriptions in one callback group, the timer in another, on a MultiThreadedExecutor.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import traceback
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+import pls_msgs_py as pm
+
+from ..config import share_dir
+from ..errors import ConfigError, ModelFileError, PlsError
+from ..robot import Robot
+from .core import Command, CycleOutput, PlannerCore
+from .params import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
+
+NODE_NAME = "pls_planner"
+
+_TYPES = {"bool": ParameterType.PARAMETER_BOOL, "integer": ParameterType.PARAMETER_INTEGER,
+          "double": ParameterType.PARAMETER_DOUBLE, "string": ParameterType.PARAMETER_STRING,
+          "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY, "string_array": ParameterType.PARAMETER_STRING_ARRAY}
+
+RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_LAST, depth=10)
+
+
+def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=spec.description,
+                            read_only=spec.read_only)
+    if spec.kind == "double" and spec.low is not None and spec.high is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    if spec.kind == "integer" and spec.low is not None and spec.high is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    if spec.choices:
+        d.additional_constraints = f"one of {list(spec.choices)}"
+    elif spec.kind == "double_array" and spec.low is not None:
+        d.additional_constraints = f"each value in [{spec.low}, {spec.high}]"
+    return d
+
+
+def resolve_model_dir(path: str) -> Path:
+    p = Path(path)
+    return p if p.is_absolute() or p.exists() else share_dir() / p
+
+
+def load_model(cfg: Any, logger: Any) -> Any:
+    """The SubgoalModel of ``cfg.pls.model_dir``, or None (with a WARN) when it is missing or
+    unreadable."""
+    path = resolve_model_dir(cfg.pls.model_dir)
+    if not path.exists():
+        logger.warning(f"no PLS model at {path}: planning straight to the goal with range-shaped RRTConnect")
+        return None
+    try:
+        from ..learning.inference import SubgoalModel
+
+        return SubgoalModel.load(path)
+    except (ModelFileError, PlsError, OSError, RuntimeError, ValueError) as exc:
+        logger.warning(f"cannot load the PLS model {path} ({exc}): planning straight to the goal with "
+                       "range-shaped RRTConnect")
+        return None
+
+
+class PlsPlannerNode(Node):
+    """See the module docstring. ``model``: inject a model object (tests); None: load
+    ``pls.model_dir`` unless ``node.fallback_rrtconnect``."""
+
+    def __init__(self, *, model: Any = None, parameter_overrides: list | None = None, **kwargs: Any):
+        super().__init__(NODE_NAME, parameter_overrides=parameter_overrides, **kwargs)
+        self._factory = pm.as_factory(None)
+        self._specs = {s.name: s for s in all_specs()}
+        for spec in self._specs.values():
+            if spec.name == "node.controller_joint_names":
+                continue  # declared below, its default depends on the robot
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        flat = self._values()
+        try:
+            cfg = config_from(flat)
+        except ConfigError as exc:
+            raise ConfigError(f"invalid parameters: {exc}") from exc
+        robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+        spec = self._specs["node.controller_joint_names"]
+        self.declare_parameter(spec.name, list(robot.joint_names), _descriptor(spec))
+        flat = self._values()
+        reason = validate(self._specs, {}, flat, started=False)
+        if reason:
+            raise ConfigError(f"invalid parameters: {reason}")
+        settings = settings_from(flat)
+        self.controller_joint_names = tuple(settings.controller_joint_names) or robot.joint_names
+        if len(self.controller_joint_names) != len(robot.joint_names):
+            raise ConfigError(f"node.controller_joint_names needs {len(robot.joint_names)} names, "
+                              f"got {list(self.controller_joint_names)}")
+        obstacles = obstacles_from(settings)
+        self._injected_model = model
+        if model is None and not settings.fallback_rrtconnect:
+            model = load_model(cfg, self.get_logger())
+        elif settings.fallback_rrtconnect:
+            self.get_logger().warning("node.fallback_rrtconnect: planning straight to the goal with range-shaped "
+                                      "RRTConnect, no PLS")
+        self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
+        self.core.command_sink = self._send_command
+        self.robot = robot
+        self._flat = flat
+        self._dirty = False
+        self._param_lock = threading.Lock()
+        self._cycle_ms: list[float] = []
+        self.cycle_errors = 0
+
+        self._sub_group = MutuallyExclusiveCallbackGroup()
+        self._timer_group = MutuallyExclusiveCallbackGroup()
+        s = settings
+        own_topic, other_topic = s.joint_states_topic, s.other_arm_joint_states_topic
+        if s.other_arm_enabled and other_topic == own_topic:
+            self.create_subscription(JointState, own_topic, self._on_both, qos_profile_sensor_data,
+                                     callback_group=self._sub_group)
+        else:
+            self.create_subscription(JointState, own_topic, self._on_joint_state, qos_profile_sensor_data,
+                                     callback_group=self._sub_group)
+            if s.other_arm_enabled:
+                self.create_subscription(JointState, other_topic, self._on_other, qos_profile_sensor_data,
+                                         callback_group=self._sub_group)
+        self.create_subscription(PoseStamped, "~/goal_pose", self._on_goal_pose, RELIABLE, callback_group=self._sub_group)
+        self.create_subscription(JointState, "~/goal_joints", self._on_goal_joints, RELIABLE,
+                                 callback_group=self._sub_group)
+        self.trajectory_pub = self.create_publisher(JointTrajectory, s.trajectory_topic, RELIABLE)
+        self.markers_pub = self.create_publisher(MarkerArray, s.markers_topic, RELIABLE)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, s.diagnostics_topic, RELIABLE)
+        self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._bad_input_logged: set[str] = set()
+        self.get_logger().info(
+            f"pls_planner ready: mode {'PLS' if self.core.pls is not None else 'RRTConnect fallback'}, "
+            f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
+            f"{'on ' + other_topic if s.other_arm_enabled else 'off'}, commands on {s.trajectory_topic}")
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _values(self) -> dict[str, Any]:
+        out = {}
+        for name in self._specs:
+            if self.has_parameter(name):
+                v = self.get_parameter(name).value
+                out[name] = list(v) if isinstance(v, (tuple, list)) or hasattr(v, "tolist") else v
+        return out
+
+    def _bad_input(self, what: str, exc: Exception) -> None:
+        key = f"{what}:{type(exc).__name__}"
+        if key not in self._bad_input_logged:  # once per kind, not at 125 Hz
+            self._bad_input_logged.add(key)
+            self.get_logger().error(f"ignoring {what}: {exc}")
+
+    # -- callbacks ------------------------------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            self.core.on_joint_state(msg, self.now_s())
+        except PlsError as exc:
+            self._bad_input(self.core.settings.joint_states_topic, exc)
+
+    def _on_other(self, msg: JointState) -> None:
+        try:
+            self.core.on_other_joint_state(msg, self.now_s())
+        except PlsError as exc:
+            self._bad_input(self.core.settings.other_arm_joint_states_topic, exc)
+
+    def _on_both(self, msg: JointState) -> None:
+        t = self.now_s()
+        for fn, what in ((self.core.on_joint_state, "own"), (self.core.on_other_joint_state, "other")):
+            try:
+                fn(msg, t)
+            except PlsError as exc:
+                self._bad_input(f"joint_states ({what} arm)", exc)
+
+    def _on_goal_pose(self, msg: PoseStamped) -> None:
+        self.core.submit_goal("pose", msg)
+
+    def _on_goal_joints(self, msg: JointState) -> None:
+        self.core.submit_goal("joints", msg)
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        changes = {}
+        for p in params:
+            v = p.value
+            changes[p.name] = list(v) if hasattr(v, "tolist") or isinstance(v, tuple) else v
+        with self._param_lock:
+            reason = validate(self._specs, self._flat, changes, started=True)
+            if reason:
+                self.get_logger().warning(f"parameter change rejected: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+            self._flat = {**self._flat, **{k: v for k, v in changes.items() if k in self._specs}}
+            self._dirty = True
+        return SetParametersResult(successful=True, reason="")
+
+    def _apply_parameters(self) -> None:
+        with self._param_lock:
+            flat, self._dirty = dict(self._flat), False
+        cfg = config_from(flat)
+        settings = settings_from(flat)
+        old = self.core.settings
+        model = None
+        if self.core.model is None and not settings.fallback_rrtconnect and old.fallback_rrtconnect:
+            model = self._injected_model or load_model(cfg, self.get_logger())
+        self.core.reconfigure(cfg, settings, model)
+        if settings.cycle_period_s != old.cycle_period_s:
+            self.timer.timer_period_ns = int(settings.cycle_period_s * 1e9)
+        self.get_logger().info("parameters applied")
+
+    def _on_timer(self) -> None:
+        try:
+            if self._dirty:
+                self._apply_parameters()
+            out = self.core.cycle()
+        except Exception as exc:  # noqa: BLE001 - a bug must not leave the arm moving unsupervised
+            self.cycle_errors += 1
+            self.get_logger().error(f"planning cycle crashed: {exc}\n{traceback.format_exc()}")
+            out = CycleOutput(level=2, message=f"planning cycle crashed: {exc}")
+            st = self.core.own_state()
+            if st is not None:
+                out.commands.append(Command("hold", st[0], None, "cycle crashed"))
+                self._send_command(out.commands[-1])
+        self._publish(out)
+
+    # -- output ---------------------------------------------------------------------------------
+    def _publish(self, out: CycleOutput) -> None:
+        s = self.core.settings
+        f = self._factory
+        now = self.now_s()
+        if s.publish_markers and out.markers is not None:
+            m = out.markers
+            self.markers_pub.publish(pm.markers(f, self.robot.base_frame, now, candidates=m.candidates,
+                                                subgoal_segments=m.subgoal_segments, subgoal_tool=m.subgoal_tool,
+                                                tool_path=m.tool_path, goal_tool=m.goal_tool))
+        cycle_ms = out.cycle_s * 1e3
+        self._cycle_ms.append(cycle_ms)
+        extra = dict(out.values)
+        if out.events:
+            extra["events"] = " | ".join(out.events)
+        extra["commands"] = ",".join(c.kind for c in out.commands) or "none"
+        self.diagnostics_pub.publish(pm.planner_diagnostics(
+            f, out.level, out.message, cycle_ms=cycle_ms, predicted_t95_s=out.predicted_t95_s,
+            planning_time_s=out.planning_time_s, stamp_s=now, extra=extra))
+
+    def _send_command(self, cmd: Command) -> None:
+        self.trajectory_pub.publish(self._command_msg(cmd))
+
+    def _command_msg(self, cmd: Command) -> JointTrajectory:
+        f = self._factory
+        if cmd.kind == "hold":
+            return pm.hold_trajectory(f, cmd.q, self.controller_joint_names, self.core.settings.hold_time_s,
+                                      frame_id=self.robot.base_frame)
+        return pm.joint_trajectory(f, cmd.trajectory, self.controller_joint_names, current=cmd.q,
+                                   frame_id=self.robot.base_frame, max_points=self.core.settings.max_points)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlsPlannerNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        try:
+            executor.spin()
+        finally:
+            executor.shutdown()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        if node is None:
+            rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+            return 2
+        raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,171 @@
+"""Simulated arms, each runnable as its own process.
+
+- ``driver``: a UR10e driver that follows ``trajectory_msgs/JointTrajectory`` on
+  ``/scaled_joint_trajectory_controller/joint_trajectory`` like joint_trajectory_controller
+  (zero stamp: start now; a new trajectory replaces the old one; cubic interpolation between
+  points) and publishes ``/joint_states`` (positions and velocities) at ``rate_hz`` (default 150,
+  at least 125).
+- ``other_arm``: the second UR10e following a fixed trajectory from right to left across the
+  table (:class:`pls_planner.ros.scenario.OtherArmScript`), published on
+  ``/other_arm/joint_states`` with joint names prefixed ``other_``. It starts ``start_delay_s``
+  after start-up, or, with ``autostart`` false, when a message arrives on ``~/start``
+  (std_msgs/Empty).
+
+Run: ``pls_sim`` / ``pls_other_arm`` (console scripts), or ``python -m pls_planner.ros.sim driver``
+and ``python -m pls_planner.ros.sim other_arm`` (``--ros-args -p name:=value`` as usual).
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty
+from trajectory_msgs.msg import JointTrajectory
+
+import pls_msgs_py as pm
+
+from ..robot import UR_JOINTS
+from .follower import TrajectoryFollower
+from .scenario import G_START, OTHER_PREFIX, OTHER_TOPIC, P_LEFT, P_RIGHT, OtherArmScript
+
+RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_LAST, depth=10)
+STATES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                        history=HistoryPolicy.KEEP_LAST, depth=20)
+
+
+def _now_s(node: Node) -> float:
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+class SimDriver(Node):
+    """Simulated UR10e behind joint_trajectory_controller."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__("ur_sim", **kwargs)
+        self.declare_parameter("tf_prefix", "")
+        self.declare_parameter("initial_positions", [float(v) for v in G_START])
+        self.declare_parameter("rate_hz", 150.0)
+        self.declare_parameter("trajectory_topic", "/scaled_joint_trajectory_controller/joint_trajectory")
+        self.declare_parameter("joint_states_topic", "/joint_states")
+        prefix = self.get_parameter("tf_prefix").value
+        self.joint_names = tuple(prefix + n for n in UR_JOINTS)
+        q0 = np.asarray(self.get_parameter("initial_positions").value, dtype=float)
+        self.follower = TrajectoryFollower(self.joint_names, q0)
+        rate = float(self.get_parameter("rate_hz").value)
+        if rate < 125.0:
+            self.get_logger().warning(f"rate_hz {rate} is below the UR driver's 125 Hz")
+        self._factory = pm.as_factory(None)
+        self.pub = self.create_publisher(JointState, self.get_parameter("joint_states_topic").value, STATES_QOS)
+        self.create_subscription(JointTrajectory, self.get_parameter("trajectory_topic").value, self._on_trajectory,
+                                 RELIABLE)
+        self.create_timer(1.0 / rate, self._tick)
+        self.received = 0
+        self.get_logger().info(f"simulated UR10e at {q0.round(3).tolist()}, joint states at {rate:.0f} Hz")
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        now = _now_s(self)
+        self.received += 1
+        try:
+            times, pos, vel = pm.trajectory_points(msg)
+        except Exception as exc:  # noqa: BLE001 - reject like the controller, keep running
+            self.get_logger().error(f"trajectory rejected: {exc}")
+            return
+        reason = self.follower.set_trajectory(now, list(msg.joint_names), times, pos, vel, pm.stamp_to_s(msg.header.stamp))
+        if reason:
+            self.get_logger().error(f"trajectory rejected: {reason}")
+
+    def _tick(self) -> None:
+        now = _now_s(self)
+        q, v = self.follower.state(now)
+        self.pub.publish(pm.joint_state(self._factory, self.joint_names, q, v, stamp_s=now))
+
+
+class OtherArmSim(Node):
+    """The second arm on its fixed right-to-left trajectory."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__("other_arm_sim", **kwargs)
+        self.declare_parameter("tf_prefix", OTHER_PREFIX)
+        self.declare_parameter("joint_states_topic", OTHER_TOPIC)
+        self.declare_parameter("rate_hz", 125.0)
+        self.declare_parameter("autostart", True)
+        self.declare_parameter("start_delay_s", 1.0)
+        self.declare_parameter("duration_s", 8.0)
+        self.declare_parameter("q_from", [float(v) for v in P_RIGHT])
+        self.declare_parameter("q_to", [float(v) for v in P_LEFT])
+        self.declare_parameter("back_and_forth", False)
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.joint_names = tuple(g("tf_prefix") + n for n in UR_JOINTS)
+        self._factory = pm.as_factory(None)
+        self._script_args = dict(duration_s=float(g("duration_s")), q_from=tuple(g("q_from")), q_to=tuple(g("q_to")),
+                                 back_and_forth=bool(g("back_and_forth")))
+        self.script = OtherArmScript(t0_s=float("inf"), **self._script_args)
+        if g("autostart"):
+            self.start(float(g("start_delay_s")))
+        self.create_subscription(Empty, "~/start", lambda _m: self.start(float(g("start_delay_s"))), RELIABLE)
+        self.pub = self.create_publisher(JointState, g("joint_states_topic"), STATES_QOS)
+        self.create_timer(1.0 / float(g("rate_hz")), self._tick)
+
+    def start(self, delay_s: float = 0.0) -> float:
+        t0 = _now_s(self) + delay_s
+        self.script = OtherArmScript(t0_s=t0, **self._script_args)
+        self.get_logger().info(f"other arm starts its {self.script.duration_s:.1f} s move in {delay_s:.1f} s")
+        return t0
+
+    def _tick(self) -> None:
+        now = _now_s(self)
+        q, v = self.script.at(now)
+        self.pub.publish(pm.joint_state(self._factory, self.joint_names, q, v, stamp_s=now))
+
+
+def _run(factory) -> int:
+    rclpy.init(args=sys.argv)
+    node = None
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        try:
+            executor.spin()
+        finally:
+            executor.shutdown()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main_driver() -> int:
+    return _run(SimDriver)
+
+
+def main_other_arm() -> int:
+    return _run(OtherArmSim)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rclpy.utilities import remove_ros_args
+
+    args = remove_ros_args(sys.argv if argv is None else argv)[1:]
+    which = args[0] if args else ""
+    if which == "driver":
+        return main_driver()
+    if which in ("other_arm", "other-arm"):
+        return main_other_arm()
+    sys.stderr.write("usage: python -m pls_planner.ros.sim driver|other_arm [--ros-args ...]\n")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

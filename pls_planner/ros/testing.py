@@ -1,0 +1,151 @@
+"""Helpers for running nodes over real DDS in tests and the demo: an isolated rclpy context
+(its own ROS_DOMAIN_ID, discovery limited to localhost) spun by a MultiThreadedExecutor on a
+background thread, and message collectors."""
+
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+import traceback
+from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ["RosHarness", "Collector", "isolated_ros_env"]
+
+_ENV_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
+
+
+def isolated_ros_env(domain_id: int | None = None) -> dict[str, str]:
+    """Environment variables for an isolated ROS graph on this machine."""
+    d = domain_id if domain_id is not None else random.SystemRandom().randint(1, 100)
+    return {"ROS_DOMAIN_ID": str(d), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+class Collector:
+    """Subscribes ``topic`` on ``node`` and keeps ``(receipt time [s], message)`` pairs."""
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, reliable: bool = True, depth: int = 200):
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST, depth=depth)
+        self.node = node
+        self.items: list[tuple[float, Any]] = []
+        self._lock = threading.Lock()
+        self.sub = node.create_subscription(msg_type, topic, self._cb, qos)
+
+    def _cb(self, msg: Any) -> None:
+        t = self.node.get_clock().now().nanoseconds * 1e-9
+        with self._lock:
+            self.items.append((t, msg))
+
+    def messages(self) -> list[Any]:
+        with self._lock:
+            return [m for _t, m in self.items]
+
+    def since(self, t0: float) -> list[tuple[float, Any]]:
+        with self._lock:
+            return [(t, m) for t, m in self.items if t >= t0]
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self.items)
+
+    def last(self) -> Any:
+        with self._lock:
+            return self.items[-1][1] if self.items else None
+
+
+class RosHarness:
+    """``with RosHarness() as h:`` -- an rclpy context on its own domain, with an executor spinning
+    every node added with :meth:`add` on a background thread."""
+
+    def __init__(self, domain_id: int | None = None, threads: int = 4):
+        self.env = isolated_ros_env(domain_id)
+        self.domain_id = int(self.env["ROS_DOMAIN_ID"])
+        self.threads = threads
+        self.context: Context | None = None
+        self.executor: MultiThreadedExecutor | None = None
+        self._nodes: list[Node] = []
+        self._saved: dict[str, str | None] = {}
+        self._thread: threading.Thread | None = None
+        self._stopping = False
+        self.errors: list[str] = []
+
+    def __enter__(self) -> "RosHarness":
+        self._saved = {k: os.environ.get(k) for k in _ENV_KEYS}
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        os.environ.update(self.env)
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.executor = MultiThreadedExecutor(num_threads=self.threads, context=self.context)
+        self._thread = threading.Thread(target=self._spin, daemon=True, name="ros-harness")
+        self._thread.start()
+        return self
+
+    def _spin(self) -> None:
+        """Spin until shutdown; an exception raised by a callback is recorded in :attr:`errors`
+        (tests assert there is none) instead of ending the spin for every node."""
+        while self.context is not None and self.context.ok() and not self._stopping:
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # noqa: BLE001
+                if self._stopping or not self.context.ok():
+                    break
+                if type(exc).__name__ == "InvalidHandle":
+                    continue  # a node destroyed while the executor waited on it: teardown race
+                self.errors.append(traceback.format_exc())
+
+    def node(self, name: str) -> Node:
+        n = rclpy.create_node(name, context=self.context)
+        return self.add(n)
+
+    def add(self, node: Node) -> Node:
+        self._nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def remove(self, node: Node) -> None:
+        if node in self._nodes:
+            self._nodes.remove(node)
+            self.executor.remove_node(node)
+            time.sleep(0.15)  # let the spin thread leave its wait on the node's entities
+            node.destroy_node()
+
+    @staticmethod
+    def wait_for(pred: Callable[[], Any], timeout_s: float, period_s: float = 0.02) -> Any:
+        """Poll ``pred`` until it returns something truthy (returned) or ``timeout_s`` passes (None)."""
+        t_end = time.monotonic() + timeout_s
+        while True:
+            v = pred()
+            if v:
+                return v
+            if time.monotonic() > t_end:
+                return None
+            time.sleep(period_s)
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stopping = True
+        try:
+            if self._thread is not None:
+                self._thread.join(5.0)
+            if self.executor is not None:
+                self.executor.shutdown(timeout_sec=5.0)
+            for n in list(self._nodes):
+                try:
+                    n.destroy_node()
+                except Exception:  # noqa: BLE001
+                    pass
+            self._nodes.clear()
+            rclpy.try_shutdown(context=self.context)
+        finally:
+            for k, v in self._saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v

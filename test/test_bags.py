@@ -1,0 +1,178 @@
+"""Bags: recording live topics into MCAP rosbag2 bags, the committed test bags, and replaying
+the two-arm bag into the real node (with the simulated driver) while recording what it
+publishes; every published segment is then checked densely in time against the recorded
+motion of the other arm."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import pls_msgs_py as pm
+from pls_planner.config import load_config
+from pls_planner.robot import UR_JOINTS
+from pls_planner.ros import scenario as sc
+
+ROOT = Path(__file__).resolve().parent.parent
+TWO_ARM = ROOT / "test" / "bags" / "two_arm"
+TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
+
+
+@pytest.fixture(scope="module")
+def ros():
+    from pls_planner.ros.testing import RosHarness
+
+    with RosHarness(threads=4) as h:
+        yield h
+
+
+def _stamp(msg) -> float:
+    return pm.stamp_to_s(msg.header.stamp)
+
+
+def test_committed_two_arm_bag():
+    from pls_planner.ros.bags import read_bag
+
+    meta = yaml.safe_load((TWO_ARM / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    data = read_bag(TWO_ARM)
+    assert set(data) == {"/joint_states", sc.OTHER_TOPIC, "/pls_planner/goal_joints"}
+    own = np.array([pm.joint_state_to_q(m, UR_JOINTS) for _t, m in data["/joint_states"]])
+    assert np.allclose(own, sc.G_START)
+    other = data[sc.OTHER_TOPIC]
+    ns = np.array([tn for tn, _m in other])
+    t = (ns - ns[0]) * 1e-9
+    q = np.array([pm.joint_state_to_q(m, UR_JOINTS, "other_") for _t, m in other])
+    assert t[-1] - t[0] == pytest.approx(12.0) and np.allclose(np.diff(t), 0.02)
+    assert np.allclose([_stamp(m) - ns[0] * 1e-9 for _t, m in other], t, atol=1e-6)  # stamped with their bag time
+    assert q[0, 0] == pytest.approx(1.2) and q[-1, 0] == pytest.approx(-1.2)  # right to left
+    assert np.all(np.diff(q[:, 0]) <= 1e-12)
+    (tg, goal), = data["/pls_planner/goal_joints"]
+    assert np.allclose(pm.joint_goal_to_q(goal, UR_JOINTS), sc.G_GOAL) and (tg - ns[0]) * 1e-9 == pytest.approx(3.0, abs=1e-3)
+
+
+def test_recorder_writes_live_topics_that_read_back(ros, tmp_path):
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pls_planner.ros.bags import BagRecorder, read_bag
+
+    node = ros.node("bag_source")
+    rec_node = ros.node("bag_recorder")
+    f = pm.as_factory(None)
+    pub_js = node.create_publisher(JointState, "/rec_test/joint_states", 10)
+    pub_tr = node.create_publisher(JointTrajectory, "/rec_test/trajectory", 10)
+    time.sleep(0.2)
+    explicit = BagRecorder(rec_node, tmp_path / "explicit", {"/rec_test/joint_states": "sensor_msgs/msg/JointState"})
+    discovered = BagRecorder(rec_node, tmp_path / "all")  # every topic on the graph
+    assert ros.wait_for(lambda: "/rec_test/trajectory" in discovered.counts and
+                        pub_js.get_subscription_count() >= 2, 5.0)
+    time.sleep(0.3)
+    sent = []
+    for k in range(20):
+        q = np.full(6, 0.01 * k)
+        pub_js.publish(pm.joint_state(f, UR_JOINTS, q, stamp_s=100.0 + k))
+        sent.append(q)
+        time.sleep(0.01)
+    pub_tr.publish(pm.hold_trajectory(f, np.ones(6), UR_JOINTS, 0.1))
+    assert ros.wait_for(lambda: explicit.counts["/rec_test/joint_states"] == 20
+                        and discovered.counts.get("/rec_test/trajectory") == 1, 5.0), (explicit.counts, discovered.counts)
+    explicit.close()
+    discovered.close()
+    a = read_bag(tmp_path / "explicit")
+    assert list(a) == ["/rec_test/joint_states"]
+    got = [pm.joint_state_to_q(m, UR_JOINTS) for _t, m in a["/rec_test/joint_states"]]
+    assert np.allclose(got, sent)
+    assert [_stamp(m) for _t, m in a["/rec_test/joint_states"]] == [100.0 + k for k in range(20)]
+    times = [t for t, _m in a["/rec_test/joint_states"]]
+    assert times == sorted(times) and (times[-1] - times[0]) * 1e-9 > 0.15  # receipt times
+    b = read_bag(tmp_path / "all")
+    assert len(b["/rec_test/joint_states"]) == 20 and len(b["/rec_test/trajectory"]) == 1
+    assert np.allclose(np.asarray(b["/rec_test/trajectory"][0][1].points[0].positions, dtype=float), 1.0)
+    meta = yaml.safe_load((tmp_path / "all" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    ros.remove(node)
+    ros.remove(rec_node)
+
+
+def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
+    """The bag's other-arm states and goal, with their original timing, into the node; our arm
+    is the simulated driver (started at the bag's own-arm state). Recorded: what the node
+    commands, what both arms did."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
+
+    from pls_planner.ros.bags import read_bag, replay_into_node
+    from pls_planner.ros.closed_loop import check_segments_against, collisions_over_time
+    from pls_planner.ros.node import PlsPlannerNode
+    from pls_planner.ros.sim import SimDriver
+    from pls_planner.ros.testing import Collector
+
+    cfg = load_config()
+    first_own = pm.joint_state_to_q(read_bag(TWO_ARM, ["/joint_states"])["/joint_states"][0][1], UR_JOINTS)
+    n_err = len(ros.errors)
+    planner = ros.add(PlsPlannerNode(parameter_overrides=[Parameter("node.fallback_rrtconnect", value=True)],
+                                     context=ros.context))
+    sim = ros.add(SimDriver(parameter_overrides=[Parameter("initial_positions", value=[float(v) for v in first_own])],
+                            context=ros.context))
+    io = ros.node("bag_io")
+    diag = Collector(io, DiagnosticArray, "/diagnostics")
+    recorded = {"/joint_states": "sensor_msgs/msg/JointState", sc.OTHER_TOPIC: "sensor_msgs/msg/JointState",
+                TRAJ_TOPIC: "trajectory_msgs/msg/JointTrajectory", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+
+    def reached_goal():
+        return any(d.status[0].message == "goal reached" for d in diag.messages())
+
+    player, recorder = replay_into_node(io, TWO_ARM, tmp_path / "replay", [sc.OTHER_TOPIC, "/pls_planner/goal_joints"],
+                                        recorded, tail_s=2.0, until=reached_goal)  # 12 s, original timing
+    assert player.counts == {sc.OTHER_TOPIC: 601, "/pls_planner/goal_joints": 1}
+    assert recorder.counts[sc.OTHER_TOPIC] == 601  # nothing lost
+    reached = reached_goal()
+    assert reached, [d.status[0].message for d in diag.messages()][-8:]
+    assert planner.cycle_errors == 0 and not ros.errors[n_err:], ros.errors[n_err:][:1]
+
+    data = read_bag(tmp_path / "replay")
+    # replay kept the timing: the other arm's states arrive every 20 ms over the bag's 12 s
+    other = data[sc.OTHER_TOPIC]
+    t_other = np.array([t for t, _m in other]) * 1e-9  # receipt times
+    gaps = np.flatnonzero(np.diff([_stamp(m) for _t, m in other]) > 0.03)
+    assert len(other) == 601, (len(other), gaps, _stamp(other[0][1]) - player.offset_ns * 1e-9)
+    assert t_other[-1] - t_other[0] == pytest.approx(12.0, abs=0.6)  # receipt times, on a busy machine
+    assert np.median(np.diff(t_other)) == pytest.approx(0.02, abs=0.003)
+    q_other = np.array([pm.joint_state_to_q(m, UR_JOINTS, "other_") for _t, m in other])
+    s_other = np.array([_stamp(m) for _t, m in other])  # header stamps: when each state was true
+    segs = []
+    for t, m in data[TRAJ_TOPIC]:
+        times, pos, vel = pm.trajectory_points(m, robot.joint_names)
+        assert np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+        assert np.all(pos >= robot.lower) and np.all(pos <= robot.upper)  # limits
+        assert np.all(np.abs(vel) <= robot.velocity_limits * (1 + 1e-6))
+        assert np.allclose(vel[-1], 0.0)
+        segs.append((t * 1e-9, times, pos))
+    assert sum(len(p) > 1 for _t, _ti, p in segs) >= 1
+    # every segment, until the next replaces it, against what the other arm really did (10 ms steps)
+    checks = check_segments_against(robot, cfg, (sc.TABLE,), segs, s_other, q_other, dt_s=0.01, padding_m=0.0)
+    assert all(c["collision_free"] for c in checks), checks
+    # the simulated arm reached the goal without touching the other arm
+    own = data["/joint_states"]
+    t_own = np.array([_stamp(m) for _t, m in own])  # stamped by the simulated driver
+    q_own = np.array([pm.joint_state_to_q(m, UR_JOINTS) for _t, m in own])
+    assert np.allclose(q_own[-1], sc.G_GOAL, atol=cfg and 0.011)
+    q_other_at_own = np.stack([np.interp(t_own, s_other, q_other[:, j]) for j in range(6)], axis=1)
+    during = (t_own >= s_other[0]) & (t_own <= s_other[-1])
+    res = collisions_over_time(robot, (sc.TABLE,), t_own[during][::4], q_own[during][::4], q_other_at_own[during][::4],
+                               clearance_every=5)
+    if res["collisions"]:
+        import shutil
+
+        shutil.copytree(tmp_path / "replay", "/tmp/replay_fail", dirs_exist_ok=True)
+    assert res["collisions"] == 0, (res, t_other[0])
+    assert res["min_clearance_other_m"] > 0.0
+    assert not math.isnan(float(pm.diagnostic_values(data["/diagnostics"][-1][1].status[0])["cycle_ms"]))
+    for n in (planner, sim, io):
+        ros.remove(n)

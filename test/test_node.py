@@ -1,0 +1,595 @@
+"""The pls_planner node: its ROS-free logic (extrapolation, segment checks over time, goals,
+parameters, trajectory following, the scenario, the cycle in closed loop), then the real rclpy
+node over DDS on an isolated domain (segments after a goal, a hold on a predicted collision,
+rejected parameters, rejected goals, PLS mode with a stand-in model)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pls_msgs_py as pm
+from pls_planner.collision import CollisionWorld
+from pls_planner.config import load_config
+from pls_planner.robot import UR_JOINTS
+from pls_planner.scene import Scene
+from pls_planner.trajectory import time_parameterize
+from pls_planner.ros import scenario as sc
+from pls_planner.ros.core import PlannerCore
+from pls_planner.ros.follower import TrajectoryFollower
+from pls_planner.ros.goals import joint_goal, pose_goal
+from pls_planner.ros.motion import ArmStateEstimator, Prediction, check_segment
+from pls_planner.ros.params import NODE_PARAMS, NodeSettings, all_specs, settings_from, validate
+
+ROOT = Path(__file__).resolve().parent.parent
+F = pm.as_factory(None)
+IN_TABLE = np.array([0.0, 0.4, 0.0, -1.57, 0.0, 0.0])  # upper arm and forearm through the table
+OUT_OF_LIMITS = np.array([0.0, -1.57, 7.0, -1.57, -1.57, 0.0])
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def world(robot, cfg):
+    return CollisionWorld(robot, sc.scene(sc.P_RIGHT), cfg.collision)
+
+
+@pytest.fixture(scope="module")
+def line_traj(robot, cfg):
+    """Straight joint-space segment start -> goal of the scenario (1.27 s)."""
+    return time_parameterize(np.stack([sc.G_START, sc.G_GOAL]), robot.velocity_limits, cfg.trajectory)
+
+
+def p_at(pan):
+    q = sc.P_RIGHT.copy()
+    q[0] = pan
+    return q
+
+
+# -- ROS-free logic ----------------------------------------------------------------------------------
+def test_helper_modules_do_not_import_rclpy():
+    mods = ["motion", "goals", "params", "core", "follower", "scenario", "closed_loop"]
+    code = ("import sys, importlib\n"
+            f"for m in {mods!r}: importlib.import_module('pls_planner.ros.' + m)\n"
+            "print('RCLPY', sorted(k for k in sys.modules if k == 'rclpy' or k.startswith('rclpy.')))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "RCLPY []" in out.stdout
+
+
+def test_estimator_velocity_and_clock_fallback():
+    est = ArmStateEstimator(window_s=0.1)
+    v_true = np.array([0.5, -0.2, 0, 0, 0, 1.0])
+    for k in range(20):  # stamped on the receiving clock
+        t = 100.0 + k * 0.008
+        est.update(t + 0.002, v_true * t, stamp_s=t)
+    assert np.allclose(est.velocity(), v_true, atol=1e-6)
+    pred = est.prediction()
+    assert pred.t_ref == pytest.approx(100.0 + 19 * 0.008)
+    assert np.allclose(pred.at(pred.t_ref + 0.5), v_true * (pred.t_ref + 0.5), atol=1e-6)
+    # stamps on another clock (a bag from 2023): receipt times are used
+    est2 = ArmStateEstimator(window_s=0.1)
+    for k in range(10):
+        est2.update(50.0 + 0.01 * k, np.full(6, 0.1 * k), stamp_s=1.7e9 + 0.01 * k)
+    assert np.allclose(est2.velocity(), 10.0)
+    assert est2.prediction().t_ref == pytest.approx(50.09)
+    # horizon cap and joint limit clipping
+    p = Prediction(0.0, np.zeros(6), np.ones(6), -np.ones(6), np.ones(6) * 0.5, horizon_s=0.2)
+    assert np.allclose(p.at(10.0), 0.2) and np.allclose(Prediction(0.0, np.zeros(6), np.ones(6), -np.ones(6),
+                                                                   np.ones(6) * 0.5).at(10.0), 0.5)
+    assert np.allclose(est2.prediction(stationary=True).v, 0.0)
+
+
+def test_segment_check_sees_the_extrapolated_motion(world, line_traj):
+    # the other arm is clear of the whole segment where it is now ...
+    static = check_segment(world, line_traj, 0.0, 0.0, Prediction(0.0, p_at(1.2), np.zeros(6)))
+    assert static.ok
+    # ... but heading for the middle at 1.2 rad/s it meets the segment: caught by extrapolation
+    v = np.zeros(6)
+    v[0] = -1.2
+    chk = check_segment(world, line_traj, 0.0, 0.05, Prediction(0.05, p_at(1.2), v))
+    assert not chk.ok and chk.cause == "extrapolated"
+    assert np.allclose(world.scene.other_arms[0].q, p_at(1.2))  # the world is left at the latest state
+    # and that is a true collision: the arms do meet if the segment runs on
+    truth = None
+    for t in np.arange(0.05, line_traj.duration_s, 0.005):
+        world.set_other_arm_q(0, p_at(1.2 - 1.2 * (t - 0.05)))
+        if world.collides(line_traj.sample(t)[0]):
+            truth = t
+            break
+    assert truth is not None and abs(truth - chk.t_hit_s) < 0.05
+    assert "extrapolated motion" in chk.describe(0.05)
+    world.set_other_arm_q(0, p_at(1.2))
+    # moving away is clear
+    assert check_segment(world, line_traj, 0.0, 0.05, Prediction(0.05, p_at(1.2), -v)).ok
+    # the latest state itself in the way: 'static'
+    world.set_other_arm_q(0, p_at(0.0))
+    blocked = check_segment(world, line_traj, 0.0, 0.0, Prediction(0.0, p_at(0.0), np.zeros(6)))
+    assert not blocked.ok and blocked.cause == "static"
+    world.set_other_arm_q(0, p_at(1.2))
+
+
+def test_capsule_check_matches_the_collision_world(robot):
+    """The numpy capsule distances used for the extrapolated check equal coal's distances."""
+    from pls_planner.config import CollisionConfig
+    from pls_planner.scene import OtherArm
+    from pls_planner.ros.motion import _kinematics, capsule_distances
+
+    near = (0.8, 0.1, 0.0, 0.0, 0.0, 1.0, 0.0)  # closer than the scenario's, so that some samples touch
+    world = CollisionWorld(robot, Scene((), (OtherArm(near, tuple(sc.P_RIGHT)),)), CollisionConfig(padding_m=0.0))
+    own, other = _kinematics(world, 0)
+    rng = np.random.default_rng(0)
+    qa = rng.uniform(-np.pi, np.pi, (120, 6))
+    qb = rng.uniform(-np.pi, np.pi, (120, 6))
+    qa[:, 1] = rng.uniform(-2.5, -0.6, 120)
+    qb[:, 1] = rng.uniform(-2.5, -0.6, 120)
+    d = capsule_distances(own.points(qa), own.radii, other.points(qb), other.radii)
+    d_far = capsule_distances(own.points(qa), own.radii, other.points(qb), other.radii, cutoff=0.05)
+    hits = 0
+    for k in range(len(qa)):
+        world.set_other_arm_q(0, qb[k])
+        ref = world.clearance(qa[k])
+        if ref > 1e-9:
+            assert d[k] == pytest.approx(ref, abs=1e-9)
+            assert d_far[k] > 0.05 if ref > 0.05 else d_far[k] == pytest.approx(ref, abs=1e-9)
+        else:
+            hits += 1
+            assert d[k] <= 1e-9 and d_far[k] <= 1e-9
+    assert 0 < hits < len(qa)
+
+
+def test_follower_like_joint_trajectory_controller():
+    f = TrajectoryFollower(UR_JOINTS, np.zeros(6))
+    assert np.allclose(f.state(5.0)[0], 0.0)
+    # joint order by name, starts on receipt, cubic between points, rests at the end
+    names = list(reversed(UR_JOINTS))
+    pos = np.array([[0.0] * 6, [1.0, 1, 1, 1, 1, 2.0]])
+    assert f.set_trajectory(10.0, names, [0.0, 1.0], pos, np.zeros((2, 6))) is None
+    q, v = f.state(10.5)
+    assert np.allclose(q, [1.0, 0.5, 0.5, 0.5, 0.5, 0.5]) and v[0] > 0
+    assert np.allclose(f.state(12.0)[0], [2.0, 1, 1, 1, 1, 1]) and np.allclose(f.state(12.0)[1], 0)
+    # a new trajectory replaces the old one from the present state; first point in the future
+    q_mid, v_mid = f.state(10.5)
+    assert f.set_trajectory(10.5, UR_JOINTS, [0.5], np.full((1, 6), -1.0), np.zeros((1, 6))) is None
+    assert np.allclose(f.state(10.5)[0], q_mid) and np.allclose(f.state(10.5)[1], v_mid)
+    assert np.allclose(f.state(11.0)[0], -1.0)
+    # rejected like the controller does
+    assert "joint names" in f.set_trajectory(11.0, UR_JOINTS[:5], [0.1], np.zeros((1, 5)))
+    assert "increasing" in f.set_trajectory(11.0, UR_JOINTS, [0.2, 0.1], np.zeros((2, 6)))
+    assert "non-finite" in f.set_trajectory(11.0, UR_JOINTS, [0.1], np.full((1, 6), math.nan))
+    assert f.rejected == 3 and np.allclose(f.state(20.0)[0], -1.0)
+
+
+def test_scenario_crosses_between_the_arms(robot, cfg):
+    world = CollisionWorld(robot, sc.scene(), cfg.collision)
+    script = sc.OtherArmScript(t0_s=0.0, duration_s=8.0)
+    base = __import__("pls_planner.robot", fromlist=["pose_to_se3"]).pose_to_se3(sc.OTHER_BASE_POSE)
+    tools = []
+    for t in np.linspace(0, 8, 41):
+        q_other = script.at(t)[0]
+        world.set_other_arm_q(0, q_other)
+        assert world.is_valid(sc.G_START) and world.is_valid(sc.G_GOAL)  # never unreachable
+        tools.append((base.homogeneous @ robot.fk(q_other))[:3, 3])
+    tools = np.array(tools)
+    assert tools[0, 1] < -0.6 and tools[-1, 1] > 0.6  # from our right (-y) to our left (+y)
+    assert tools[:, 0].min() < 0.7  # reaches into the region between the bases (x in [0, 1.4])
+    line = sc.G_START + np.linspace(0, 1, 50)[:, None] * (sc.G_GOAL - sc.G_START)
+    blocked = []
+    for t in np.linspace(0, 8, 17):
+        world.set_other_arm_q(0, script.at(t)[0])
+        blocked.append(not world.valid_batch(line).all())
+    assert not blocked[0] and not blocked[-1] and any(blocked)  # the straight path is cut mid-sweep
+    q, v = script.at(4.0)
+    assert v[0] < 0 and np.allclose(script.at(-1.0)[0], sc.P_RIGHT) and np.allclose(script.at(9.0)[0], sc.P_LEFT)
+
+
+def test_goal_validation(robot, cfg):
+    static = CollisionWorld(robot, Scene((sc.TABLE,)), cfg.collision)
+    ok = joint_goal(pm.joint_state(F, UR_JOINTS, sc.G_GOAL), robot, static)
+    assert ok.accepted and np.allclose(ok.q, sc.G_GOAL)
+    for q, why in ((OUT_OF_LIMITS, "outside"), (IN_TABLE, "in collision")):
+        d = joint_goal(pm.joint_state(F, UR_JOINTS, q), robot, static)
+        assert not d.accepted and why in d.reason
+    d = joint_goal(pm.joint_state(F, UR_JOINTS[:5], np.zeros(5)), robot, static)
+    assert not d.accepted and "missing" in d.reason
+    nan = sc.G_GOAL.copy()
+    nan[2] = math.nan
+    from sensor_msgs.msg import JointState
+
+    raw = JointState(name=list(UR_JOINTS), position=[float(v) for v in nan])  # the builder refuses NaN
+    assert "finite" in joint_goal(raw, robot, static).reason
+    # pose goals: IK in the base frame, nearest solution; other frames rejected
+    T = robot.fk(sc.G_GOAL)
+    import pinocchio as pin
+
+    quat = pin.Quaternion(T[:3, :3])
+    msg = pm.pose_stamped(F, "base_link", T[:3, 3], [quat.x, quat.y, quat.z, quat.w])
+    d = pose_goal(msg, robot, static, sc.G_START, cfg.ik)
+    assert d.accepted and np.allclose(robot.fk(d.q), T, atol=1e-3)
+    wrong = pm.pose_stamped(F, "world", T[:3, 3], [quat.x, quat.y, quat.z, quat.w])
+    assert "frame" in pose_goal(wrong, robot, static, sc.G_START, cfg.ik).reason
+    far = pm.pose_stamped(F, "base_link", [3.0, 0, 0.5], [0, 0, 0, 1])
+    assert "IK" in pose_goal(far, robot, static, sc.G_START, cfg.ik).reason
+
+
+def test_parameter_validation():
+    specs = {s.name: s for s in all_specs()}
+    cur = {s.name: s.default for s in specs.values()}
+    assert validate(specs, cur, {"node.goal_tolerance_rad": 0.02}) is None
+    assert "minimum" in validate(specs, cur, {"node.cycle_period_s": -1.0})
+    assert "expected a number" in validate(specs, cur, {"node.cycle_period_s": "fast"})
+    assert "read-only" in validate(specs, cur, {"node.other_arm.base_pose": [0.0] * 7})
+    assert "zero norm" in validate(specs, cur, {"node.other_arm.base_pose": [0.0] * 7}, started=False)
+    assert "planner" in validate(specs, cur, {"planning.planner": "prm"})
+    assert "velocity_scale" in validate(specs, cur, {"trajectory.velocity_scale": 2.0})
+    assert "not JSON" in validate(specs, cur, {"node.obstacles": ["{box"]}, started=False)
+    assert validate(specs, cur, {"use_sim_time": True}) is None  # not ours
+    s = settings_from({"node.other_arm.tf_prefix": "left_", "node.cycle_period_s": 0.2})
+    assert s.other_arm_tf_prefix == "left_" and s.cycle_period_s == 0.2
+    assert {p.name for p in NODE_PARAMS} >= {"node.cycle_period_s", "node.fallback_rrtconnect", "node.joint_states_topic"}
+    # static obstacles: the JSON list parameter, or the scene of a problem file
+    from pls_planner.errors import ConfigError
+    from pls_planner.ros.params import obstacles_from
+    from pls_planner.scene import load_problems
+
+    assert obstacles_from(NodeSettings()) == (sc.TABLE,)
+    example = ROOT / "data" / "problems" / "example.jsonl"
+    assert obstacles_from(NodeSettings(scene_file=str(example))) == load_problems(example)[0][0].scene.obstacles
+    with pytest.raises(ConfigError, match="no readable record"):
+        obstacles_from(NodeSettings(scene_file=str(example), scene_id="nope"))
+
+
+class FakeModel:
+    """Stand-in for SubgoalModel: candidates around the midpoint, t95 grows with distance. The
+    goal from the start does not fit t_d (0.05 s), the midpoint does, the goal from there does."""
+
+    def encode(self, scene):
+        return np.zeros(4)
+
+    def sample(self, embedding, start, goal, n, rng):
+        mid = start + 0.5 * (goal - start)
+        return mid + rng.normal(0.0, 0.02, (n, 6))
+
+    def t95(self, embedding, from_q, to_q, dist="lognormal", confidence=0.95, conformal=True):
+        return 0.03 * np.linalg.norm(np.atleast_2d(to_q) - np.atleast_2d(from_q), axis=1)
+
+
+def test_closed_loop_pls_mode_without_ros(robot, cfg):
+    """The cycle with a model, against a simulated arm (no other arm): subgoal, then goal."""
+    from pls_planner.ros.closed_loop import run_closed_loop
+
+    settings = NodeSettings(other_arm_enabled=False, seed=1)
+    core = PlannerCore(robot, cfg, settings, (sc.TABLE,), model=FakeModel(), clock=time.monotonic)
+    log = run_closed_loop(core, sc.G_START, sc.G_GOAL, None, 8.0)
+    assert core.goal_reached, log.messages
+    kinds = [m for m in log.messages if "new" in m]
+    assert any("subgoal segment" in m for m in kinds) and any("goal segment" in m for m in kinds[1:])
+    assert np.allclose(log.own_q[-1], sc.G_GOAL, atol=settings.goal_tolerance_rad)
+
+
+def test_closed_loop_against_the_moving_arm_without_ros(robot, cfg):
+    """Fallback RRTConnect with the other arm crossing: reached, no collision (recorded motion)."""
+    from pls_planner.ros.closed_loop import check_segments_against, collisions_over_time, run_closed_loop
+
+    core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True), (sc.TABLE,), clock=time.monotonic)
+    script = sc.OtherArmScript(t0_s=0.5, duration_s=6.0)
+    log = run_closed_loop(core, sc.G_START, sc.G_GOAL, script, 12.0, goal_at_s=2.0)
+    assert core.goal_reached, log.messages
+    res = collisions_over_time(robot, (sc.TABLE,), np.array(log.times), np.array(log.own_q), np.array(log.other_q),
+                               clearance_every=10)
+    assert res["collisions"] == 0, res
+    ts = np.linspace(0, 12.0, 1201)
+    other = np.array([script.at(t)[0] for t in ts])
+    checks = check_segments_against(robot, cfg, (sc.TABLE,), [(t0, tr.times_s, tr.positions) for t0, tr in log.segments],
+                                    ts, other, padding_m=0.0)
+    assert checks and all(c["collision_free"] for c in checks), checks
+
+
+# -- the node over DDS -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ros():
+    from pls_planner.ros.testing import RosHarness
+
+    with RosHarness(threads=4) as h:
+        yield h
+
+
+class Stack:
+    """Planner node + simulated driver + a probe publishing the other arm's states (a function
+    of time set by the test) and goals, and collecting what the node publishes."""
+
+    def __init__(self, ros, overrides=(), model=None, other=lambda t: sc.P_RIGHT):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.parameter import Parameter
+        from sensor_msgs.msg import JointState
+        from geometry_msgs.msg import PoseStamped
+        from trajectory_msgs.msg import JointTrajectory
+
+        from pls_planner.ros.node import PlsPlannerNode
+        from pls_planner.ros.sim import SimDriver
+        from pls_planner.ros.testing import Collector
+
+        self.ros = ros
+        self.n_errors = len(ros.errors)
+        params = [Parameter("node.fallback_rrtconnect", value=model is None)]
+        params += [Parameter(k, value=v) for k, v in overrides]
+        self.node = ros.add(PlsPlannerNode(parameter_overrides=params, model=model, context=ros.context))
+        self.sim = ros.add(SimDriver(context=ros.context))
+        self.probe = ros.node("probe")
+        self.traj = Collector(self.probe, JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory")
+        self.diag = Collector(self.probe, DiagnosticArray, "/diagnostics")
+        self.states = Collector(self.probe, JointState, "/joint_states", reliable=False, depth=500)
+        self.goal_joints = self.probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
+        self.goal_pose = self.probe.create_publisher(PoseStamped, "/pls_planner/goal_pose", 10)
+        self.other_pub = self.probe.create_publisher(JointState, sc.OTHER_TOPIC, 10)
+        self.other = other
+        self.other_log = []
+        self.probe.create_timer(0.01, self._publish_other)
+
+    def now(self):
+        return self.probe.get_clock().now().nanoseconds * 1e-9
+
+    def _publish_other(self):
+        t = self.now()
+        q = np.asarray(self.other(t), dtype=float)
+        self.other_log.append((t, q))
+        self.other_pub.publish(pm.joint_state(F, sc.OTHER_JOINTS, q, stamp_s=t))
+
+    def wait_ready(self):
+        assert self.ros.wait_for(lambda: any("idle" in d.status[0].message for d in self.diag.messages()), 10.0), \
+            [d.status[0].message for d in self.diag.messages()][-3:]
+
+    def send_joint_goal(self, q):
+        t = self.now()
+        self.goal_joints.publish(pm.joint_state(F, UR_JOINTS, q))
+        return t
+
+    def diags_since(self, t0):
+        return [(t, d.status[0]) for t, d in self.diag.since(t0)]
+
+    def close(self):
+        errors = self.ros.errors[self.n_errors:]
+        assert self.node.cycle_errors == 0 and not errors, errors[:1]
+        for n in (self.node, self.sim, self.probe):
+            self.ros.remove(n)
+
+
+@pytest.fixture
+def stack(ros):
+    made = []
+
+    def make(**kw):
+        s = Stack(ros, **kw)
+        made.append(s)
+        s.wait_ready()
+        return s
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def _sim_state_at(stack, t):
+    """The simulated arm's joint state received nearest before ``t``."""
+    best = None
+    for tr, m in stack.states.items:
+        if tr <= t:
+            best = m
+    return pm.joint_state_to_q(best, UR_JOINTS)
+
+
+def test_node_publishes_a_valid_segment_after_a_goal(stack, robot):
+    s = stack()
+    t_goal = s.send_joint_goal(sc.G_GOAL)
+    got = s.ros.wait_for(lambda: s.traj.since(t_goal), 10 * 0.1 + 2.0)  # within 10 cycles (+ DDS slack)
+    assert got, [m.message for _t, m in s.diags_since(t_goal)]
+    t_recv, msg = got[0]
+    cycles = [d for t, d in s.diags_since(t_goal) if t <= t_recv]
+    assert len(cycles) <= 10
+    times, pos, vel = pm.trajectory_points(msg, UR_JOINTS)
+    assert list(msg.joint_names) == list(robot.joint_names)
+    assert msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0
+    assert len(times) > 2 and times[0] == 0.0 and np.all(np.diff(times) > 0)
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))
+    assert np.all(pos >= robot.lower) and np.all(pos <= robot.upper)
+    assert np.all(np.abs(vel) <= robot.velocity_limits * (1 + 1e-6))
+    assert np.allclose(pos[0], _sim_state_at(s, t_recv), atol=1e-6)  # starts at the current state
+    assert np.allclose(vel[0], 0.0) and np.allclose(vel[-1], 0.0)  # from rest, ends at rest
+    assert np.allclose(pos[-1], sc.G_GOAL, atol=1e-9)
+    # the sim follows it to the goal; the node reports it
+    assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t_goal)), 8.0)
+    assert np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), sc.G_GOAL, atol=0.01)
+    st = [d for _t, d in s.diags_since(t_goal)][-1]
+    vals = pm.diagnostic_values(st)
+    assert {"cycle_ms", "predicted_t95_s", "planning_time_s"} <= set(vals) and float(vals["cycle_ms"]) > 0
+    assert all(len(m.points) > 1 for m in s.traj.messages())  # no hold with a still other arm
+    stamps = np.array([pm.stamp_to_s(m.header.stamp) for m in s.states.messages()])
+    assert np.median(np.diff(stamps)) <= 1 / 125.0  # the simulated driver publishes at >= 125 Hz
+
+
+def test_node_holds_on_a_predicted_collision(stack, robot, cfg):
+    """The other arm, clear of the segment where it is, starts heading into it once the segment
+    runs: the node sees it coming by extrapolation, holds, then replans."""
+    start_move = []
+
+    def other(t):
+        if not start_move:
+            return sc.P_RIGHT
+        return p_at(max(0.3, 1.2 - 1.2 * (t - start_move[0])))
+
+    s = stack(other=other)
+    t_goal = s.send_joint_goal(sc.G_GOAL)
+    first = s.ros.wait_for(lambda: s.traj.since(t_goal), 3.0)
+    assert first and len(first[0][1].points) > 2
+    start_move.append(s.now())
+    t_seg = first[0][0]
+    hold = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_seg + 1e-6) if len(m.points) == 1], 3.0)
+    assert hold, [d.message for _t, d in s.diags_since(t_goal)]
+    t_hold, msg = hold[0]
+    # before the arms would have met had the segment run on (its timing and the other arm's law)
+    times, pos, _vel = pm.trajectory_points(first[0][1], UR_JOINTS)
+    world = CollisionWorld(robot, sc.scene(sc.P_RIGHT), cfg.collision.__class__(padding_m=0.0))
+    t_meet = None
+    for t in np.arange(t_seg, t_seg + times[-1], 0.005):
+        world.set_other_arm_q(0, other(t))
+        q = np.array([np.interp(t - t_seg, times, pos[:, j]) for j in range(6)])
+        if world.collides(q):
+            t_meet = t
+            break
+    assert t_meet is not None  # the segment would really have hit the other arm
+    log = [(round(t - t_seg, 3), d.message[:60], pm.diagnostic_values(d).get("cycle_ms")) for t, d in s.diags_since(t_seg)]
+    assert t_hold < t_meet - 0.1, (t_meet - t_seg, t_hold - t_seg, log)
+    p = msg.points[0]
+    assert np.allclose(np.asarray(p.velocities, dtype=float), 0.0)
+    q_hold = np.asarray(p.positions, dtype=float)
+    assert np.max(np.abs(q_hold - _sim_state_at(s, t_hold))) < 0.15  # at the current state
+    warn = s.ros.wait_for(lambda: [d for t, d in s.diags_since(t_seg) if "predicted collision" in d.message], 2.0)
+    assert warn, [d.message for _t, d in s.diags_since(t_seg)][:6]
+    assert pm.byte_value(warn[0].level) == pm.WARN and "extrapolated" in warn[0].message
+    # afterwards every published segment avoids the other arm (checked against what it did)
+    s.ros.wait_for(lambda: False, 1.5)
+    from pls_planner.ros.closed_loop import check_segments_against
+
+    segs = [(t, *pm.trajectory_points(m, UR_JOINTS)[:2]) for t, m in s.traj.since(t_goal)]
+    ot = np.array([t for t, _q in s.other_log])
+    oq = np.array([q for _t, q in s.other_log])
+    checks = check_segments_against(robot, cfg, (sc.TABLE,), segs, ot, oq, padding_m=0.0)
+    assert all(c["collision_free"] for c in checks[1:]), checks
+
+
+def test_node_new_goal_preempts_the_running_segment(stack):
+    s = stack()
+    t_a = s.send_joint_goal(sc.G_GOAL)
+    first = s.ros.wait_for(lambda: s.traj.since(t_a), 3.0)
+    assert first
+    time.sleep(0.3)  # the arm is on its way to goal A
+    goal_b = np.array([0.0, -1.4, 1.6, -1.8, -1.571, -1.5])
+    t_b = s.send_joint_goal(goal_b)
+    got = s.ros.wait_for(lambda: [m for _t, m in s.traj.since(t_b) if len(m.points) > 1], 3.0)
+    assert got, [d.message for _t, d in s.diags_since(t_b)]
+    msgs = [m for _t, m in s.traj.since(t_b)]
+    assert len(msgs[0].points) == 1  # held first, then
+    _times, pos, _vel = pm.trajectory_points(got[0], UR_JOINTS)
+    assert np.allclose(pos[-1], goal_b) and np.allclose(pos[0], np.asarray(msgs[0].points[0].positions, dtype=float))
+    assert not np.allclose(pos[0], sc.G_START, atol=0.05)  # from where the arm was, not from the start
+    assert s.ros.wait_for(lambda: np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), goal_b, atol=0.01), 5.0)
+
+
+def test_other_arm_sim_moves_right_to_left_on_start(ros):
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Empty
+
+    from pls_planner.ros.sim import OtherArmSim
+    from pls_planner.ros.testing import Collector
+
+    other = ros.add(OtherArmSim(parameter_overrides=[Parameter("autostart", value=False), Parameter("duration_s", value=1.0),
+                                                     Parameter("start_delay_s", value=0.0)], context=ros.context))
+    probe = ros.node("other_probe")
+    states = Collector(probe, JointState, sc.OTHER_TOPIC, reliable=False, depth=500)
+    start = probe.create_publisher(Empty, "/other_arm_sim/start", 10)
+    assert ros.wait_for(lambda: len(states) > 20 and start.get_subscription_count() > 0, 5.0)
+    q0 = pm.joint_state_to_q(states.last(), UR_JOINTS, "other_")
+    assert np.allclose(q0, sc.P_RIGHT)
+    start.publish(Empty())
+    assert ros.wait_for(lambda: np.allclose(pm.joint_state_to_q(states.last(), UR_JOINTS, "other_"), sc.P_LEFT), 5.0)
+    pans = [pm.joint_state_to_q(m, UR_JOINTS, "other_")[0] for m in states.messages()]
+    assert np.all(np.diff(pans) <= 1e-12) and min(pans) == pytest.approx(-1.2, abs=1e-3)
+    stamps = np.array([pm.stamp_to_s(m.header.stamp) for m in states.messages()])
+    assert np.median(np.diff(stamps)) <= 1 / 120.0  # 125 Hz
+    ros.remove(other)
+    ros.remove(probe)
+
+
+def test_node_rejects_invalid_parameters(stack):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    s = stack()
+    client = AsyncParameterClient(s.probe, "pls_planner")
+    assert client.wait_for_services(5.0)
+
+    def set_(name, value):
+        fut = client.set_parameters([Parameter(name, value=value)])
+        assert s.ros.wait_for(fut.done, 5.0)
+        return fut.result().results[0]
+
+    for name, value, why in (("node.cycle_period_s", -1.0, ""), ("node.cycle_period_s", 50.0, ""),
+                             ("planning.planner", "prm", "planner"), ("trajectory.velocity_scale", 1.5, "velocity_scale"),
+                             ("node.other_arm.base_pose", [0.0] * 7, "read-only"), ("node.max_plan_attempts", 0, "")):
+        r = set_(name, value)
+        assert not r.successful, (name, value)
+        assert r.reason and why in r.reason, r.reason
+    r = set_("node.goal_tolerance_rad", 0.02)
+    assert r.successful, r.reason
+    fut = client.get_parameters(["node.goal_tolerance_rad", "node.cycle_period_s", "planning.planner"])
+    assert s.ros.wait_for(fut.done, 5.0)
+    vals = [v.double_value if v.type == 3 else v.string_value for v in fut.result().values]
+    assert vals == [0.02, 0.1, "rrtconnect"]
+    assert s.ros.wait_for(lambda: s.node.core.settings.goal_tolerance_rad == 0.02, 2.0)
+    assert set_("node.cycle_period_s", 0.2).successful
+    assert s.ros.wait_for(lambda: s.node.timer.timer_period_ns == 200_000_000, 2.0)
+
+
+def test_node_rejects_bad_goals_with_a_diagnostic(stack, robot, cfg):
+    s = stack()
+    static = CollisionWorld(robot, Scene((sc.TABLE,)), cfg.collision)
+    assert not static.is_valid(IN_TABLE)
+    n_traj = len(s.traj)
+    for seq, (q, why) in enumerate(((OUT_OF_LIMITS, "outside"), (IN_TABLE, "in collision")), start=1):
+        t0 = s.send_joint_goal(q)
+        d = s.ros.wait_for(lambda: [d for _t, d in s.diags_since(t0) if f"goal {seq} rejected" in d.message], 3.0)
+        assert d, [d.message for _t, d in s.diags_since(t0)]
+        assert pm.byte_value(d[0].level) == pm.ERROR and why in d[0].message
+    t0 = s.now()
+    s.goal_pose.publish(pm.pose_stamped(F, "world", [0.5, 0.2, 0.4], [1, 0, 0, 0]))
+    d = s.ros.wait_for(lambda: [d for _t, d in s.diags_since(t0) if "goal 3 rejected" in d.message], 3.0)
+    assert d and "frame" in d[0].message
+    s.ros.wait_for(lambda: False, 0.3)
+    assert len(s.traj) == n_traj  # nothing was commanded
+    # a valid pose goal afterwards is accepted and planned
+    T = robot.fk(sc.G_GOAL)
+    import pinocchio as pin
+
+    quat = pin.Quaternion(T[:3, :3])
+    t0 = s.now()
+    s.goal_pose.publish(pm.pose_stamped(F, "base_link", T[:3, 3], [quat.x, quat.y, quat.z, quat.w]))
+    got = s.ros.wait_for(lambda: s.traj.since(t0), 4.0)
+    assert got, [d.message for _t, d in s.diags_since(t0)][:5]
+    _times, pos, _vel = pm.trajectory_points(got[0][1], UR_JOINTS)
+    assert np.allclose(robot.fk(pos[-1]), T, atol=1e-3)
+
+
+def test_node_without_a_model_falls_back_to_rrtconnect(ros, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from pls_planner.ros.node import PlsPlannerNode
+
+    for model_dir in (str(tmp_path / "missing"), str(tmp_path)):  # absent, and a directory that is no model
+        node = PlsPlannerNode(parameter_overrides=[Parameter("pls.model_dir", value=model_dir)], context=ros.context)
+        try:
+            assert node.core.pls is None and node.core.model is None
+        finally:
+            node.destroy_node()
+
+
+def test_node_pls_mode_plans_through_a_subgoal(stack):
+    s = stack(model=FakeModel(), overrides=[("node.seed", 3)])
+    t0 = s.send_joint_goal(sc.G_GOAL)
+    assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t0)), 10.0), \
+        [d.message for _t, d in s.diags_since(t0)][-5:]
+    kinds = [pm.diagnostic_values(d).get("target_kind") for _t, d in s.diags_since(t0)]
+    assert "subgoal" in kinds and "goal" in kinds
+    vals = [pm.diagnostic_values(d) for _t, d in s.diags_since(t0)]
+    t95 = [float(v["predicted_t95_s"]) for v in vals if v.get("target_kind") == "subgoal"]
+    assert t95 and all(0 < x <= 0.05 for x in t95)
+    assert len(s.traj.since(t0)) >= 2

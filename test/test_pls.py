@@ -1,0 +1,91 @@
+"""PLS end to end on the shipped model: selection rules, one cycle, a whole rollout, and
+`pls eval --quick` writing the summary in its fixed shape."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pls_planner.cli import main
+from pls_planner.collision import CollisionWorld
+from pls_planner.config import load_config, share_dir
+from pls_planner.pls import PlsPlanner, Variant
+from pls_planner.scene import load_problems
+from pls_planner.selection import Selection, select
+
+HARD = share_dir() / "data" / "problems" / "hard40.jsonl"
+
+
+@pytest.fixture(scope="module")
+def model():
+    from pls_planner.learning.inference import SubgoalModel
+
+    cfg = load_config()
+    return SubgoalModel.load(share_dir() / cfg.pls.model_dir)
+
+
+def test_selection_rules():
+    rng = np.random.default_rng(0)
+    valid = np.array([True, True, False, True, True])
+    t_start = np.array([0.01, 0.04, 0.001, 0.2, 0.03])
+    t_goal = np.array([0.9, 0.5, 0.0, 0.1, 0.7])
+    # goal-oriented: among fitting (0, 1, 4) the smallest goal t95 -> 1; the invalid 2 is never chosen
+    assert select(Selection.GOAL_ORIENTED, valid, t_start, t_goal, 0.05, rng).index == 1
+    picks = {select(Selection.BEST_EFFORT, valid, t_start, t_goal, 0.05, rng).index for _ in range(60)}
+    assert picks == {0, 1, 4}
+    # nothing fits: the smallest from-start t95 among the valid ones
+    c = select(Selection.BEST_EFFORT, valid, t_start + 1.0, t_goal, 0.05, rng)
+    assert c.index == 0 and not c.fits
+    assert not select(Selection.RANDOM, np.zeros(5, bool), t_start, None, 0.05, rng).found
+    picks = {select(Selection.RANDOM, valid, t_start, None, 0.05, rng).index for _ in range(80)}
+    assert picks == {0, 1, 3, 4}
+
+
+def test_variant_names():
+    v = Variant.parse("G-N-S")
+    assert v.selection is Selection.GOAL_ORIENTED and v.distribution == "normal" and v.shaping
+    assert not Variant.parse("B-L").shaping and Variant.parse("RRTConnect").selection is None
+    with pytest.raises(ValueError):
+        Variant.parse("X-L-S")
+
+
+def test_rollout_reaches_goals_on_hard_problems(robot, model):
+    cfg = load_config()
+    problems, _ = load_problems(HARD)
+    planner = PlsPlanner(robot, model, cfg)
+    rng = np.random.default_rng(0)
+    reached = 0
+    for prob in problems[:4]:
+        res = planner.solve(prob, rng, Variant.parse("G-L-S"))
+        world = CollisionWorld(robot, prob.scene, cfg.collision)
+        assert res.steps and res.trials <= cfg.pls.max_trials
+        assert np.allclose(res.path[0], prob.start)
+        assert world.path_valid(res.path, cfg.planning.resolution_rad)
+        for st in res.steps:
+            assert st.kind in ("subgoal", "goal") and np.isfinite(st.t95_start_s) or st.n_valid == 0
+        if res.reached_goal:
+            reached += 1
+            assert np.allclose(res.path[-1], prob.goal)
+            assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
+    assert reached >= 2
+
+
+def test_eval_quick_writes_summary_in_its_shape(tmp_path):
+    out = tmp_path / "eval"
+    assert main(["eval", str(HARD), "--quick", "--quick-problems", "2", "--runs", "2", "--out", str(out),
+                 "--variants", "RRTConnect,Random,B-L-S,G-L-S,G-N-S"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s) == {"problems", "runs", "variants", "reference_path_length_rad"}
+    assert s["problems"] == 2 and s["runs"] == 2
+    assert list(s["variants"]) == ["RRTConnect", "Random", "B-L-S", "G-L-S", "G-N-S"]
+    for v in s["variants"].values():
+        assert set(v["table1"]) == {"le_0.05", "le_0.1", "le_0.2", "mean_s", "std_s", "mean_checks"}
+        assert set(v["table2"]) == {"success", "le_0.05", "le_0.1", "le_0.2", "path_time_s", "subgoal_time_s",
+                                    "path_length_rad"}
+    assert s["variants"]["RRTConnect"]["table2"]["success"] == 1.0
+    assert s["variants"]["RRTConnect"]["table1"]["le_0.05"] <= 0.5  # the hard set: RRTConnect is slow there
+    for f in ("tables.md", "cdf.png", "histogram.png", "details.json"):
+        assert (out / f).stat().st_size > 0
+    assert "Table II" in (out / "tables.md").read_text()
