@@ -37,7 +37,7 @@ pls_planner:
       rotation_tolerance_rad: 0.001
       damping: 0.000001
     pls:                       # the PLS loop (paper III-D)
-      model_dir: models/pls_v1
+      model_dir: models/pls_v0
       selection: goal_oriented # goal_oriented | best_effort | random
       distribution: lognormal  # lognormal | normal
       t_d_s: 0.05              # time budget t_d for one subgoal plan

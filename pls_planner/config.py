@@ -108,7 +108,7 @@ class IkConfig:
 class SubgoalConfig:
     """The PLS loop (paper III-D, III-E, IV-A)."""
 
-    model_dir: str = "models/pls_v1"  # relative paths resolve against the package share dir
+    model_dir: str = "models/pls_v0"  # relative paths resolve against the package share dir
     selection: str = "goal_oriented"  # goal_oriented | best_effort | random
     distribution: str = "lognormal"  # lognormal | normal
     t_d_s: float = 0.05  # time budget t_d for one subgoal plan [s]
