@@ -88,7 +88,7 @@ class ConformalCorrection:
             return math.inf
         return float(z0 + (z1 - z0) * (confidence - a0) / (a1 - a0))
 
-    def factor_note(self, quantity: str, family: str, confidence: float) -> float:
+    def z_shift(self, quantity: str, family: str, confidence: float) -> float:
         """z'_q - z_q: the shift of the standardized quantile the correction applies."""
         return self.z_for(quantity, family, confidence) - z_of(confidence)
 

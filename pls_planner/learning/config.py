@@ -14,7 +14,6 @@ Units are in the names (``_s`` seconds, ``_m`` metres, ``_rad`` radians).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 from dataclasses import dataclass, field, fields
@@ -26,6 +25,7 @@ import yaml
 from ..config import share_dir
 from ..errors import ConfigError
 
+DECODER_OUTPUTS = ("absolute", "midpoint", "interp")
 FK_POINTS_DEFAULT: tuple[tuple[str, float, float, float], ...] = (
     ("forearm_link", 0.0, 0.0, 0.0),  # elbow
     ("wrist_1_link", 0.0, 0.0, 0.0),
@@ -61,7 +61,14 @@ class GridConfig:
 class ModelConfig:
     """Network sizes. ``pe_levels``: l of g_joint (III-B), frequencies 2^0..2^l.
     ``fk_points``: (frame, x, y, z) points whose base-frame positions form g_FK (offsets [m] in
-    the frame). ``env_channels``: channels of the three stride-2 3D convolutions."""
+    the frame). ``env_channels``: channels of the three stride-2 3D convolutions.
+    ``decoder_output`` (an inductive bias of ours; the paper's decoder outputs x directly):
+    ``absolute`` x = o (6 outputs); ``midpoint`` x = (start + goal) / 2 + o; ``interp``
+    x = start + sigmoid(o_0) (goal - start) + o_1..6 (7 outputs): a point along the straight
+    segment plus a deviation, so that the latent code can carry the progress along the path.
+    ``head_dropout``: dropout after each hidden layer of the estimator heads;
+    ``head_pe_levels``: l of the estimators' positional encoding of from/to;
+    ``head_delta_features``: also feed them (to - from) and its norm [rad]."""
 
     latent_dim: int = 8
     pe_levels: int = 4
@@ -70,19 +77,28 @@ class ModelConfig:
     cvae_hidden: tuple[int, ...] = (256, 256)
     head_hidden: tuple[int, ...] = (128, 128)
     fk_points: tuple[tuple[str, float, float, float], ...] = FK_POINTS_DEFAULT
+    decoder_output: str = "interp"
+    head_dropout: float = 0.1
+    head_pe_levels: int = 1
+    head_delta_features: bool = True
 
     def __post_init__(self) -> None:
         for name in ("latent_dim", "env_dim"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"model.{name} must be >= 1, got {getattr(self, name)}")
-        if not 0 <= self.pe_levels <= 12:
-            raise ConfigError(f"model.pe_levels must be in [0, 12], got {self.pe_levels}")
+        for name in ("pe_levels", "head_pe_levels"):
+            if not 0 <= getattr(self, name) <= 12:
+                raise ConfigError(f"model.{name} must be in [0, 12], got {getattr(self, name)}")
         if len(self.env_channels) != 3 or min(self.env_channels) < 1:
             raise ConfigError(f"model.env_channels needs 3 positive values, got {self.env_channels}")
         for name in ("cvae_hidden", "head_hidden"):
             v = getattr(self, name)
             if not v or min(v) < 1:
                 raise ConfigError(f"model.{name} needs >= 1 positive layer width, got {v}")
+        if self.decoder_output not in DECODER_OUTPUTS:
+            raise ConfigError(f"model.decoder_output must be one of {list(DECODER_OUTPUTS)}, got {self.decoder_output!r}")
+        if not 0.0 <= self.head_dropout < 1.0:
+            raise ConfigError(f"model.head_dropout must be in [0, 1), got {self.head_dropout}")
         if not self.fk_points:
             raise ConfigError("model.fk_points needs at least one point")
         for p in self.fk_points:
@@ -98,7 +114,7 @@ class LossConfig:
     log-checks): the runs of an easy pair are near identical and an unfloored NLL diverges."""
 
     alpha: float = 0.5
-    beta: float = 0.05
+    beta: float = 0.5
     param_weight: float = 0.1
     sigma_min_time_s: float = 2e-5
     sigma_min_log_time: float = 0.02
@@ -118,8 +134,15 @@ class LossConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Training. ``epochs``: at most this many passes (an epoch = one pass over the larger of the
-    two training sets, the other one cycled). ``patience``: early stopping on the validation loss.
+    """Training in two stages (:mod:`.train`). Stage 1, CVAE + environment encoder: at most
+    ``epochs`` passes over the CVAE targets, early stopping after ``patience`` epochs without a
+    better validation CVAE loss. Stage 2, the four estimator heads on the frozen (detached)
+    embedding: ``head_epochs``, ``head_patience``, ``head_lr``, ``head_weight_decay``
+    (changing only these or other estimator settings and rerunning on the same out_dir redoes
+    stage 2 alone); ``swap_augment`` swaps from/to of
+    half the pairs of each batch (RRTConnect plans from both ends). ``reverse_augment`` adds each
+    request reversed (goal -> start, same waypoints, filtered by their goal -> waypoint labels)
+    to the CVAE targets.
     ``subgoal_max_time_s`` / ``subgoal_time_quantile``: a waypoint is a CVAE training target
     when the ``quantile`` of its start -> waypoint runs (failed runs count as +inf) is at most
     ``max_time_s`` (paper III-B: 0.05 s; quantile 1.0 = every run). ``max_requests``: use at
@@ -131,6 +154,12 @@ class TrainConfig:
     patience: int = 8
     batch_size: int = 256
     lr: float = 1e-3
+    head_epochs: int = 200
+    head_patience: int = 15
+    head_lr: float = 3e-4
+    head_weight_decay: float = 1e-4
+    swap_augment: bool = True
+    reverse_augment: bool = True
     weight_decay: float = 1e-5
     grad_clip: float = 10.0
     subgoal_max_time_s: float = 0.05
@@ -141,16 +170,17 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "threads"):
+        for name in ("epochs", "batch_size", "threads", "head_epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("patience", "max_requests"):
+        for name in ("patience", "max_requests", "head_patience"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"train.{name} must be >= 0, got {getattr(self, name)}")
-        if not self.lr > 0:
-            raise ConfigError(f"train.lr must be > 0, got {self.lr}")
-        if not (self.weight_decay >= 0 and self.grad_clip >= 0 and self.time_budget_s >= 0):
-            raise ConfigError("train.weight_decay, train.grad_clip and train.time_budget_s must be >= 0")
+        if not (self.lr > 0 and self.head_lr > 0):
+            raise ConfigError(f"train.lr and train.head_lr must be > 0, got {self.lr}, {self.head_lr}")
+        if not (self.weight_decay >= 0 and self.head_weight_decay >= 0 and self.grad_clip >= 0 and self.time_budget_s >= 0):
+            raise ConfigError("train.weight_decay, train.head_weight_decay, train.grad_clip and train.time_budget_s "
+                              "must be >= 0")
         if not self.subgoal_max_time_s > 0:
             raise ConfigError(f"train.subgoal_max_time_s must be > 0, got {self.subgoal_max_time_s}")
         if not 0.0 < self.subgoal_time_quantile <= 1.0:
@@ -186,12 +216,6 @@ class LearningConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self)))
-
-    def architecture_hash(self) -> str:
-        """sha256 of what shapes the networks and their inputs (grid, model): a checkpoint can be
-        resumed only with the same hash."""
-        d = {"grid": dataclasses.asdict(self.grid), "model": dataclasses.asdict(self.model)}
-        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
 
 def default_learning_config_path() -> Path:

@@ -1,7 +1,9 @@
 """The Parquet dataset (:mod:`pls_planner.dataset`) as training tensors.
 
 Per split: the requests' voxel grids (computed once per request and kept in memory as uint8),
-starts and goals; the CVAE targets (waypoints that pass the subgoal time filter, paper III-B);
+starts and goals; the CVAE targets (waypoints that pass the subgoal time filter, paper III-B),
+also for the reversed request (goal -> start, filtered by the goal -> waypoint label: the
+reference path is as valid backwards);
 and every labelled pair (kinds start, goal and sub) with its runs for the time estimators
 (III-C). Runs are padded to the longest run list with a mask; a failed run is right-censored
 at the dataset's ``label_time_limit_s`` (its time) and at its recorded count (its checks: a
@@ -18,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..dataset import read_dataset, read_manifest, scene_of
+from ..dataset import read_manifest, scene_of
 from ..errors import ConfigError
 from .config import LearningConfig
 from .encoding import VoxelEncoder
@@ -39,6 +41,8 @@ class SplitData:
     goals: torch.Tensor  # (R, 6)
     sg_req: torch.Tensor  # (M,) int64 request index of each CVAE target
     sg_x: torch.Tensor  # (M, 6) waypoints [rad]
+    rev_req: torch.Tensor  # (M',) reversed requests (goal -> start): waypoints passing the goal-label filter
+    rev_x: torch.Tensor  # (M', 6)
     n_waypoints: int  # waypoints before the time filter
     lab_req: torch.Tensor  # (P,) int64
     lab_kind: torch.Tensor  # (P,) int64, KIND_CODES
@@ -91,12 +95,50 @@ def subgoal_mask(times: np.ndarray, success: np.ndarray, mask: np.ndarray, max_t
     return np.nan_to_num(q, nan=np.inf) <= max_time_s
 
 
+def read_verified(data_dir: str | Path):
+    """(requests, labels) tables of every shard of the manifest whose files match their sha256.
+
+    Like :func:`pls_planner.dataset.read_dataset`, except that a shard whose checksum differs
+    (a shard rewritten after the manifest named it, e.g. by a second generator on the same
+    directory) is skipped with a warning instead of failing the whole read. Schema versions are
+    checked as there.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from .. import dataset as ds
+
+    d = Path(data_dir)
+    manifest = read_manifest(d)
+    if not manifest:
+        raise ConfigError(f"{d}: no {ds.MANIFEST}; not a dataset directory")
+    if manifest.get("schema_version") != ds.SCHEMA_VERSION:
+        raise ConfigError(f"{d}: schema version {manifest.get('schema_version')} != {ds.SCHEMA_VERSION}")
+    reqs, labs, bad = [], [], []
+    for key in sorted(manifest.get("shards", {}), key=int):
+        files = manifest["shards"][key]["files"]
+        paths = [d / f"shard-{int(key):05d}.{t}.parquet" for t in ("requests", "labels")]
+        if not all(p.is_file() and hashlib.sha256(p.read_bytes()).hexdigest() == files.get(p.name) for p in paths):
+            bad.append(int(key))
+            continue
+        for path, schema, dest in zip(paths, (ds.REQUEST_SCHEMA, ds.LABEL_SCHEMA), (reqs, labs)):
+            table = pq.read_table(path)
+            if not table.schema.remove_metadata().equals(schema.remove_metadata()):
+                raise ConfigError(f"{path}: columns differ from schema v{ds.SCHEMA_VERSION}")
+            dest.append(table)
+    if bad:
+        log.warning("%s: skipped %d shard(s) whose files differ from the manifest's sha256: %s", d, len(bad), bad[:20])
+    req = pa.concat_tables(reqs) if reqs else ds.REQUEST_SCHEMA.empty_table()
+    lab = pa.concat_tables(labs) if labs else ds.LABEL_SCHEMA.empty_table()
+    return req, lab
+
+
 def load_splits(data_dir: str | Path, cfg: LearningConfig, encoder: VoxelEncoder,
                 splits: tuple[str, ...] = ("train", "val", "test")) -> dict[str, SplitData]:
-    """Read the dataset in ``data_dir`` once (checksums verified) and build each split."""
+    """Read the dataset in ``data_dir`` once (:func:`read_verified`) and build each split."""
     import pyarrow.compute as pc
 
-    req, lab = read_dataset(data_dir)
+    req, lab = read_verified(data_dir)
     limit = label_time_limit(data_dir)
     return {s: _split(s, req.filter(pc.equal(req["split"], s)), lab.filter(pc.equal(lab["split"], s)), limit, cfg,
                       encoder) for s in splits}
@@ -125,14 +167,18 @@ def _split(split: str, req, lab, limit: float, cfg: LearningConfig, encoder: Vox
 
     # CVAE targets: waypoints whose start -> waypoint label passes the time filter (III-B)
     keep = subgoal_mask(np.array(times), success, mask, cfg.train.subgoal_max_time_s, cfg.train.subgoal_time_quantile)
-    ok = {(r["request_id"], r["to_index"]) for r, k in zip(labels, keep) if r["kind"] == "start" and k}
-    sg_req, sg_x, n_wp = [], [], 0
+    # and, for the reversed request (goal -> start), waypoints whose goal -> waypoint label passes
+    ok = {(r["kind"], r["request_id"], r["to_index"]) for r, k in zip(labels, keep) if k}
+    sg_req, sg_x, rev_req, rev_x, n_wp = [], [], [], [], 0
     for i, r in enumerate(rows):
         for j, w in enumerate(r["waypoints"]):
             n_wp += 1
-            if (r["request_id"], j) in ok:
+            if ("start", r["request_id"], j) in ok:
                 sg_req.append(i)
                 sg_x.append(w)
+            if ("goal", r["request_id"], j) in ok:
+                rev_req.append(i)
+                rev_x.append(w)
     log.info("split %s: %d requests, %d labelled pairs, %d of %d waypoints pass the %.3g s filter (q=%.2f)",
              split, len(rows), len(labels), len(sg_x), n_wp, cfg.train.subgoal_max_time_s,
              cfg.train.subgoal_time_quantile)
@@ -140,6 +186,7 @@ def _split(split: str, req, lab, limit: float, cfg: LearningConfig, encoder: Vox
     return SplitData(
         name=split, request_ids=ids, voxels=torch.from_numpy(vox), starts=f32(starts), goals=f32(goals),
         sg_req=torch.as_tensor(np.asarray(sg_req, dtype=np.int64)), sg_x=f32(np.asarray(sg_x).reshape(-1, 6)),
+        rev_req=torch.as_tensor(np.asarray(rev_req, dtype=np.int64)), rev_x=f32(np.asarray(rev_x).reshape(-1, 6)),
         n_waypoints=n_wp,
         lab_req=torch.as_tensor(np.array([index[r["request_id"]] for r in labels], dtype=np.int64)),
         lab_kind=torch.as_tensor(np.array([KIND_CODES.get(r["kind"], 2) for r in labels], dtype=np.int64)),

@@ -4,7 +4,8 @@
   3D convolutions and a linear layer ("encoding blocks").
 - :class:`CVAE`: encoder q(z | x, c) -> (mu, log var) of a ``latent_dim`` Gaussian; decoder
   f(z, c) -> x (B, 6) [rad]; condition c = [embedding, pe(start), pe(goal)].
-- :class:`DistributionHead`: MLP on [embedding.detach(), pe(from), pe(to)] -> (mu, sigma) of a
+- :class:`DistributionHead`: MLP on [embedding.detach(), pe(from), pe(to)] (optionally also
+  to - from and its norm) -> (mu, sigma) of a
   normal (seconds / checks) or a log-normal (mu, sigma of the log) distribution.
 - :class:`PLSNet`: all of the above plus the losses; the time and check estimators see the
   embedding detached, so their gradients never reach the encoding blocks (III-C).
@@ -32,10 +33,10 @@ from .fk_torch import TorchFK
 NDOF = 6
 
 
-def mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
+def mlp(n_in: int, hidden: Sequence[int], n_out: int, dropout: float = 0.0) -> nn.Sequential:
     layers: list[nn.Module] = []
     for h in hidden:
-        layers += [nn.Linear(n_in, h), nn.SiLU()]
+        layers += [nn.Linear(n_in, h), nn.SiLU()] + ([nn.Dropout(dropout)] if dropout > 0 else [])
         n_in = h
     layers.append(nn.Linear(n_in, n_out))
     return nn.Sequential(*layers)
@@ -72,12 +73,13 @@ class EnvEncoder(nn.Module):
 class CVAE(nn.Module):
     """q(z | x, c) and f(z, c) of III-B. ``cond_dim`` = env_dim + 2 pe_dim(6)."""
 
-    def __init__(self, cond_dim: int, latent_dim: int, hidden: Sequence[int], pe_levels: int):
+    def __init__(self, cond_dim: int, latent_dim: int, hidden: Sequence[int], pe_levels: int, output: str = "absolute"):
         super().__init__()
         self.latent_dim = latent_dim
         self.pe_levels = pe_levels
+        self.output = output
         self.encoder = mlp(pe_dim(NDOF, pe_levels) + cond_dim, hidden, 2 * latent_dim)
-        self.decoder = mlp(latent_dim + cond_dim, hidden, NDOF)
+        self.decoder = mlp(latent_dim + cond_dim, hidden, NDOF + (output == "interp"))
 
     def encode(self, x: torch.Tensor, cond: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (mu, log variance), each (B, latent_dim)."""
@@ -85,9 +87,14 @@ class CVAE(nn.Module):
         mu, logvar = h.chunk(2, dim=1)
         return mu, logvar.clamp(-12.0, 8.0)
 
-    def decode(self, z: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """f(z, c) -> (B, 6) joint positions [rad] (unclipped)."""
-        return self.decoder(torch.cat((z, cond), dim=1))
+    def decode(self, z: torch.Tensor, cond: torch.Tensor, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """f(z, c) -> (B, 6) joint positions [rad] (unclipped), per ``model.decoder_output``."""
+        o = self.decoder(torch.cat((z, cond), dim=1))
+        if self.output == "interp":
+            return start + torch.sigmoid(o[:, :1]) * (goal - start) + o[:, 1:]
+        if self.output == "midpoint":
+            return 0.5 * (start + goal) + o
+        return o
 
 
 class DistributionHead(nn.Module):
@@ -95,10 +102,10 @@ class DistributionHead(nn.Module):
     ``scale`` (set from the training labels, :meth:`set_normalization`) so the net works on
     O(1) numbers: mu = loc + scale * o0, sigma = sigma_min + scale * softplus(o1)."""
 
-    def __init__(self, n_in: int, hidden: Sequence[int], family: str, sigma_min: float):
+    def __init__(self, n_in: int, hidden: Sequence[int], family: str, sigma_min: float, dropout: float = 0.0):
         super().__init__()
         self.family = dist.check_family(family)
-        self.net = mlp(n_in, hidden, 2)
+        self.net = mlp(n_in, hidden, 2, dropout)
         self.register_buffer("loc", torch.zeros(()))
         self.register_buffer("scale", torch.ones(()))
         self.register_buffer("sigma_min", torch.tensor(float(sigma_min)))
@@ -127,11 +134,13 @@ class PLSNet(nn.Module):
         self.env = EnvEncoder(cfg.grid.shape, m.env_channels, m.env_dim)
         q_dim = pe_dim(NDOF, m.pe_levels)
         cond_dim = m.env_dim + 2 * q_dim
-        self.cvae = CVAE(cond_dim, m.latent_dim, m.cvae_hidden, m.pe_levels)
-        feat_dim = m.env_dim + 2 * q_dim
+        self.cvae = CVAE(cond_dim, m.latent_dim, m.cvae_hidden, m.pe_levels, m.decoder_output)
+        self.head_pe_levels = m.head_pe_levels
+        self.head_delta = m.head_delta_features
+        feat_dim = m.env_dim + 2 * pe_dim(NDOF, m.head_pe_levels) + (NDOF + 1) * self.head_delta
         floors = {("time", "normal"): lc.sigma_min_time_s, ("time", "lognormal"): lc.sigma_min_log_time,
                   ("checks", "normal"): lc.sigma_min_checks, ("checks", "lognormal"): lc.sigma_min_log_checks}
-        self.heads = nn.ModuleDict({f"{q}_{f}": DistributionHead(feat_dim, m.head_hidden, f, floors[(q, f)])
+        self.heads = nn.ModuleDict({f"{q}_{f}": DistributionHead(feat_dim, m.head_hidden, f, floors[(q, f)], m.head_dropout)
                                     for q in dist.QUANTITIES for f in dist.FAMILIES})
         self.fk = TorchFK(robot, m.fk_points)
 
@@ -144,8 +153,14 @@ class PLSNet(nn.Module):
         return torch.cat((emb, self.pe(start), self.pe(goal)), dim=1)
 
     def head_features(self, emb: torch.Tensor, from_q: torch.Tensor, to_q: torch.Tensor) -> torch.Tensor:
-        """[embedding.detach(), pe(from), pe(to)]: the estimators never train the encoder."""
-        return torch.cat((emb.detach(), self.pe(from_q), self.pe(to_q)), dim=1)
+        """[embedding.detach(), pe(from), pe(to) (, to - from, |to - from|)]: the estimators never
+        train the encoder (III-C, Fig. 2)."""
+        parts = [emb.detach(), positional_encoding(from_q, self.head_pe_levels),
+                 positional_encoding(to_q, self.head_pe_levels)]
+        if self.head_delta:
+            d = to_q - from_q
+            parts += [d, d.norm(dim=1, keepdim=True)]
+        return torch.cat(parts, dim=1)
 
     def head(self, quantity: str, family: str) -> DistributionHead:
         return self.heads[f"{quantity}_{dist.check_family(family)}"]
@@ -166,7 +181,7 @@ class PLSNet(nn.Module):
         cond = self.condition(emb, start, goal)
         mu, logvar = self.cvae.encode(x, cond)
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar) if sample else mu
-        x_hat = self.cvae.decode(z, cond)
+        x_hat = self.cvae.decode(z, cond, start, goal)
         err = self.recon_error(x, x_hat)
         kl = -0.5 * (1 + logvar - mu * mu - logvar.exp()).sum(dim=1)
         recon = err["recon"].mean()
@@ -197,8 +212,8 @@ class PLSNet(nn.Module):
         """f(z, c) for n latent draws ``z`` (n, latent) of one problem: emb (1, E) or (n, E),
         start/goal (1, 6) or (n, 6) -> (n, 6)."""
         n = z.shape[0]
-        cond = self.condition(emb.expand(n, -1), start.expand(n, -1), goal.expand(n, -1))
-        return self.cvae.decode(z, cond)
+        start, goal = start.expand(n, -1), goal.expand(n, -1)
+        return self.cvae.decode(z, self.condition(emb.expand(n, -1), start, goal), start, goal)
 
     def distribution(self, emb: torch.Tensor, from_q: torch.Tensor, to_q: torch.Tensor, quantity: str,
                      family: str) -> tuple[torch.Tensor, torch.Tensor]:
