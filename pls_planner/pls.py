@@ -176,7 +176,9 @@ class PlsPlanner:
     def solve(self, problem: Problem, rng: np.random.Generator, variant: Variant | None = None,
               ctx: Context | None = None) -> PlsResult:
         """Roll out PLS on ``problem`` until the goal is reached or ``max_trials`` generation
-        trials are spent. A failed subgoal plan costs its trial and the rollout stays put."""
+        trials are spent. A failed subgoal plan costs its trial and the rollout stays put; a
+        failed plan straight to the goal costs no trial but is not retried before the rollout
+        has moved (so every loop iteration either spends a trial or moves)."""
         t0 = time.perf_counter()
         ctx = ctx or self.context(problem.scene)
         p = self.cfg.pls
@@ -191,14 +193,18 @@ class PlsPlanner:
         path = [cur]
         trials = 0
         reached = False
+        direct = True  # a failed plan to the goal is not retried from the same state
         while trials < p.max_trials:
-            st = self.step(ctx, cur, goal, rng, v)
+            st = self.step(ctx, cur, goal, rng, v, allow_direct=direct)
             steps.append(st)
             if st.kind == "subgoal":
                 trials += 1
+            else:
+                direct = st.solved
             if st.solved:
                 path.extend(st.plan.path[1:])
                 cur = st.target.copy()
+                direct = True
                 if st.kind == "goal" or np.linalg.norm(cur - goal) < 1e-6:
                     reached = True
                     break

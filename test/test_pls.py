@@ -89,3 +89,39 @@ def test_eval_quick_writes_summary_in_its_shape(tmp_path):
     for f in ("tables.md", "cdf.png", "histogram.png", "details.json"):
         assert (out / f).stat().st_size > 0
     assert "Table II" in (out / "tables.md").read_text()
+
+
+class _AlwaysFitsModel:
+    """A model wrapper whose goal t95 always fits t_d: the rollout must still terminate when
+    planning straight to the goal keeps failing."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def encode(self, scene):
+        return self.inner.encode(scene)
+
+    def sample(self, emb, start, goal, n, rng):
+        return self.inner.sample(emb, start, goal, n, rng)
+
+    def t95(self, emb, from_q, to_q, dist="lognormal", confidence=0.95, conformal=True):
+        return np.zeros(len(np.atleast_2d(to_q)))
+
+
+@pytest.mark.timeout(300)
+def test_rollout_terminates_when_the_direct_plan_keeps_failing(robot, model):
+    from dataclasses import replace
+
+    from pls_planner.scene import Obstacle, Problem, Scene
+
+    cfg = load_config()
+    cfg = replace(cfg, pls=replace(cfg.pls, max_trials=3, subgoal_time_limit_s=0.05))
+    a = np.array([1.2, -1.2, 1.2, -1.57, -1.57, 0.0])
+    b = np.array([-1.2, -1.2, 1.2, -1.57, -1.57, 0.0])
+    tool = robot.fk(b)[:3, 3]
+    # the goal is free but walled in: every plan to it times out
+    walls = tuple(Obstacle("box", (tool[0] + dx, tool[1] + dy, tool[2], 0, 0, 0, 1), size=(0.05, 0.05, 1.5))
+                  for dx, dy in ((0.35, 0), (-0.35, 0), (0, 0.35), (0, -0.35)))
+    prob = Problem("walled", Scene(walls), tuple(a), tuple(b))
+    res = PlsPlanner(robot, _AlwaysFitsModel(model), cfg).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert res.trials <= 3 and len(res.steps) <= 2 * 3 + 1
