@@ -214,17 +214,24 @@ def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> PlsCo
     return _build(PlsConfig, core, where)
 
 
+def read_yaml_mapping(path: Path, what: str = "config file") -> dict[str, Any]:
+    """The top-level mapping of a YAML file; :class:`ConfigError` naming the file when it is
+    missing, not YAML, or not a mapping."""
+    if not path.is_file():
+        raise ConfigError(f"{what} not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data
+
+
 def read_parameters(path: str | Path | None = None) -> dict[str, Any]:
     """The ``ros__parameters`` mapping of a ROS 2 parameter file (or a plain mapping)."""
     p = Path(path) if path else default_config_path()
-    if not p.is_file():
-        raise ConfigError(f"config file not found: {p}")
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping at the top level")
+    data = read_yaml_mapping(p)
     if NODE_NAME in data and isinstance(data[NODE_NAME], dict):
         data = data[NODE_NAME].get("ros__parameters", {})
     elif "/**" in data and isinstance(data["/**"], dict):

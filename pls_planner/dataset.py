@@ -31,10 +31,9 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-import yaml
 
 from .collision import CollisionWorld
-from .config import PlsConfig, load_config, share_dir
+from .config import PlsConfig, load_config, read_yaml_mapping, share_dir
 from .errors import ConfigError
 from .planning import densify, plan, reference_path
 from .robot import Robot
@@ -123,9 +122,7 @@ class DatasetConfig:
 
 def load_dataset_config(path: str | Path | None = None) -> DatasetConfig:
     p = Path(path) if path else share_dir() / "config" / "dataset.yaml"
-    if not p.is_file():
-        raise ConfigError(f"dataset config not found: {p}")
-    data = yaml.safe_load(p.read_text()) or {}
+    data = read_yaml_mapping(p, "dataset config")
     data = data.get("dataset", data)
     known = {f.name for f in fields(DatasetConfig)}
     unknown = sorted(set(data) - known)

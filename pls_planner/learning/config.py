@@ -20,9 +20,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
 
-from ..config import share_dir
+from ..config import read_yaml_mapping, share_dir
 from ..errors import ConfigError
 
 DECODER_OUTPUTS = ("absolute", "midpoint", "interp")
@@ -281,14 +280,7 @@ def load_learning_config(path: str | Path | None = None, overrides: Mapping[str,
     """Read ``config/learning.yaml`` (or ``path``; a top-level ``learning:`` key is optional) and
     apply ``overrides`` (nested mapping, same keys) on top."""
     p = Path(path) if path else default_learning_config_path()
-    if not p.is_file():
-        raise ConfigError(f"learning config not found: {p}")
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: expected a mapping at the top level")
+    data = read_yaml_mapping(p, "learning config")
     data = data.get("learning", data)
     if overrides:
         data = merge(data, overrides)

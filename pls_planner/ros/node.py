@@ -31,7 +31,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -44,6 +43,7 @@ from ..config import share_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
 from .core import Command, CycleOutput, PlannerCore
+from .spin import spin_node
 from .params import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
 
 NODE_NAME = "pls_planner"
@@ -285,28 +285,7 @@ class PlsPlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlsPlannerNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        try:
-            executor.spin()
-        finally:
-            executor.shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        if node is None:
-            rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-            return 2
-        raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(PlsPlannerNode, num_threads=3, args=args, name=NODE_NAME)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -33,6 +32,7 @@ import pls_msgs_py as pm
 
 from ..robot import UR_JOINTS
 from .follower import TrajectoryFollower
+from .spin import spin_node
 from .scenario import G_START, OTHER_PREFIX, OTHER_TOPIC, P_LEFT, P_RIGHT, OtherArmScript
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
@@ -127,23 +127,7 @@ class OtherArmSim(Node):
 
 
 def _run(factory) -> int:
-    rclpy.init(args=sys.argv)
-    node = None
-    try:
-        node = factory()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        try:
-            executor.spin()
-        finally:
-            executor.shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(factory)
 
 
 def main_driver() -> int:
