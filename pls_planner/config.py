@@ -118,6 +118,7 @@ class SubgoalConfig:
     max_trials: int = 10  # generation trials per problem (the paper's limit)
     direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
     subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
+    shaping_fallback_s: float = 0.2  # a range-shaped plan continues over the full range after this; 0: never
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,7 @@ def _validate(cfg: PlsConfig) -> None:
         raise ConfigError(f"pls.distribution must be lognormal or normal, got {cfg.pls.distribution!r}")
     positive("pls.t_d_s", cfg.pls.t_d_s)
     positive("pls.subgoal_time_limit_s", cfg.pls.subgoal_time_limit_s)
+    non_negative("pls.shaping_fallback_s", cfg.pls.shaping_fallback_s)
     if not (0.5 <= cfg.pls.confidence < 1.0):
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
     if cfg.pls.batch_size < 1 or cfg.pls.max_trials < 1:

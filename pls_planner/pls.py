@@ -136,9 +136,22 @@ class PlsPlanner:
         return Context(w, self.model.encode(scene))
 
     def plan_to(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
-              time_limit_s: float) -> PlanResult:
-        return plan(ctx.world, current, target, self.cfg.planning,
-                    shaping=self.cfg.range_shaping if shaping else None, time_limit_s=time_limit_s)
+                time_limit_s: float) -> PlanResult:
+        """RRTConnect from ``current`` to ``target`` within ``time_limit_s``. With ``shaping``
+        the range is shaped (paper III-E) for the first ``pls.shaping_fallback_s`` of the budget;
+        beyond the paper, a shaped plan that has not succeeded by then continues over the full
+        range (the shaped box can exclude every solution). Time and checks add up."""
+        fallback = self.cfg.pls.shaping_fallback_s
+        if not shaping:
+            return plan(ctx.world, current, target, self.cfg.planning, time_limit_s=time_limit_s)
+        first_budget = min(time_limit_s, fallback) if fallback > 0 else time_limit_s
+        first = plan(ctx.world, current, target, self.cfg.planning, shaping=self.cfg.range_shaping,
+                     time_limit_s=first_budget)
+        if first.status is not PlanStatus.TIMEOUT or first_budget >= time_limit_s:
+            return first
+        rest = plan(ctx.world, current, target, self.cfg.planning, time_limit_s=time_limit_s - first.time_s)
+        return replace(rest, time_s=first.time_s + rest.time_s, checks=first.checks + rest.checks,
+                       motions=first.motions + rest.motions, planner=f"{first.planner}+{rest.planner}")
 
     def step(self, ctx: Context, current: Sequence[float], goal: Sequence[float], rng: np.random.Generator,
              variant: Variant | None = None, pcfg: SubgoalConfig | None = None, allow_direct: bool = True) -> Step:
