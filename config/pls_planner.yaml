@@ -47,7 +47,7 @@ pls_planner:
       max_trials: 10           # generation trials per problem (the paper's limit)
       direct_to_goal: true
       subgoal_time_limit_s: 1.0
-      shaping_fallback_s: 0.2  # beyond the paper: a shaped plan continues over the full range after this (0: never)
+      shaping_fallback_s: 0.2  # beyond the paper: a shaped plan to the goal continues over the full range after this (0: never)
     node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
       cycle_period_s: 0.1      # replanning timer
       joint_states_topic: /joint_states

@@ -118,7 +118,7 @@ class SubgoalConfig:
     max_trials: int = 10  # generation trials per problem (the paper's limit)
     direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
     subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
-    shaping_fallback_s: float = 0.2  # a range-shaped plan continues over the full range after this; 0: never
+    shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
 
 
 @dataclass(frozen=True)

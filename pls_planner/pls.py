@@ -136,12 +136,14 @@ class PlsPlanner:
         return Context(w, self.model.encode(scene))
 
     def plan_to(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
-                time_limit_s: float) -> PlanResult:
-        """RRTConnect from ``current`` to ``target`` within ``time_limit_s``. With ``shaping``
-        the range is shaped (paper III-E) for the first ``pls.shaping_fallback_s`` of the budget;
-        beyond the paper, a shaped plan that has not succeeded by then continues over the full
-        range (the shaped box can exclude every solution). Time and checks add up."""
-        fallback = self.cfg.pls.shaping_fallback_s
+                time_limit_s: float, fallback_full_range: bool = False) -> PlanResult:
+        """RRTConnect from ``current`` to ``target`` within ``time_limit_s``, range-shaped
+        (paper III-E) when ``shaping``. With ``fallback_full_range`` (used for plans to the
+        goal, beyond the paper), a shaped plan that has not succeeded after
+        ``pls.shaping_fallback_s`` continues over the full range, since the shaped box can
+        exclude every solution; time and checks add up. Subgoal plans do not fall back: a
+        subgoal that is slow to reach is given up for another."""
+        fallback = self.cfg.pls.shaping_fallback_s if fallback_full_range else 0.0
         if not shaping:
             return plan(ctx.world, current, target, self.cfg.planning, time_limit_s=time_limit_s)
         first_budget = min(time_limit_s, fallback) if fallback > 0 else time_limit_s
@@ -165,7 +167,7 @@ class PlsPlanner:
         t_goal = float(self.model.t95(ctx.embedding, cur[None], g[None], v.distribution, p.confidence, p.conformal)[0])
         if allow_direct and p.direct_to_goal and t_goal <= p.t_d_s:
             inf = time.perf_counter() - t0
-            res = self.plan_to(ctx, cur, g, v.shaping, p.subgoal_time_limit_s)
+            res = self.plan_to(ctx, cur, g, v.shaping, p.subgoal_time_limit_s, fallback_full_range=True)
             return Step("goal", g, t_goal, 0.0, True, 1, 1, inf, res)
         cands = np.clip(self.model.sample(ctx.embedding, cur, g, p.batch_size, rng), self.robot.lower, self.robot.upper)
         valid = ctx.world.valid_batch(cands)
