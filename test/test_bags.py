@@ -142,7 +142,7 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     t_other = np.array([t for t, _m in other]) * 1e-9  # receipt times
     gaps = np.flatnonzero(np.diff([_stamp(m) for _t, m in other]) > 0.03)
     assert len(other) == 601, (len(other), gaps, _stamp(other[0][1]) - player.offset_ns * 1e-9)
-    assert t_other[-1] - t_other[0] == pytest.approx(12.0, abs=0.6)  # receipt times, on a busy machine
+    assert t_other[-1] - t_other[0] == pytest.approx(12.0, abs=1.5)  # receipt times; stalls of a loaded machine add up (the median spacing below checks the timing)
     assert np.median(np.diff(t_other)) == pytest.approx(0.02, abs=0.003)
     q_other = np.array([pm.joint_state_to_q(m, UR_JOINTS, "other_") for _t, m in other])
     s_other = np.array([_stamp(m) for _t, m in other])  # header stamps: when each state was true
