@@ -14,8 +14,13 @@ $(STAMP): requirements.txt setup.py
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
+ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py
+
+# The DDS tests run in their own pytest process, so their nodes and executors cannot slow the
+# timed planning tests of the core.
 test: $(STAMP)
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS))
+	$(PY) -m pytest -q $(ROS_TESTS)
 
 demo: $(STAMP)
 	$(PY) -m pls_planner.ros.demo --out out/demo
