@@ -33,7 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .collision import CollisionWorld
-from .config import PlsConfig, load_config, read_yaml_mapping, share_dir
+from .config import PlsConfig, read_yaml_mapping, share_dir
 from .errors import ConfigError
 from .planning import densify, plan, reference_path
 from .robot import Robot
@@ -474,6 +474,3 @@ def _histogram(lab: pa.Table, png: Path) -> None:
     fig.savefig(png, dpi=110)
     plt.close(fig)
 
-
-def load_cfg_pair(config: str | None, dataset_config: str | None) -> tuple[PlsConfig, DatasetConfig]:
-    return load_config(config), load_dataset_config(dataset_config)

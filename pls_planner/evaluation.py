@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
@@ -240,6 +239,3 @@ def plot_histogram(details: dict, png: Path) -> None:
     fig.savefig(png, dpi=110)
     plt.close(fig)
 
-
-def write_log(out: Path, text: str) -> None:
-    (Path(out) / "command.txt").write_text(text + "\n" + time.strftime("%Y-%m-%d %H:%M:%S") + "\n")

@@ -225,7 +225,3 @@ class PlsPlanner:
                     break
         return PlsResult(reached, tuple(steps), np.array(path), trials, time.perf_counter() - t0)
 
-
-def with_budget(cfg: PlsConfig, **changes) -> PlsConfig:
-    """A copy of ``cfg`` with ``pls`` fields changed."""
-    return replace(cfg, pls=replace(cfg.pls, **changes))
