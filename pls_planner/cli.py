@@ -232,6 +232,27 @@ def _cmd_bench_models(args) -> int:
     return 0
 
 
+def _cmd_models(args) -> int:
+    """``pls models evaluate``: held-out quality of the generated candidates (model card)."""
+    from .learning.candidates import evaluate_candidates, format_candidates
+    from .learning.inference import SubgoalModel
+    from .robot import Robot
+
+    cfg = load_config(args.config)
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    model_dir = Path(args.model or share_dir() / "models" / "pls_v0")
+    model = SubgoalModel.load(model_dir, robot)
+    data = args.data or [str(share_dir() / "data" / "dataset" / "v1"), str(share_dir() / "data" / "dataset" / "reach")]
+    r = evaluate_candidates(model, data, cfg, robot, split=args.split, requests=args.requests,
+                            candidates=args.candidates, measured=args.measured, runs=args.runs, seed=args.seed)
+    r["model"] = str(model_dir)
+    print(format_candidates(r))
+    out = Path(args.json) if args.json else model_dir / "candidates.json"
+    out.write_text(json.dumps(r, indent=2))
+    print(f"written: {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pls", description="PLS planner tools for the UR10e")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -293,7 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_dataset)
 
     p = sub.add_parser("train", help="train the subgoal CVAE and time estimators into a model directory")
-    p.add_argument("--data", required=True, help="dataset directory (pls dataset generate --out)")
+    p.add_argument("--data", required=True, action="append",
+                   help="dataset directory (pls dataset generate --out), or DIR:N for its first N shards; "
+                        "repeat to train on several")
     p.add_argument("--out", required=True, help="model directory, e.g. models/pls_v0 (resumes its checkpoint)")
     p.add_argument("--learning-config", default=None, help="default config/learning.yaml")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
@@ -301,6 +324,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh", action="store_true", help="ignore a checkpoint in --out and start over")
     _add_config(p)
     p.set_defaults(fn=_cmd_train)
+
+    p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time)")
+    p.add_argument("what", choices=["evaluate"])
+    p.add_argument("--model", help="model directory (default models/pls_v0)")
+    p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")
+    p.add_argument("--split", default="test")
+    p.add_argument("--requests", type=int, default=40, help="held-out requests per dataset")
+    p.add_argument("--candidates", type=int, default=64)
+    p.add_argument("--measured", type=int, default=4, help="random collision-free candidates planned to, per request")
+    p.add_argument("--runs", type=int, default=3, help="RRTConnect runs per measured candidate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", help="output JSON (default MODEL/candidates.json)")
+    _add_config(p)
+    p.set_defaults(fn=_cmd_models)
 
     p = sub.add_parser("eval", help="Tables I and II of the paper: PLS variants vs RRTConnect")
     p.add_argument("problems")

@@ -360,6 +360,38 @@ def test_train_writes_metrics_curves_and_a_loadable_model(trained, tiny_ds):
     assert meta["training"]["splits"]["train"]["requests"] >= 1
 
 
+def test_training_data_concatenates_several_datasets(tiny_ds, tmp_path, robot):
+    """Two dataset directories (different runs per label and time limits) read as one: request
+    indices offset, runs padded with mask False, each censored run at its own dataset's limit."""
+    from pls_planner.learning.data import load_splits
+
+    other = tmp_path / "other"
+    ds.generate(other, 3, ds.DatasetConfig(**{**TINY_DATASET, "seed": 4, "runs": 2, "label_time_limit_s": 0.2}),
+                load_config(None), workers=1, progress=False)
+    cfg = tiny_config()
+    enc = VoxelEncoder(cfg.grid, robot.copy())
+    a, b = load_splits(tiny_ds, cfg, enc), load_splits(other, cfg, enc)
+    both = load_splits([tiny_ds, other], cfg, enc)
+    for split in ("train", "val", "test"):
+        x, y, xy = a[split], b[split], both[split]
+        assert xy.n_requests == x.n_requests + y.n_requests
+        assert xy.n_pairs == x.n_pairs + y.n_pairs and xy.n_targets == x.n_targets + y.n_targets
+        assert xy.times.shape[1] == 3
+        if y.n_pairs:
+            tail = slice(x.n_pairs, None)
+            assert bool((xy.lab_req[tail] >= x.n_requests).all())
+            assert not bool(xy.mask[tail, 2].any())  # the 2-run dataset padded
+            assert torch.equal(xy.times[tail, :2], y.times)
+        if y.n_targets:
+            assert bool((xy.sg_req[x.n_targets:] >= x.n_requests).all())
+    with pytest.raises(ConfigError, match="twice"):
+        load_splits([tiny_ds, tiny_ds], cfg, enc)
+    first = load_splits(f"{tiny_ds}:1", cfg, enc)  # DIR:N reads the first N shards (3 requests)
+    assert sum(s.n_requests for s in first.values()) == 3
+    with pytest.raises(ConfigError, match="shards asked for"):
+        load_splits(f"{tiny_ds}:99", cfg, enc)
+
+
 def test_model_samples_and_t95(model, tiny_ds):
     req, _ = ds.read_dataset(tiny_ds)
     row = req.to_pylist()[0]
@@ -484,3 +516,36 @@ def test_cli_train_and_bench_models(tiny_ds, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "scene encoding" in text and "8 candidates" in text
     assert main(["train", "--data", str(tiny_ds), "--out", str(out), "--set", "train.bogus=1"]) == 2
+
+
+def test_candidate_evaluation_measures_collision_free_and_planning_time(model, tiny_ds, robot):
+    """``pls models evaluate``'s figures on the tiny model: fractions in [0, 1], the measured runs
+    counted, and a sampler that only proposes a colliding configuration reads 0 collision-free."""
+    from pls_planner.learning.candidates import evaluate_candidates
+
+    cfg = load_config(None)
+    r = evaluate_candidates(model, [tiny_ds], cfg, robot, split="train", requests=2, candidates=8, measured=1,
+                            runs=2, progress=False)
+    assert 1 <= r["requests"] <= 2 and set(r["samplers"]) == {"cvae", "straight", "box"}
+    for m in r["samplers"].values():
+        assert 0.0 <= m["collision_free"] <= 1.0
+        assert m["selected_runs"] <= 2 * 2 and m["random_runs"] <= 2 * 2
+    assert r["samplers"]["straight"]["collision_free"] > 0.0  # start and goal of a request are free
+
+    class Folded:  # every sample folds the elbow onto the upper arm (self-collision in any scene)
+        def __init__(self, inner):
+            self.inner = inner
+
+        def encode(self, scene):
+            return self.inner.encode(scene)
+
+        def sample(self, emb, start, goal, n, rng):
+            return np.tile([0.0, -1.57, 3.1, 0.0, 0.0, 0.0], (n, 1))
+
+        def t95(self, *a, **k):
+            return self.inner.t95(*a, **k)
+
+    bad = evaluate_candidates(Folded(model), [tiny_ds], cfg, robot, split="train", requests=2, candidates=4,
+                              measured=1, runs=1, samplers=("cvae",), progress=False)
+    assert bad["samplers"]["cvae"]["collision_free"] == 0.0
+    assert bad["samplers"]["cvae"]["selected_runs"] == 0

@@ -16,6 +16,7 @@ import hashlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -95,13 +96,14 @@ def subgoal_mask(times: np.ndarray, success: np.ndarray, mask: np.ndarray, max_t
     return np.nan_to_num(q, nan=np.inf) <= max_time_s
 
 
-def read_verified(data_dir: str | Path):
+def read_verified(data_dir: str | Path, max_shards: int | None = None):
     """(requests, labels) tables of every shard of the manifest whose files match their sha256.
 
     Like :func:`pls_planner.dataset.read_dataset`, except that a shard whose checksum differs
     (a shard rewritten after the manifest named it, e.g. by a second generator on the same
     directory) is skipped with a warning instead of failing the whole read. Schema versions are
-    checked as there.
+    checked as there. ``max_shards``: only the first N shards of the manifest (a fixed snapshot
+    of a dataset that is still growing).
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -115,7 +117,12 @@ def read_verified(data_dir: str | Path):
     if manifest.get("schema_version") != ds.SCHEMA_VERSION:
         raise ConfigError(f"{d}: schema version {manifest.get('schema_version')} != {ds.SCHEMA_VERSION}")
     reqs, labs, bad = [], [], []
-    for key in sorted(manifest.get("shards", {}), key=int):
+    keys = sorted(manifest.get("shards", {}), key=int)
+    if max_shards is not None:
+        if len(keys) < max_shards:
+            raise ConfigError(f"{d}: {max_shards} shards asked for, the manifest has {len(keys)}")
+        keys = keys[:max_shards]
+    for key in keys:
         files = manifest["shards"][key]["files"]
         paths = [d / f"shard-{int(key):05d}.{t}.parquet" for t in ("requests", "labels")]
         if not all(p.is_file() and hashlib.sha256(p.read_bytes()).hexdigest() == files.get(p.name) for p in paths):
@@ -133,15 +140,81 @@ def read_verified(data_dir: str | Path):
     return req, lab
 
 
-def load_splits(data_dir: str | Path, cfg: LearningConfig, encoder: VoxelEncoder,
+def load_splits(data_dir: str | Path | Sequence[str | Path], cfg: LearningConfig, encoder: VoxelEncoder,
                 splits: tuple[str, ...] = ("train", "val", "test")) -> dict[str, SplitData]:
-    """Read the dataset in ``data_dir`` once (:func:`read_verified`) and build each split."""
+    """Read the dataset(s) in ``data_dir`` (one directory or several) once each
+    (:func:`read_verified`) and build each split. Several directories are concatenated split by
+    split; each keeps its own ``label_time_limit_s`` for its censored runs."""
     import pyarrow.compute as pc
 
-    req, lab = read_verified(data_dir)
-    limit = label_time_limit(data_dir)
-    return {s: _split(s, req.filter(pc.equal(req["split"], s)), lab.filter(pc.equal(lab["split"], s)), limit, cfg,
-                      encoder) for s in splits}
+    dirs = data_dirs(data_dir)
+    parts: dict[str, list[SplitData]] = {s: [] for s in splits}
+    for d, n in zip(dirs, shard_limits(data_dir)):
+        req, lab = read_verified(d, n)
+        limit = label_time_limit(d)
+        for s in splits:
+            parts[s].append(_split(s, req.filter(pc.equal(req["split"], s)), lab.filter(pc.equal(lab["split"], s)),
+                                   limit, cfg, encoder))
+    return {s: concat_splits(p) for s, p in parts.items()}
+
+
+def _spec(d: str | Path) -> tuple[Path, int | None]:
+    """``DIR`` or ``DIR:N`` (the first N shards of DIR)."""
+    text = str(d)
+    head, sep, tail = text.rpartition(":")
+    if sep and tail.isdigit() and head:
+        if int(tail) < 1:
+            raise ConfigError(f"{text}: the shard count after ':' must be >= 1")
+        return Path(head), int(tail)
+    return Path(text), None
+
+
+def _specs(data_dir: str | Path | Sequence[str | Path]) -> list[tuple[Path, int | None]]:
+    items = [data_dir] if isinstance(data_dir, (str, Path)) else list(data_dir)
+    return [_spec(d) for d in items]
+
+
+def shard_limits(data_dir: str | Path | Sequence[str | Path]) -> list[int | None]:
+    """Per directory of ``data_dir`` the shard count of a ``DIR:N`` spec (None: all shards)."""
+    return [n for _, n in _specs(data_dir)]
+
+
+def data_dirs(data_dir: str | Path | Sequence[str | Path]) -> list[Path]:
+    """``data_dir`` (``DIR`` or ``DIR:N`` items, N = first N shards) as a non-empty list of
+    distinct directories."""
+    dirs = [d for d, _ in _specs(data_dir)]
+    if not dirs:
+        raise ConfigError("no dataset directory given")
+    if len({d.resolve() for d in dirs}) != len(dirs):
+        raise ConfigError(f"a dataset directory is given twice: {[str(d) for d in dirs]}")
+    return dirs
+
+
+def concat_splits(parts: Sequence[SplitData]) -> SplitData:
+    """One split from the same split of several datasets (request indices offset, runs padded
+    to the longest run list with ``mask`` False)."""
+    if len(parts) == 1:
+        return parts[0]
+    n_runs = max(p.times.shape[1] for p in parts)
+
+    def pad(t: torch.Tensor, fill) -> torch.Tensor:
+        if t.shape[1] == n_runs:
+            return t
+        extra = torch.full((t.shape[0], n_runs - t.shape[1]), fill, dtype=t.dtype)
+        return torch.cat([t, extra], dim=1)
+
+    offsets = np.cumsum([0] + [p.n_requests for p in parts[:-1]])
+    cat = lambda xs: torch.cat(list(xs))  # noqa: E731
+    return SplitData(
+        name=parts[0].name, request_ids=[r for p in parts for r in p.request_ids],
+        voxels=cat(p.voxels for p in parts), starts=cat(p.starts for p in parts), goals=cat(p.goals for p in parts),
+        sg_req=cat(p.sg_req + int(o) for p, o in zip(parts, offsets)), sg_x=cat(p.sg_x for p in parts),
+        rev_req=cat(p.rev_req + int(o) for p, o in zip(parts, offsets)), rev_x=cat(p.rev_x for p in parts),
+        n_waypoints=sum(p.n_waypoints for p in parts),
+        lab_req=cat(p.lab_req + int(o) for p, o in zip(parts, offsets)), lab_kind=cat(p.lab_kind for p in parts),
+        lab_from=cat(p.lab_from for p in parts), lab_to=cat(p.lab_to for p in parts),
+        times=cat(pad(p.times, 0.0) for p in parts), checks=cat(pad(p.checks, 0.0) for p in parts),
+        censored=cat(pad(p.censored, False) for p in parts), mask=cat(pad(p.mask, False) for p in parts))
 
 
 def _split(split: str, req, lab, limit: float, cfg: LearningConfig, encoder: VoxelEncoder) -> SplitData:

@@ -33,15 +33,16 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
 
+from ..dataset import read_manifest
 from ..errors import ConfigError
 from .calibration import ConformalCorrection
 from .config import LearningConfig
-from .data import SplitData, label_time_limit, load_splits
+from .data import SplitData, data_dirs, label_time_limit, load_splits, shard_limits
 from .encoding import VoxelEncoder
 from .evaluate import cvae_metrics, embeddings, head_metrics, predict, scores, targets
 from .model_file import save_model
@@ -266,8 +267,10 @@ class _Stage:
         return ", ".join(f"{p} {e}" for p, e in self.best_epoch.items())
 
 
-def train(cfg: LearningConfig, data_dir: str | Path, out_dir: str | Path, *, robot=None, fresh: bool = False) -> TrainResult:
-    """Train on the dataset in ``data_dir`` and write the model directory ``out_dir``.
+def train(cfg: LearningConfig, data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, *, robot=None,
+          fresh: bool = False) -> TrainResult:
+    """Train on the dataset in ``data_dir`` (one directory or several, concatenated split by
+    split) and write the model directory ``out_dir``.
 
     ``fresh``: ignore (and overwrite) a checkpoint in ``out_dir``. Raises ConfigError when the
     checkpoint was made with another architecture or loss/training settings.
@@ -285,7 +288,7 @@ def train(cfg: LearningConfig, data_dir: str | Path, out_dir: str | Path, *, rob
     splits = load_splits(data_dir, cfg, encoder)
     tr = splits["train"]
     if tr.n_targets == 0 or tr.n_pairs == 0:
-        raise ConfigError(f"{data_dir}: the train split has {tr.n_targets} CVAE targets and {tr.n_pairs} labelled "
+        raise ConfigError(f"{[str(d) for d in data_dirs(data_dir)]}: the train split has {tr.n_targets} CVAE targets and {tr.n_pairs} labelled "
                           "pairs; need at least one of each")
     val, test, used = _heldout(splits)
     tg_tr, tg_val = targets(tr), targets(val)
@@ -461,7 +464,11 @@ def train(cfg: LearningConfig, data_dir: str | Path, out_dir: str | Path, *, rob
                        "cvae": cvae_metrics(net, val, emb=emb_val),
                        "estimators": head_metrics(net, val, conformal, level, emb=emb_val)},
     }
-    training = {"data_dir": str(data_dir), "label_time_limit_s": label_time_limit(data_dir),
+    dirs = data_dirs(data_dir)
+    shards = [n if n is not None else len(read_manifest(d).get("shards", {})) for d, n in zip(dirs, shard_limits(data_dir))]
+    training = {"data_dir": str(dirs[0]) if len(dirs) == 1 else [str(d) for d in dirs],
+                "data": [f"{d}:{n}" for d, n in zip(dirs, shards)],  # pls train --data ... reproduces the snapshot
+                "label_time_limit_s": max(label_time_limit(d) for d in dirs),
                 "splits": {k: {"requests": s.n_requests, "cvae_targets": s.n_targets, "waypoints": s.n_waypoints,
                                "pairs": s.n_pairs, "fingerprint": s.fingerprint()} for k, s in splits.items()},
                 "cvae_epochs": s1.epoch, "cvae_best_epoch": s1.best_epoch["all"], "cvae_best_val": s1.best_val["all"],
