@@ -119,6 +119,8 @@ class SubgoalConfig:
     direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
     subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
     shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
+    line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
+    line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,8 @@ def _validate(cfg: PlsConfig) -> None:
     non_negative("pls.shaping_fallback_s", cfg.pls.shaping_fallback_s)
     if not (0.5 <= cfg.pls.confidence < 1.0):
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
+    if cfg.pls.line_check_candidates < 0:
+        raise ConfigError("pls.line_check_candidates must be >= 0")
     if cfg.pls.batch_size < 1 or cfg.pls.max_trials < 1:
         raise ConfigError("pls.batch_size and pls.max_trials must be >= 1")
     if cfg.ik.restarts < 1 or cfg.ik.max_iterations < 1:

@@ -32,8 +32,12 @@ DEFAULT_VARIANTS = ("RRTConnect", "Random", "B-L", "B-N", "B-L-S", "B-N-S", "G-L
 THRESHOLDS_S = (0.05, 0.1, 0.2)
 
 
-def _fractions(times: Sequence[float]) -> dict:
+def _fractions(times: Sequence[float], solved: Sequence[bool] | None = None) -> dict:
+    """Fractions of plans <= each threshold; a failed plan (``solved`` False) is a miss whatever
+    its time, so a short time limit cannot raise them."""
     a = np.asarray(times, dtype=float)
+    if solved is not None:
+        a = np.where(np.asarray(solved, dtype=bool), a, np.inf)
     return {f"le_{t:g}": (float(np.mean(a <= t)) if a.size else math.nan) for t in THRESHOLDS_S}
 
 
@@ -45,6 +49,8 @@ def _mean(x: Sequence[float]) -> float:
 class _Acc:
     t1_times: list = field(default_factory=list)
     t1_checks: list = field(default_factory=list)
+    t1_solved: list = field(default_factory=list)
+    t2_subgoal_solved: list = field(default_factory=list)
     t2_success: list = field(default_factory=list)
     t2_subgoal_times: list = field(default_factory=list)
     t2_subgoal_checks: list = field(default_factory=list)
@@ -94,6 +100,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                     plan(world, prob.start, prob.goal, base_cfg, shaping=cfg.range_shaping) for _ in range(runs)]
                 a.t1_times += [r.time_s for r in runs_v]
                 a.t1_checks += [r.checks for r in runs_v]
+                a.t1_solved += [r.solved for r in runs_v]
+                a.t2_subgoal_solved += [r.solved for r in runs_v]
                 a.t2_success += [r.solved for r in runs_v]
                 a.t2_subgoal_times += [r.time_s for r in runs_v]
                 a.t2_subgoal_checks += [r.checks for r in runs_v]
@@ -108,6 +116,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                     r = planner.plan_to(ctx, np.asarray(prob.start), st.target, var.shaping, cfg.pls.subgoal_time_limit_s)
                     a.t1_times.append(r.time_s)
                     a.t1_checks.append(r.checks)
+                    a.t1_solved.append(r.solved)
             # Table II: N rollouts to the final goal
             succ = []
             for _ in range(runs):
@@ -115,6 +124,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                 a.t2_success.append(res.reached_goal)
                 succ.append(res.reached_goal)
                 a.t2_subgoal_times += [s.plan.time_s for s in res.steps if s.n_valid]
+                a.t2_subgoal_solved += [s.plan.solved for s in res.steps if s.n_valid]
                 a.t2_subgoal_checks += [s.plan.checks for s in res.steps if s.n_valid]
                 a.t2_inference_s += [s.inference_s for s in res.steps]
                 if res.reached_goal:
@@ -130,16 +140,17 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
     for var in parsed:
         a = acc[var.name]
         summary["variants"][var.name] = {
-            "table1": {**_fractions(a.t1_times), "mean_s": _mean(a.t1_times),
+            "table1": {**_fractions(a.t1_times, a.t1_solved), "mean_s": _mean(a.t1_times),
                        "std_s": float(np.std(a.t1_times)) if a.t1_times else math.nan,
                        "mean_checks": _mean(a.t1_checks)},
-            "table2": {"success": _mean(a.t2_success), **_fractions(a.t2_subgoal_times),
+            "table2": {"success": _mean(a.t2_success), **_fractions(a.t2_subgoal_times, a.t2_subgoal_solved),
                        "path_time_s": _mean(a.t2_path_times), "subgoal_time_s": _mean(a.t2_subgoal_times),
                        "path_length_rad": _mean(a.t2_lengths)}}
         details["variants"][var.name] = {
             "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
             "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
-            "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times}
+            "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times,
+            "t1_solved": a.t1_solved, "t2_subgoal_solved": a.t2_subgoal_solved}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "details.json").write_text(json.dumps(details, indent=1))
     (out / "tables.md").write_text(tables_markdown(summary, details))
@@ -169,7 +180,7 @@ def tables_markdown(summary: dict, details: dict) -> str:
         t = v["table1"]
         lines.append(f"| {name} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
                      f"{_num(t['mean_s'])} | {_num(t['std_s'])} | {_num(t['mean_checks'], '{:.0f}')} |")
-    lines += ["", "**Table II: planning to final goals** (distribution over the subgoal plans; path time = sum of "
+    lines += ["", "**Table II: planning to final goals** (distribution over the subgoal plans, a failed plan counting as a miss; path time = sum of "
               "subgoal planning times; length in joint space)", "",
               "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | path checks | inference/step [ms] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
@@ -192,7 +203,11 @@ def plot_cdfs(details: dict, png: Path) -> None:
     for ax, key, title in ((axes[0], "t1_times_s", "Table I: to one selected subgoal"),
                            (axes[1], "t2_subgoal_times_s", "Table II: every subgoal plan of the rollouts")):
         for name, d in details["variants"].items():
-            t = np.sort(np.asarray(d[key], dtype=float))
+            t = np.asarray(d[key], dtype=float)
+            ok = d.get(key.replace("times_s", "solved"))
+            if ok is not None and len(ok) == t.size:
+                t = np.where(np.asarray(ok, dtype=bool), t, np.inf)  # failed plans never reach the curve
+            t = np.sort(t)
             if t.size:
                 ax.step(t, np.arange(1, t.size + 1) / t.size, where="post", label=name)
         for thr in THRESHOLDS_S:

@@ -48,10 +48,13 @@ class Variant:
     selection: Selection | None  # None: plain RRTConnect to the goal
     distribution: str = "lognormal"
     shaping: bool = True
+    line_check: bool = False  # V (ours): straight segments to the goal and the best candidates before RRTConnect
 
     @staticmethod
     def parse(name: str) -> "Variant":
         n = name.strip()
+        if n.endswith("-V") and n[:-2].lower() not in ("rrtconnect", "rrtconnect-s"):
+            return replace(Variant.parse(n[:-2]), name=n, line_check=True)
         if n.lower() == "rrtconnect":
             return Variant("RRTConnect", None, shaping=False)
         if n.lower() == "rrtconnect-s":  # range-shaped RRTConnect straight to the goal (ablation)
@@ -61,7 +64,7 @@ class Variant:
         parts = n.split("-")
         if len(parts) not in (2, 3) or parts[0] not in ("B", "G") or parts[1] not in ("L", "N") or (
                 len(parts) == 3 and parts[2] != "S"):
-            raise ValueError(f"unknown variant {name!r}; use RRTConnect, Random or B|G-L|N[-S], e.g. G-L-S")
+            raise ValueError(f"unknown variant {name!r}; use RRTConnect, Random or B|G-L|N[-S][-V], e.g. G-L-S")
         return Variant(n, Selection.BEST_EFFORT if parts[0] == "B" else Selection.GOAL_ORIENTED,
                        "lognormal" if parts[1] == "L" else "normal", len(parts) == 3)
 
@@ -158,9 +161,15 @@ class PlsPlanner:
     def step(self, ctx: Context, current: Sequence[float], goal: Sequence[float], rng: np.random.Generator,
              variant: Variant | None = None, pcfg: SubgoalConfig | None = None, allow_direct: bool = True) -> Step:
         """One cycle from ``current`` towards ``goal`` (6,) [rad]: plan to the goal when its
-        predicted t95 fits t_d, else generate a batch, select a subgoal and plan to it."""
+        predicted t95 fits t_d, else generate a batch, select a subgoal and plan to it.
+
+        With the variant's ``line_check`` (beyond the paper), the straight segment to the goal
+        and then to up to ``pls.line_check_candidates`` collision-free candidates, in the
+        selection's order of preference, are checked first; the first free one is the step's
+        path. Those checks are planning work: their time and checks count in the step's plan,
+        also when none is free and RRTConnect plans to the selected candidate."""
         p = pcfg or self.cfg.pls
-        v = variant or Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled)
+        v = variant or self.config_variant(p)
         cur = np.asarray(current, dtype=float)
         g = np.asarray(goal, dtype=float)
         t0 = time.perf_counter()
@@ -169,6 +178,10 @@ class PlsPlanner:
             inf = time.perf_counter() - t0
             res = self.plan_to(ctx, cur, g, v.shaping, p.subgoal_time_limit_s, fallback_full_range=True)
             return Step("goal", g, t_goal, 0.0, True, 1, 1, inf, res)
+        lines = _LineChecks(ctx.world, self.cfg.planning.resolution_rad)
+        if v.line_check and allow_direct and lines.free(cur, g):
+            return Step("goal", g, t_goal, 0.0, t_goal <= p.t_d_s, 1, 1, time.perf_counter() - t0 - lines.time_s,
+                        lines.result(cur, g))
         cands = np.clip(self.model.sample(ctx.embedding, cur, g, p.batch_size, rng), self.robot.lower, self.robot.upper)
         valid = ctx.world.valid_batch(cands)
         ts = self.model.t95(ctx.embedding, np.repeat(cur[None], len(cands), 0), cands, v.distribution,
@@ -178,15 +191,27 @@ class PlsPlanner:
             tg = self.model.t95(ctx.embedding, np.repeat(g[None], len(cands), 0), cands, v.distribution,
                                 p.confidence, p.conformal)
         choice: Choice = select(v.selection, valid, ts, tg, p.t_d_s, rng)
-        inf = time.perf_counter() - t0
+        if v.line_check and choice.found:
+            for k in preference_order(v.selection, valid, ts, tg, p.t_d_s, rng)[:p.line_check_candidates]:
+                if lines.free(cur, cands[k]):
+                    inf = time.perf_counter() - t0 - lines.time_s
+                    return Step("subgoal", cands[k], float(ts[k]), float(tg[k]) if tg is not None else np.nan,
+                                bool(ts[k] <= p.t_d_s), choice.n_valid, choice.n_fitting, inf,
+                                lines.result(cur, cands[k]), cands)
+        inf = time.perf_counter() - t0 - lines.time_s
         if not choice.found:
-            res = PlanResult(PlanStatus.INVALID, reason="no collision-free candidate", time_s=0.0)
+            res = lines.added(PlanResult(PlanStatus.INVALID, reason="no collision-free candidate", time_s=0.0))
             return Step("subgoal", cur, np.nan, np.nan, False, 0, 0, inf, res, cands)
         k = choice.index
         target = cands[k]
-        res = self.plan_to(ctx, cur, target, v.shaping, p.subgoal_time_limit_s)
+        res = lines.added(self.plan_to(ctx, cur, target, v.shaping, p.subgoal_time_limit_s))
         return Step("subgoal", target, float(ts[k]), float(tg[k]) if tg is not None else np.nan, choice.fits,
                     choice.n_valid, choice.n_fitting, inf, res, cands)
+
+    def config_variant(self, p: SubgoalConfig | None = None) -> Variant:
+        """The variant the config describes (what the node runs)."""
+        p = p or self.cfg.pls
+        return Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled, p.line_check)
 
     def solve(self, problem: Problem, rng: np.random.Generator, variant: Variant | None = None,
               ctx: Context | None = None) -> PlsResult:
@@ -197,7 +222,7 @@ class PlsPlanner:
         t0 = time.perf_counter()
         ctx = ctx or self.context(problem.scene)
         p = self.cfg.pls
-        v = variant or Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled)
+        v = variant or self.config_variant(p)
         cur = np.asarray(problem.start, dtype=float)
         goal = np.asarray(problem.goal, dtype=float)
         if v.selection is None:
@@ -225,3 +250,48 @@ class PlsPlanner:
                     break
         return PlsResult(reached, tuple(steps), np.array(path), trials, time.perf_counter() - t0)
 
+
+
+def preference_order(mode: Selection | None, valid: np.ndarray, t95_start: np.ndarray, t95_goal: np.ndarray | None,
+                     t_d_s: float, rng: np.random.Generator) -> np.ndarray:
+    """Indices of the collision-free candidates, most preferred first, in the spirit of each
+    selection: goal-oriented by goal-to-sample t95; best-effort those fitting t_d in random
+    order, then the rest by from-current t95; random in random order."""
+    idx = np.flatnonzero(np.asarray(valid, dtype=bool))
+    if mode is Selection.GOAL_ORIENTED and t95_goal is not None:
+        return idx[np.argsort(np.asarray(t95_goal)[idx], kind="stable")]
+    if mode is Selection.BEST_EFFORT:
+        ts = np.asarray(t95_start)[idx]
+        fit = rng.permutation(idx[ts <= t_d_s])
+        rest = idx[ts > t_d_s]
+        return np.concatenate([fit, rest[np.argsort(np.asarray(t95_start)[rest], kind="stable")]]).astype(int)
+    return rng.permutation(idx)
+
+
+class _LineChecks:
+    """Straight-segment checks of one step, timed and counted as planning work."""
+
+    def __init__(self, world: CollisionWorld, resolution_rad: float):
+        self.world = world
+        self.resolution_rad = resolution_rad
+        self.time_s = 0.0
+        self.checks = 0
+        self.motions = 0
+
+    def free(self, a: np.ndarray, b: np.ndarray) -> bool:
+        t0 = time.perf_counter()
+        c0, m0 = self.world.counter.states, self.world.counter.motions
+        ok = self.world.motion_valid(a, b, self.resolution_rad)
+        self.time_s += time.perf_counter() - t0
+        self.checks += self.world.counter.states - c0
+        self.motions += self.world.counter.motions - m0
+        return ok
+
+    def result(self, a: np.ndarray, b: np.ndarray) -> PlanResult:
+        return PlanResult(PlanStatus.SOLVED, np.stack([a, b]), self.time_s, self.checks, self.motions, "line")
+
+    def added(self, res: PlanResult) -> PlanResult:
+        if not self.motions:
+            return res
+        return replace(res, time_s=res.time_s + self.time_s, checks=res.checks + self.checks,
+                       motions=res.motions + self.motions, planner=f"line+{res.planner}" if res.planner else "line")
