@@ -80,6 +80,8 @@ class PlanningConfig:
     reference_planner: str = "bitstar"
     reference_time_limit_s: float = 2.0
     shortcut: bool = False  # OMPL path simplification after solving
+    shortcut_time_s: float = 0.1  # at most this long (within the plan's budget), counted in the plan's time
+    skip_vertices: bool = False  # ours: greedy vertex skipping over free straight edges (cheap), counted in the plan's time
     seed: int = 0  # 0: OMPL's own seed
 
 
@@ -182,6 +184,7 @@ def _validate(cfg: PlsConfig) -> None:
     positive("planning.resolution_rad", cfg.planning.resolution_rad)
     positive("planning.reference_time_limit_s", cfg.planning.reference_time_limit_s)
     non_negative("planning.range_rad", cfg.planning.range_rad)
+    non_negative("planning.shortcut_time_s", cfg.planning.shortcut_time_s)
     for name in ("planner", "reference_planner"):
         value = getattr(cfg.planning, name)
         if value not in ("rrtconnect", "bitstar"):

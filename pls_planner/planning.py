@@ -204,10 +204,30 @@ def plan(world: CollisionWorld, start: Sequence[float], goal: Sequence[float],
     if not ss.haveExactSolutionPath():
         return result(PlanStatus.TIMEOUT, reason=f"no path within {budget:.3f} s")
     if cfg.shortcut:
-        ss.simplifySolution(max(0.0, min(0.1, budget - (time.perf_counter() - t0))))
+        ss.simplifySolution(max(0.0, min(cfg.shortcut_time_s, budget - (time.perf_counter() - t0))))
     path = ss.getSolutionPath()
     arr = np.array([[path.getState(k)[j] for j in range(NDOF)] for k in range(path.getStateCount())])
+    if cfg.skip_vertices:
+        arr = skip_vertices(world, arr, cfg.resolution_rad)
     return result(PlanStatus.SOLVED, arr)
+
+
+def skip_vertices(world: CollisionWorld, path: np.ndarray, resolution_rad: float) -> np.ndarray:
+    """Greedy vertex skipping: from each kept vertex, jump to the farthest later vertex whose
+    straight edge is free (batched edge checks, a few per vertex). Keeps the endpoints; the
+    result's edges are all checked."""
+    path = np.asarray(path, dtype=float)
+    if len(path) <= 2:
+        return path
+    out = [path[0]]
+    i = 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not world.motion_valid(path[i], path[j], resolution_rad):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return np.array(out)
 
 
 def reference_path(world: CollisionWorld, start: Sequence[float], goal: Sequence[float],

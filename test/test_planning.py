@@ -45,6 +45,23 @@ def test_plans_around_an_obstacle(blocked, planner):
     assert res.path_length_rad > np.linalg.norm(A - B)
 
 
+def test_vertex_skipping_keeps_a_valid_shorter_path(blocked):
+    from pls_planner.planning import skip_vertices
+
+    res = plan(blocked, A, B, PlanningConfig(time_limit_s=2.0))
+    assert res.solved
+    # a detour with extra vertices on the free straight edges: skipping removes them
+    detour = np.vstack([res.path[:1], res.path[:1] + 0.01, res.path[1:]])
+    short = skip_vertices(blocked, detour, 0.05)
+    np.testing.assert_allclose(short[0], A)
+    np.testing.assert_allclose(short[-1], B)
+    assert len(short) < len(detour) and blocked.path_valid(short, 0.05)
+    assert path_length(short) <= path_length(detour) + 1e-9
+    assert len(short) >= 3  # the wall blocks the straight edge A -> B
+    res2 = plan(blocked, A, B, PlanningConfig(time_limit_s=2.0, skip_vertices=True))
+    assert res2.solved and blocked.path_valid(res2.path, 0.05)
+
+
 def test_range_shaping_bounds_the_path(blocked):
     pad = (0.9, 0.9, 0.7, 0.5, 0.5, 0.5)
     lo, hi = shaped_bounds(A, B, pad, blocked.robot.lower, blocked.robot.upper)

@@ -49,6 +49,32 @@ def test_variant_names():
     assert not Variant.parse("B-L").shaping and Variant.parse("RRTConnect").selection is None
     with pytest.raises(ValueError):
         Variant.parse("X-L-S")
+    v = Variant.parse("G-L-S-V")
+    assert v.line_check and v.shaping and v.name == "G-L-S-V" and not Variant.parse("G-L-S").line_check
+    with pytest.raises(ValueError):
+        Variant.parse("RRTConnect-V")
+
+
+def test_line_check_step_takes_a_free_straight_segment_and_counts_its_time(robot, model):
+    """With -V, a step whose goal is in plain sight is one straight segment, and the checks'
+    time and count are the step's planning time and checks."""
+    from pls_planner.scene import Scene
+
+    cfg = load_config()
+    planner = PlsPlanner(robot, model, cfg)
+    ctx = planner.context(Scene())
+    a = np.array([1.2, -1.2, 1.2, -1.57, -1.57, 0.0])
+    b = np.array([-1.2, -1.2, 1.2, -1.57, -1.57, 0.0])
+    from dataclasses import replace
+
+    no_direct = replace(cfg.pls, direct_to_goal=False)  # so the t95 shortcut to the goal is not taken
+    st = planner.step(ctx, a, b, np.random.default_rng(0), Variant.parse("G-L-S-V"), pcfg=no_direct)
+    assert st.kind == "goal" and st.plan.planner == "line" and len(st.plan.path) == 2
+    assert st.plan.checks >= 1 and st.plan.time_s > 0
+    st2 = planner.step(ctx, a, b, np.random.default_rng(0), Variant.parse("G-L-S"), pcfg=no_direct)
+    assert st2.kind == "subgoal" and "line" not in st2.plan.planner
+    assert st.solved and ctx.world.path_valid(st.plan.path, cfg.planning.resolution_rad)
+    np.testing.assert_allclose(st.plan.path[-1], st.target)
 
 
 def test_rollout_reaches_goals_on_hard_problems(robot, model):
