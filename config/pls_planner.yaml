@@ -23,7 +23,9 @@ pls_planner:
       straight_line_first: true
       reference_planner: bitstar
       reference_time_limit_s: 2.0
-      shortcut: false
+      shortcut: false          # OMPL path simplification (costs tens of ms here)
+      shortcut_time_s: 0.1
+      skip_vertices: false     # ours: greedy vertex skipping over free straight edges, counted in the plan's time
       seed: 0
     trajectory:
       acceleration_limit_rad_s2: 5.0
@@ -46,8 +48,11 @@ pls_planner:
       batch_size: 64
       max_trials: 10           # generation trials per problem (the paper's limit)
       direct_to_goal: true
-      subgoal_time_limit_s: 1.0
+      subgoal_time_limit_s: 0.1 # RRTConnect budget per subgoal or goal plan: a plan past 2 x t_d is in the heavy tail; another subgoal is tried
       shaping_fallback_s: 0.2  # beyond the paper: a shaped plan to the goal continues over the full range after this (0: never)
+      final_fallback_s: 1.0    # beyond the paper: trials spent -> full-range RRTConnect to the goal for up to this long (0: off)
+      line_check: false        # beyond the paper (variant suffix -V): straight segments to the goal and the best candidates first
+      line_check_candidates: 16
     node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
       cycle_period_s: 0.1      # replanning timer
       joint_states_topic: /joint_states

@@ -121,6 +121,7 @@ class SubgoalConfig:
     direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
     subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
     shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
+    final_fallback_s: float = 0.0  # ours: when the trials are spent, full-range RRTConnect to the goal for this long (0: off, the paper)
     line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
     line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
 
@@ -206,6 +207,7 @@ def _validate(cfg: PlsConfig) -> None:
     positive("pls.t_d_s", cfg.pls.t_d_s)
     positive("pls.subgoal_time_limit_s", cfg.pls.subgoal_time_limit_s)
     non_negative("pls.shaping_fallback_s", cfg.pls.shaping_fallback_s)
+    non_negative("pls.final_fallback_s", cfg.pls.final_fallback_s)
     if not (0.5 <= cfg.pls.confidence < 1.0):
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
     if cfg.pls.line_check_candidates < 0:

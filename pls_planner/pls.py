@@ -216,7 +216,8 @@ class PlsPlanner:
     def solve(self, problem: Problem, rng: np.random.Generator, variant: Variant | None = None,
               ctx: Context | None = None) -> PlsResult:
         """Roll out PLS on ``problem`` until the goal is reached or ``max_trials`` generation
-        trials are spent. A failed subgoal plan costs its trial and the rollout stays put; a
+        trials are spent (then, with ``pls.final_fallback_s``, full-range RRTConnect from where
+        the rollout stands to the goal, its time counted). A failed subgoal plan costs its trial and the rollout stays put; a
         failed plan straight to the goal costs no trial but is not retried before the rollout
         has moved (so every loop iteration either spends a trial or moves)."""
         t0 = time.perf_counter()
@@ -248,6 +249,12 @@ class PlsPlanner:
                 if st.kind == "goal" or np.linalg.norm(cur - goal) < 1e-6:
                     reached = True
                     break
+        if not reached and p.final_fallback_s > 0:  # beyond the paper: never worse than RRTConnect from here
+            res = plan(ctx.world, cur, goal, self.cfg.planning, time_limit_s=p.final_fallback_s)
+            steps.append(Step("goal", goal, np.nan, np.nan, False, 1, 0, 0.0, replace(res, planner=f"fallback:{res.planner}")))
+            if res.solved:
+                path.extend(res.path[1:])
+                reached = True
         return PlsResult(reached, tuple(steps), np.array(path), trials, time.perf_counter() - t0)
 
 

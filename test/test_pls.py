@@ -151,3 +151,38 @@ def test_rollout_terminates_when_the_direct_plan_keeps_failing(robot, model):
     prob = Problem("walled", Scene(walls), tuple(a), tuple(b))
     res = PlsPlanner(robot, _AlwaysFitsModel(model), cfg).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
     assert res.trials <= 3 and len(res.steps) <= 2 * 3 + 1
+
+
+class _FoldedModel:
+    """Every candidate self-collides and nothing fits t_d: no subgoal is ever planned to."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def encode(self, scene):
+        return self.inner.encode(scene)
+
+    def sample(self, emb, start, goal, n, rng):
+        return np.tile([0.0, -1.57, 3.1, 0.0, 0.0, 0.0], (n, 1))
+
+    def t95(self, emb, from_q, to_q, dist="lognormal", confidence=0.95, conformal=True):
+        return np.full(len(np.atleast_2d(to_q)), 10.0)
+
+
+def test_final_fallback_plans_to_the_goal_when_the_trials_are_spent(robot, model):
+    from dataclasses import replace
+
+    from pls_planner.scene import Problem, Scene
+
+    base = load_config()
+    a = (1.2, -1.2, 1.2, -1.57, -1.57, 0.0)
+    b = (-1.2, -1.2, 1.2, -1.57, -1.57, 0.0)
+    prob = Problem("free", Scene(), a, b)
+    off = replace(base, pls=replace(base.pls, final_fallback_s=0.0, max_trials=2))
+    res = PlsPlanner(robot, _FoldedModel(model), off).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert not res.reached_goal and res.trials == 2
+    on = replace(off, pls=replace(off.pls, final_fallback_s=1.0))
+    res = PlsPlanner(robot, _FoldedModel(model), on).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert res.reached_goal and res.steps[-1].plan.planner.startswith("fallback:")
+    np.testing.assert_allclose(res.path[-1], b)
+    assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
