@@ -83,6 +83,8 @@ def _cmd_plan(args) -> int:
 def _cmd_bench(args) -> int:
     if args.what == "models":
         return _cmd_bench_models(args)
+    if args.what == "two-arm":
+        return _cmd_bench_two_arm(args)
     from . import bench
     from .scene import load_problems
 
@@ -95,7 +97,7 @@ def _cmd_bench(args) -> int:
             log.error("%s", e)
         if args.limit:
             problems = problems[: args.limit]
-        r = bench.bench_plan(problems, cfg, runs=args.runs)
+        r = bench.bench_plan(problems, cfg, runs=args.runs or 3)
         print(bench.format_plan(r))
         if args.json:
             Path(args.json).write_text(json.dumps(r, indent=2))
@@ -220,6 +222,32 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def _cmd_bench_two_arm(args) -> int:
+    """``pls bench two-arm``: the node's cycle in closed loop on randomized two-arm scenarios, PLS
+    and the RRTConnect fallback (baseline) on the same scenarios (pls_planner/ros/two_arm_bench.py)."""
+    from .ros.two_arm_bench import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
+
+    cfg = load_config(args.config)
+    settings = node_settings(args.config)
+    runs = args.runs or (3 if args.quick else 100)
+    modes = MODES if args.mode == "both" else (args.mode,)
+    if not args.verbose:
+        CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
+    model = None
+    if "pls" in modes and args.model:
+        from .ros.two_arm_bench import load_model
+
+        model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(_resolve_model_dir(args.model)))))
+    summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
+                            duration_s=args.duration_s)
+    print(format_two_arm(summary))
+    if args.out:
+        print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    return 0
+
+
 def _cmd_bench_models(args) -> int:
     """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
     from .learning.bench import bench_models, format_bench
@@ -252,13 +280,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.set_defaults(fn=_cmd_plan)
 
-    p = sub.add_parser("bench", help="benchmarks: collision checking, planning")
-    p.add_argument("what", choices=["collision", "plan", "models"])
+    p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop")
+    p.add_argument("what", choices=["collision", "plan", "models", "two-arm"])
     p.add_argument("--model", help="models: model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
     p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
     p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
-    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--runs", type=int, default=None, help="plan: runs per problem (3); two-arm: scenarios (100)")
+    p.add_argument("--seed", type=int, default=0, help="two-arm: seed of the first scenario (run i: seed + i)")
+    p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
+                   help="two-arm: PLS, the RRTConnect fallback, or both on the same scenarios (default)")
+    p.add_argument("--out", help="two-arm: write summary.json, runs.csv, cycles.csv and two_arm.png here")
+    p.add_argument("--quick", action="store_true", help="two-arm: 3 runs unless --runs")
+    p.add_argument("--duration-s", type=float, default=30.0, help="two-arm: give up a run after this (simulated)")
     p.add_argument("--limit", type=int, default=0, help="first N problems only")
     p.add_argument("--states", type=int, default=20000)
     p.add_argument("--json", help="also write the figures as JSON here")

@@ -1,13 +1,26 @@
 """The node's cycle in closed loop without ROS: :class:`PlannerCore` + :class:`TrajectoryFollower`
-(our arm) + :class:`OtherArmScript` (the other arm), in real time on one thread, and the
-offline evaluation shared with the demo and the bag tests (collisions and clearance over
-recorded motion; segments checked densely in time against the recorded other arm).
+(our arm) + :class:`OtherArmScript` (the other arm), on one thread, and the offline evaluation
+shared with the demo and the bag tests (collisions and clearance over recorded motion; segments
+checked densely in time against the recorded other arm).
+
+Two clocks:
+
+- :func:`run_closed_loop`: real time (``time.monotonic``), sleeping between cycles, as the node
+  runs;
+- :func:`run_closed_loop_simulated`: a :class:`SimClock` that jumps over the idle time between
+  cycles but runs at the wall-clock rate (``perf_counter``) while the core computes. The world
+  (our arm following its commands, the other arm following its script) advances by the cycle
+  period between cycles; a command issued during a cycle takes effect at the simulated time it
+  was issued, so planning time is spent while both arms move, as on the robot; a cycle longer
+  than the period delays the next one by its overrun. Slow cycles are penalized as in real time,
+  only the waiting is skipped: 100 runs fit in minutes (``pls bench two-arm``).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -24,7 +37,8 @@ from .core import PlannerCore
 from .follower import TrajectoryFollower
 from .scenario import OTHER_BASE_POSE, OTHER_JOINTS, OtherArmScript
 
-__all__ = ["ClosedLoopLog", "run_closed_loop", "interpolate_states", "collisions_over_time", "check_segments_against"]
+__all__ = ["ClosedLoopLog", "run_closed_loop", "run_closed_loop_simulated", "SimClock", "interpolate_states",
+           "collisions_over_time", "check_segments_against"]
 
 
 @dataclass
@@ -35,6 +49,7 @@ class ClosedLoopLog:
     segments: list[tuple[float, Trajectory]] = field(default_factory=list)  # (start time, trajectory)
     holds: list[float] = field(default_factory=list)
     cycle_s: list[float] = field(default_factory=list)
+    cycle_planned: list[bool] = field(default_factory=list)  # the cycle ran the planner
     messages: list[str] = field(default_factory=list)
     reached_s: float = math.nan
 
@@ -100,6 +115,7 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
         if now >= next_cycle:
             out = core.cycle()
             log.cycle_s.append(out.cycle_s)
+            log.cycle_planned.append(not math.isnan(out.planning_time_s))
             if out.message and (not log.messages or log.messages[-1] != out.message):
                 log.messages.append(f"{now - t0:6.2f} {out.message}")
             next_cycle += core.settings.cycle_period_s
@@ -115,6 +131,113 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
             if stop_when_reached:
                 break
         time.sleep(max(0.0, min(dt_state, next_cycle - core.clock())))
+    return log
+
+
+class SimClock:
+    """Simulated seconds: stands still unless :meth:`running` (then it advances with
+    ``time.perf_counter``); :meth:`advance_to` jumps forward. Use the instance as the core's
+    ``clock``."""
+
+    def __init__(self, t0_s: float = 0.0):
+        self.t_s = float(t0_s)
+        self._since: float | None = None
+
+    def __call__(self) -> float:
+        if self._since is None:
+            return self.t_s
+        return self.t_s + (time.perf_counter() - self._since)
+
+    def advance_to(self, t_s: float) -> None:
+        if self._since is not None:
+            raise RuntimeError("SimClock.advance_to while running")
+        self.t_s = max(self.t_s, float(t_s))
+
+    @contextmanager
+    def running(self):
+        """Inside: time passes at the wall-clock rate (the core's compute time)."""
+        self._since = time.perf_counter()
+        try:
+            yield self
+        finally:
+            self.t_s += time.perf_counter() - self._since
+            self._since = None
+
+
+def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.ndarray, script: OtherArmScript | None,
+                              duration_s: float, goal_at_s: float = 0.0, state_rate_hz: float = 125.0,
+                              record_rate_hz: float = 250.0, stop_when_reached: bool = True,
+                              settle_s: float = 0.0) -> ClosedLoopLog:
+    """Like :func:`run_closed_loop` on a simulated clock (see the module docstring): ``core.clock``
+    must be a :class:`SimClock`. Both arms' states are recorded every 1 / ``record_rate_hz``
+    seconds of simulated time (``log.times`` from the run's start); after the goal is reached the
+    run goes on for ``settle_s`` (recording, still cycling) before it stops."""
+    clock = core.clock
+    if not isinstance(clock, SimClock):
+        raise TypeError("run_closed_loop_simulated: core.clock must be a SimClock")
+    f = as_factory(None)
+    names = core.robot.joint_names
+    follower = TrajectoryFollower(names, start)
+    t0 = clock()
+    log = ClosedLoopLog()
+    dt_state = 1.0 / state_rate_hz
+    dt_rec = 1.0 / record_rate_hz
+    t_fed = t0 - 0.2
+    t_rec = t0 - dt_rec
+    goal_given = False
+    next_cycle = t0
+    stop_at = math.inf
+
+    def apply(cmd) -> None:
+        t_cmd = clock()
+        if cmd.kind == "hold":
+            follower.set_trajectory(t_cmd, names, [core.settings.hold_time_s or 1e-3], cmd.q[None], np.zeros((1, 6)))
+            log.holds.append(t_cmd - t0)
+        else:
+            tr = cmd.trajectory
+            follower.set_trajectory(t_cmd, names, tr.times_s, tr.positions, tr.velocities)
+            log.segments.append((t_cmd - t0, tr))
+
+    core.command_sink = apply
+    while True:
+        now = clock()
+        # the world up to now: recorded motion, and states at the state rate
+        t = t_rec + dt_rec
+        while t <= now + 1e-12:
+            log.times.append(t - t0)
+            log.own_q.append(follower.state(t)[0])
+            log.other_q.append(script.at(t - t0)[0] if script is not None else np.zeros(6))
+            t_rec = t
+            t += dt_rec
+        t = t_fed + dt_state
+        while t <= now + 1e-12:
+            q, v = follower.state(t)
+            core.on_joint_state(joint_state(f, names, q, v, stamp_s=t), recv_s=t)
+            if script is not None:
+                qo, vo = script.at(t - t0)
+                core.on_other_joint_state(joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), recv_s=t)
+            t_fed = t
+            t += dt_state
+        if now - t0 > duration_s or now >= stop_at:
+            break
+        if not goal_given and now - t0 >= goal_at_s:
+            core.set_goal_q(goal)
+            goal_given = True
+        if now >= next_cycle:
+            with clock.running():
+                out = core.cycle()
+            log.cycle_s.append(out.cycle_s)
+            log.cycle_planned.append(not math.isnan(out.planning_time_s))
+            if out.message and (not log.messages or log.messages[-1].split(" ", 1)[-1].strip() != out.message):
+                log.messages.append(f"{now - t0:6.2f} {out.message}")
+            next_cycle += core.settings.cycle_period_s
+            if next_cycle < clock():
+                next_cycle = clock()  # an overrun: the next cycle starts at once
+            if core.goal_reached and math.isnan(log.reached_s):
+                log.reached_s = clock() - t0
+                if stop_when_reached:
+                    stop_at = clock() + settle_s
+        clock.advance_to(min(next_cycle, stop_at))
     return log
 
 

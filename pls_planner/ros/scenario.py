@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..robot import UR_JOINTS
+from ..robot import UR_JOINTS, Robot, pose_to_se3
 from ..scene import Obstacle, OtherArm, Scene
 
 __all__ = ["TABLE", "OTHER_BASE_POSE", "G_START", "G_GOAL", "P_RIGHT", "P_LEFT", "OtherArmScript", "scene",
-           "min_jerk", "OTHER_PREFIX", "OTHER_TOPIC", "table_json"]
+           "min_jerk", "OTHER_PREFIX", "OTHER_TOPIC", "table_json", "TwoArmScenario", "random_scenario"]
 
 TABLE = Obstacle("box", (0.7, 0.0, -0.031, 0.0, 0.0, 0.0, 1.0), size=(2.2, 1.6, 0.06))
 OTHER_BASE_POSE = (1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
@@ -87,3 +87,93 @@ class OtherArmScript:
     @property
     def end_s(self) -> float:
         return self.t0_s + self.duration_s
+
+
+@dataclass(frozen=True)
+class TwoArmScenario:
+    """A randomized variant of the scenario (``pls bench two-arm``): our ``start`` and ``goal``
+    (6,) [rad], the other arm's ``script`` (times relative to the run's start) and when the goal
+    is given, ``goal_at_s``. ``tries``: candidates drawn before this one was kept."""
+
+    seed: int
+    start: np.ndarray
+    goal: np.ndarray
+    script: OtherArmScript
+    goal_at_s: float
+    tries: int
+
+    def describe(self) -> dict:
+        return {"seed": self.seed, "start": [round(float(v), 4) for v in self.start],
+                "goal": [round(float(v), 4) for v in self.goal],
+                "other_from": [round(float(v), 4) for v in self.script.q_from],
+                "other_to": [round(float(v), 4) for v in self.script.q_to],
+                "other_t0_s": round(self.script.t0_s, 3), "other_duration_s": round(self.script.duration_s, 3),
+                "goal_at_s": self.goal_at_s}
+
+
+def _tool_down(rng: np.random.Generator, pan: float) -> np.ndarray:
+    """A configuration like the demo's: tool pointing down (lift + elbow + wrist 1 = -pi/2,
+    wrist 2 = -pi/2), shoulder pan ``pan``, the tool's yaw near the demo's."""
+    lift = rng.uniform(-1.6, -0.9)
+    elbow = rng.uniform(1.3, 2.3)
+    return np.array([pan, lift, elbow, -math.pi / 2 - lift - elbow, -math.pi / 2,
+                     pan - math.pi / 2 + rng.uniform(-0.5, 0.5)])
+
+
+def random_scenario(seed: int, robot: Robot | None = None, *, min_clearance_m: float = 0.06,
+                    min_tool_distance_m: float = 0.6, goal_at_s: float = 0.5, sweep_samples: int = 25,
+                    max_tries: int = 2000) -> TwoArmScenario:
+    """A seeded two-arm scenario like the demo's, varied:
+
+    - our start and goal: tool pointing down over the table between the arms, on opposite
+      sides of the line between the bases (|y| 0.25-0.75 m, x 0.3-0.85 m, z 0.12-0.5 m), at
+      least ``min_tool_distance_m`` apart; each at least ``min_clearance_m`` from the table and
+      from the other arm at every one of ``sweep_samples`` points of its sweep (the goal stays
+      reachable wherever the other arm is);
+    - the other arm's sweep: shoulder pan from +-(0.9-1.4) to -+(0.9-1.4) rad (either direction),
+      shoulder lift, elbow and wrist 1 varied (its forearm stays above the table), a
+      minimum-jerk move of 5-10 s, starting 3 s before to 1 s after the goal is given;
+    - kept only when the straight joint-space path from start to goal is blocked by the other
+      arm at some point of its sweep, so the run has to wait, detour or pass over it.
+
+    Raises RuntimeError when ``max_tries`` candidates give no scenario (not expected)."""
+    from ..collision import CollisionWorld
+    from ..config import CollisionConfig
+
+    robot = robot or Robot()
+    rng = np.random.default_rng(seed)
+    base = pose_to_se3(OTHER_BASE_POSE)
+    world = CollisionWorld(robot, scene(P_RIGHT), CollisionConfig(padding_m=0.0))
+    for k in range(1, max_tries + 1):
+        direction = rng.choice([-1.0, 1.0])
+        q_from = np.array([direction * rng.uniform(0.9, 1.4), rng.uniform(-1.45, -1.1), rng.uniform(1.6, 2.2),
+                           rng.uniform(-2.4, -2.0), -1.57, 0.0])
+        q_to = q_from.copy()
+        q_to[0] = -direction * rng.uniform(0.9, 1.4)
+        pts = robot.segment_points(q_from, base)[2:]  # the forearm and wrist above the table
+        radii = np.array([sg.radius for sg in robot.segments])[2:]
+        if float(np.min(pts[..., 2] - radii[:, None])) < 0.05:
+            continue
+        side = rng.choice([-1.0, 1.0])
+        start = _tool_down(rng, side * rng.uniform(0.3, 1.1))
+        goal = _tool_down(rng, -side * rng.uniform(0.3, 1.1))
+        p_s, p_g = robot.fk(start)[:3, 3], robot.fk(goal)[:3, 3]
+        if not all(0.3 <= p[0] <= 0.85 and 0.25 <= abs(p[1]) <= 0.75 and 0.12 <= p[2] <= 0.5 for p in (p_s, p_g)):
+            continue
+        if np.sign(p_s[1]) == np.sign(p_g[1]) or np.linalg.norm(p_s - p_g) < min_tool_distance_m:
+            continue
+        ok, blocked = True, False
+        for u in np.linspace(0.0, 1.0, sweep_samples):
+            world.set_other_arm_q(0, q_from + float(min_jerk(u)[0]) * (q_to - q_from))
+            if world.collides(start) or world.collides(goal) or min(world.clearance(start), world.clearance(goal)) < min_clearance_m:
+                ok = False
+                break
+            blocked = blocked or not world.motion_valid(start, goal, 0.05)
+        if not ok or not blocked:
+            continue
+        duration = float(rng.uniform(5.0, 10.0))
+        t0 = goal_at_s + float(rng.uniform(-3.0, 1.0))
+        script = OtherArmScript(t0_s=t0, duration_s=duration, q_from=tuple(float(v) for v in q_from),
+                                q_to=tuple(float(v) for v in q_to))
+        return TwoArmScenario(seed, start, goal, script, goal_at_s, k)
+    raise RuntimeError(f"random_scenario(seed={seed}): no scenario in {max_tries} tries")
