@@ -21,7 +21,7 @@ from ..robot import NDOF, pose_to_se3
 from ..trajectory import Trajectory
 
 __all__ = ["ArmStateEstimator", "Prediction", "MotionCheck", "check_segment", "sample_times", "hold_trajectory",
-           "CapsuleKinematics", "segment_distances", "capsule_distances"]
+           "CapsuleKinematics", "segment_distances", "capsule_distances", "positions_at"]
 
 
 @dataclass(frozen=True)
@@ -208,7 +208,13 @@ def sample_times(traj: Trajectory, seg_start_s: float, t_from_s: float, tail_s: 
 
 class CapsuleKinematics:
     """Batched world coordinates of a robot's collision capsules (the URDF cylinders as
-    capsules over the same segment, as :class:`CollisionWorld` checks them)."""
+    capsules over the same segment, as :class:`CollisionWorld` checks them).
+
+    :meth:`points` runs the forward kinematics in numpy over the whole batch when every joint is
+    a revolute joint about a frame axis (the UR10e's are RZ), else per sample with pinocchio
+    (:meth:`points_pinocchio`, the reference the tests compare against)."""
+
+    _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
     def __init__(self, robot, base_pose: pin.SE3 | None = None):
         self.model = robot.model
@@ -217,9 +223,33 @@ class CapsuleKinematics:
         self.local = np.array([[[*sg.p0, 1.0], [*sg.p1, 1.0]] for sg in robot.segments])  # (S, 2, 4)
         self.radii = np.array([sg.radius for sg in robot.segments])
         self.base = np.asarray(base_pose.homogeneous if base_pose is not None else np.eye(4))
+        m = self.model
+        shorts = [m.joints[j].shortname() for j in range(1, m.njoints)]
+        self._chain = None
+        if m.nq == m.nv and all(sh in self._AXES for sh in shorts):
+            self._chain = [(j, int(m.parents[j]), np.asarray(m.jointPlacements[j].homogeneous), self._AXES[sh],
+                            int(m.idx_qs[j])) for j, sh in zip(range(1, m.njoints), shorts)]
 
     def points(self, qs: np.ndarray) -> np.ndarray:
         """(N, 6) configurations -> (N, S, 2, 3) capsule axis end points [m]."""
+        qs = np.asarray(qs, dtype=float).reshape(-1, self.model.nq)
+        if self._chain is None:
+            return self.points_pinocchio(qs)
+        n = len(qs)
+        mats = np.empty((n, self.model.njoints, 4, 4))
+        mats[:, 0] = self.base
+        for j, parent, placement, axis, iq in self._chain:
+            a = mats[:, parent] @ placement  # (N, 4, 4): the joint frame before its rotation
+            c, s = np.cos(qs[:, iq])[:, None], np.sin(qs[:, iq])[:, None]
+            u, w = [(1, 2), (2, 0), (0, 1)][axis]  # the rotation mixes columns u and w
+            out = mats[:, j]
+            out[:] = a
+            out[:, :, u] = a[:, :, u] * c + a[:, :, w] * s
+            out[:, :, w] = a[:, :, w] * c - a[:, :, u] * s
+        return np.einsum("nsij,spj->nspi", mats[:, self.joint_ids], self.local)[..., :3]
+
+    def points_pinocchio(self, qs: np.ndarray) -> np.ndarray:
+        """:meth:`points` with pinocchio's forward kinematics, one sample at a time."""
         qs = np.asarray(qs, dtype=float).reshape(-1, self.model.nq)
         nj = self.model.njoints
         mats = np.empty((len(qs), nj, 4, 4))
@@ -258,26 +288,25 @@ def capsule_distances(pa: np.ndarray, ra: np.ndarray, pb: np.ndarray, rb: np.nda
                       cutoff: float | None = None) -> np.ndarray:
     """Smallest surface distance [m] between two sets of capsules per sample: ``pa`` (N, S, 2, 3)
     with radii ``ra`` (S,), ``pb`` (N, T, 2, 3) with ``rb`` (T,) -> (N,) (negative: overlap).
-    ``cutoff``: samples whose bounding boxes are farther apart than this get the box distance
-    (a lower bound > cutoff) instead of the exact one (broad phase)."""
+    ``cutoff``: a broad phase over capsule pairs, each bounded by a sphere: only pairs whose
+    spheres are within ``cutoff`` get their exact distance, so a sample gets its exact distance
+    when that is <= ``cutoff``, else a lower bound > ``cutoff``."""
     n = len(pa)
-    out = np.empty(n)
-    idx = np.arange(n)
-    if cutoff is not None:
-        lo_a = pa.reshape(n, -1, 3).min(axis=1) - ra.max()
-        hi_a = pa.reshape(n, -1, 3).max(axis=1) + ra.max()
-        lo_b = pb.reshape(n, -1, 3).min(axis=1) - rb.max()
-        hi_b = pb.reshape(n, -1, 3).max(axis=1) + rb.max()
-        gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a)), axis=1)
-        far = gap > cutoff
-        out[far] = gap[far]
-        idx = np.flatnonzero(~far)
-    if idx.size:
-        a0, a1 = pa[idx, :, None, 0], pa[idx, :, None, 1]  # (n, S, 1, 3)
-        b0, b1 = pb[idx, None, :, 0], pb[idx, None, :, 1]  # (n, 1, T, 3)
+    if cutoff is None:
+        a0, a1 = pa[:, :, None, 0], pa[:, :, None, 1]  # (n, S, 1, 3)
+        b0, b1 = pb[:, None, :, 0], pb[:, None, :, 1]  # (n, 1, T, 3)
         d = segment_distances(a0, a1, b0, b1) - ra[None, :, None] - rb[None, None, :]
-        out[idx] = d.reshape(len(idx), -1).min(axis=1)
-    return out
+        return d.reshape(n, -1).min(axis=1)
+    ca, cb = 0.5 * (pa[:, :, 0] + pa[:, :, 1]), 0.5 * (pb[:, :, 0] + pb[:, :, 1])  # (n, S, 3), (n, T, 3)
+    rad_a = 0.5 * np.linalg.norm(pa[:, :, 1] - pa[:, :, 0], axis=-1) + ra  # (n, S) bounding spheres
+    rad_b = 0.5 * np.linalg.norm(pb[:, :, 1] - pb[:, :, 0], axis=-1) + rb
+    diff = ca[:, :, None, :] - cb[:, None, :, :]
+    lower = np.sqrt(np.einsum("nstk,nstk->nst", diff, diff)) - rad_a[:, :, None] - rad_b[:, None, :]  # (n, S, T)
+    k, i, j = np.nonzero(lower <= cutoff)
+    if k.size:
+        d = segment_distances(pa[k, i, 0], pa[k, i, 1], pb[k, j, 0], pb[k, j, 1]) - ra[i] - rb[j]
+        lower[k, i, j] = d
+    return lower.reshape(n, -1).min(axis=1)
 
 
 _KIN_CACHE: "weakref.WeakKeyDictionary[CollisionWorld, dict]" = weakref.WeakKeyDictionary()
@@ -298,6 +327,20 @@ def _kinematics(world: CollisionWorld, arm: int) -> tuple[CapsuleKinematics, Cap
     return kin
 
 
+def positions_at(traj: Trajectory, t: np.ndarray) -> np.ndarray:
+    """(N,) times [s] from the trajectory's start -> (N, 6) positions, as :meth:`Trajectory.sample`
+    gives them one at a time (clamped, linear between samples)."""
+    times = np.asarray(traj.times_s, dtype=float)
+    pos = np.asarray(traj.positions, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if len(times) == 1:
+        return np.repeat(pos[:1], len(t), axis=0)
+    tc = np.clip(t, times[0], times[-1])
+    i = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, len(times) - 2)
+    w = ((tc - times[i]) / (times[i + 1] - times[i]))[:, None]
+    return (1 - w) * pos[i] + w * pos[i + 1]
+
+
 def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t_from_s: float,
                   prediction: Prediction | None, *, arm: int = 0, tail_s: float = 0.0, max_dt_s: float = 0.05,
                   resolution_rad: float = 0.05, time_margin_s: float = 0.0, margin_growth: float = 0.0) -> MotionCheck:
@@ -316,7 +359,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
     """
     times = sample_times(traj, seg_start_s, t_from_s, tail_s, max_dt_s, resolution_rad,
                          prediction.speed if prediction is not None else 0.0)
-    qs = np.array([traj.sample(t - seg_start_s)[0] for t in times])
+    qs = positions_at(traj, times - seg_start_s)
     robot = world.robot
     in_limits = np.all((qs >= robot.lower - 1e-9) & (qs <= robot.upper + 1e-9), axis=1)
     first_bad = None

@@ -122,7 +122,7 @@ def _tool_down(rng: np.random.Generator, pan: float) -> np.ndarray:
 
 def random_scenario(seed: int, robot: Robot | None = None, *, min_clearance_m: float = 0.06,
                     min_tool_distance_m: float = 0.6, goal_at_s: float = 0.5, sweep_samples: int = 25,
-                    max_tries: int = 2000) -> TwoArmScenario:
+                    trajectory_cfg=None, react_s: float = 0.1, max_tries: int = 5000) -> TwoArmScenario:
     """A seeded two-arm scenario like the demo's, varied:
 
     - our start and goal: tool pointing down over the table between the arms, on opposite
@@ -133,14 +133,17 @@ def random_scenario(seed: int, robot: Robot | None = None, *, min_clearance_m: f
     - the other arm's sweep: shoulder pan from +-(0.9-1.4) to -+(0.9-1.4) rad (either direction),
       shoulder lift, elbow and wrist 1 varied (its forearm stays above the table), a
       minimum-jerk move of 5-10 s, starting 3 s before to 1 s after the goal is given;
-    - kept only when the straight joint-space path from start to goal is blocked by the other
-      arm at some point of its sweep, so the run has to wait, detour or pass over it.
+    - kept only when the straight joint-space motion from start to goal, time-parameterized
+      (``trajectory_cfg``) and started ``react_s`` after the goal is given, hits the other arm
+      on its way (no padding), so the run has to wait, detour or pass over it.
 
     Raises RuntimeError when ``max_tries`` candidates give no scenario (not expected)."""
     from ..collision import CollisionWorld
-    from ..config import CollisionConfig
+    from ..config import CollisionConfig, TrajectoryConfig
+    from ..trajectory import time_parameterize
 
     robot = robot or Robot()
+    tcfg = trajectory_cfg or TrajectoryConfig()
     rng = np.random.default_rng(seed)
     base = pose_to_se3(OTHER_BASE_POSE)
     world = CollisionWorld(robot, scene(P_RIGHT), CollisionConfig(padding_m=0.0))
@@ -162,18 +165,26 @@ def random_scenario(seed: int, robot: Robot | None = None, *, min_clearance_m: f
             continue
         if np.sign(p_s[1]) == np.sign(p_g[1]) or np.linalg.norm(p_s - p_g) < min_tool_distance_m:
             continue
-        ok, blocked = True, False
+        ok = True
         for u in np.linspace(0.0, 1.0, sweep_samples):
             world.set_other_arm_q(0, q_from + float(min_jerk(u)[0]) * (q_to - q_from))
             if world.collides(start) or world.collides(goal) or min(world.clearance(start), world.clearance(goal)) < min_clearance_m:
                 ok = False
                 break
-            blocked = blocked or not world.motion_valid(start, goal, 0.05)
-        if not ok or not blocked:
+        if not ok:
             continue
         duration = float(rng.uniform(5.0, 10.0))
         t0 = goal_at_s + float(rng.uniform(-3.0, 1.0))
         script = OtherArmScript(t0_s=t0, duration_s=duration, q_from=tuple(float(v) for v in q_from),
                                 q_to=tuple(float(v) for v in q_to))
-        return TwoArmScenario(seed, start, goal, script, goal_at_s, k)
+        direct = time_parameterize(np.stack([start, goal]), robot.velocity_limits, tcfg)
+        t_go = goal_at_s + react_s
+        hit = False
+        for t in np.arange(0.0, direct.duration_s + 1e-9, 0.01):
+            world.set_other_arm_q(0, script.at(t_go + t)[0])
+            if world.collides(direct.sample(t)[0]):
+                hit = True
+                break
+        if hit:
+            return TwoArmScenario(seed, start, goal, script, goal_at_s, k)
     raise RuntimeError(f"random_scenario(seed={seed}): no scenario in {max_tries} tries")

@@ -154,7 +154,7 @@ def bench_two_arm(runs: int, seed: int, cfg: PlsConfig, settings: NodeSettings, 
     t0 = time.perf_counter()
     bar = tqdm(range(seed, seed + runs), desc="two-arm runs", unit="run", disable=not progress)
     for s in bar:
-        scn = sc.random_scenario(s, robot)
+        scn = sc.random_scenario(s, robot, trajectory_cfg=cfg.trajectory)
         for m in modes:
             row, cyc = run_scenario(scn, robot, cfg, settings, model, m, duration_s)
             row.update({k: v for k, v in scn.describe().items() if k in ("start", "goal")})
