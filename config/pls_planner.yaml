@@ -48,11 +48,13 @@ pls_planner:
       direct_to_goal: true
       subgoal_time_limit_s: 1.0
       shaping_fallback_s: 0.2  # beyond the paper: a shaped plan to the goal continues over the full range after this (0: never)
+      inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)
     node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
       cycle_period_s: 0.1      # replanning timer
       joint_states_topic: /joint_states
       trajectory_topic: /scaled_joint_trajectory_controller/joint_trajectory
       fallback_rrtconnect: false  # true: range-shaped RRTConnect straight to the goal (also used without a model)
+      plan_budget_s: 0.02      # RRTConnect time per cycle, every attempt together; a plan that does not fit is retried next cycle
       goal_tolerance_rad: 0.01
       hold_time_s: 0.1         # time_from_start of the hold point
       check_time_margin_s: 0.1 # segment checks: the robot may run this much early or late

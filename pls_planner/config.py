@@ -119,6 +119,7 @@ class SubgoalConfig:
     direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
     subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
     shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
+    inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
 
 
 @dataclass(frozen=True)
@@ -203,6 +204,9 @@ def _validate(cfg: PlsConfig) -> None:
     non_negative("pls.shaping_fallback_s", cfg.pls.shaping_fallback_s)
     if not (0.5 <= cfg.pls.confidence < 1.0):
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
+    if isinstance(cfg.pls.inference_threads, bool) or not isinstance(cfg.pls.inference_threads, int) \
+            or cfg.pls.inference_threads < 0:
+        raise ConfigError(f"pls.inference_threads must be an integer >= 0, got {cfg.pls.inference_threads!r}")
     if cfg.pls.batch_size < 1 or cfg.pls.max_trials < 1:
         raise ConfigError("pls.batch_size and pls.max_trials must be >= 1")
     if cfg.ik.restarts < 1 or cfg.ik.max_iterations < 1:

@@ -130,6 +130,8 @@ class PlsPlanner:
         self.robot = robot
         self.model = model
         self.cfg = cfg
+        if cfg.pls.inference_threads > 0 and hasattr(model, "set_threads"):
+            model.set_threads(cfg.pls.inference_threads)
 
     def context(self, scene: Scene, world: CollisionWorld | None = None) -> Context:
         w = world if world is not None else CollisionWorld(self.robot, scene, self.cfg.collision)

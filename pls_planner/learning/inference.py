@@ -86,6 +86,16 @@ class SubgoalModel:
             robot = Robot()
         return cls(load_net(path, robot), robot)
 
+    @staticmethod
+    def set_threads(n: int) -> None:
+        """torch's intra-op threads (process-wide). One thread: on a loaded machine more threads
+        wait for each other, and one scene encoding took 85-110 ms with 2 on 2 busy cores
+        against 0.7 ms with 1 (``pls.inference_threads``)."""
+        if n < 1:
+            raise ValueError(f"threads must be >= 1, got {n}")
+        if torch.get_num_threads() != n:
+            torch.set_num_threads(n)
+
     # -- environment -----------------------------------------------------------------------
     def voxelize(self, scene: Scene) -> np.ndarray:
         """(nx, ny, nz) bool occupancy of ``scene``."""

@@ -15,7 +15,9 @@ One cycle:
 4. when no segment runs (finished, held, new goal): stop if the goal is reached, else plan one
    step from the state the arm rests at -- one PLS step (a subgoal, or the goal when its t95
    fits) or, in fallback mode, range-shaped RRTConnect straight to the goal -- time-parameterize
-   it, check it over time the same way, and publish it; up to ``max_plan_attempts`` tries.
+   it, check it over time the same way, and publish it; up to ``max_plan_attempts`` tries,
+   which share ``plan_budget_s`` of RRTConnect time (a plan that does not fit is given up, the
+   arm stays at rest and the next cycle tries again).
 
 Segments start and end at rest; the arm is held before a preempting plan, so every plan starts
 from rest at the current state.
@@ -28,7 +30,7 @@ import math
 from collections import deque
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -50,6 +52,7 @@ from .params import NodeSettings
 __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "OK", "WARN", "ERROR"]
 
 OK, WARN, ERROR = 0, 1, 2
+_MIN_PLAN_S = 0.002  # a plan budget left below this is not started
 log = logging.getLogger(__name__)
 
 
@@ -142,6 +145,9 @@ class PlannerCore:
         self.last_step: Step | None = None
         self.rest_states: deque[np.ndarray] = deque(maxlen=4)  # where segments started from rest
         self._swept: CollisionWorld | None = None
+        if settings.other_arm_enabled and settings.plan_sweep_samples >= 2:
+            self._swept = self._make_swept(int(settings.plan_sweep_samples))  # built here, not in the first plan's cycle
+        self._skip_direct = False  # the last PLS step planned straight to the goal and failed
         self._pending: list[tuple[str, Any, float]] = []
         self._lock = threading.Lock()
         self.command_sink: Callable[[Command], None] | None = None  # called as each command is issued
@@ -211,12 +217,12 @@ class PlannerCore:
         return self.other.prediction(self.robot.lower, self.robot.upper, self.settings.other_arm_horizon_s, stationary)
 
     def _check(self, traj: Trajectory, start_s: float, from_s: float, pred: Prediction | None,
-               tail_s: float | None = None) -> MotionCheck:
+               tail_s: float | None = None, check_static: bool = True) -> MotionCheck:
         tail = self.settings.check_tail_s if tail_s is None else tail_s
         return check_segment(self.world, traj, start_s, from_s, pred, tail_s=tail,
                              max_dt_s=self.settings.check_dt_s, resolution_rad=self.cfg.planning.resolution_rad,
                              time_margin_s=self.settings.check_time_margin_s,
-                             margin_growth=self.settings.check_margin_growth)
+                             margin_growth=self.settings.check_margin_growth, check_static=check_static)
 
     def tool(self, q: np.ndarray) -> np.ndarray:
         return self.robot.fk(q, self.cfg.robot.tool_frame)[:3, 3].copy()
@@ -314,7 +320,8 @@ class PlannerCore:
         seg = self.segment
         need_plan = preempt or seg is None
         if seg is not None and not seg.is_hold and not preempt:
-            chk = self._check(seg.trajectory, seg.start_s, now, pred)
+            # checked against the static scene when it was published: only the other arm changes
+            chk = self._check(seg.trajectory, seg.start_s, now, pred, check_static=False)
             out.values["segment_check_states"] = chk.states
             if not chk.ok:
                 why = chk.describe(now)
@@ -363,9 +370,7 @@ class PlannerCore:
         if pred is None or not pred.moving or k < 2 or s.plan_sweep_s <= 0 or self.goal is None:
             return None
         if self._swept is None or len(self._swept.scene.other_arms) != k or self._swept.cfg != self.cfg.collision:
-            base = self.world.scene.other_arms[0]
-            self._swept = CollisionWorld(self.robot, Scene(self.obstacles, tuple(OtherArm(base.base_pose, base.q)
-                                                                                for _ in range(k))), self.cfg.collision)
+            self._swept = self._make_swept(k)
         now = self.clock()
         qs = [pred.at(now + s.plan_sweep_s * i / (k - 1)) for i in range(k)]
         try:
@@ -379,11 +384,20 @@ class PlannerCore:
             self._swept.set_other_arm_q(i, q)
         return self._swept
 
+    def _make_swept(self, k: int) -> CollisionWorld:
+        base = self.world.scene.other_arms[0]
+        return CollisionWorld(self.robot, Scene(self.obstacles, tuple(OtherArm(base.base_pose, base.q) for _ in range(k))),
+                              self.cfg.collision)
+
     def _plan_once(self, q_start: np.ndarray, budget_s: float, world: CollisionWorld) -> tuple[PlanResult, Step | None, np.ndarray, str]:
-        """One plan from ``q_start`` in ``world``: a PLS step, or RRTConnect to the goal."""
+        """One plan from ``q_start`` in ``world`` within ``budget_s`` of RRTConnect: a PLS step
+        (after a failed plan straight to the goal, the next step plans to a subgoal), or
+        RRTConnect to the goal."""
         if self.pls is not None:
             ctx = self.pls.context(world.scene, world)
-            st = self.pls.step(ctx, q_start, self.goal, self.rng)
+            pcfg = replace(self.cfg.pls, subgoal_time_limit_s=budget_s)
+            st = self.pls.step(ctx, q_start, self.goal, self.rng, pcfg=pcfg, allow_direct=not self._skip_direct)
+            self._skip_direct = st.kind == "goal" and not st.solved
             return st.plan, st, st.target, st.kind
         res = plan(world, q_start, self.goal, self.cfg.planning, shaping=self.cfg.range_shaping, time_limit_s=budget_s)
         return res, None, self.goal, "goal"
@@ -395,17 +409,27 @@ class PlannerCore:
         # segment predicted to hit it, against its state at that moment
         sweep = self.swept_world(pred, q_start)
         other_q = None
+        # every RRTConnect run of this cycle shares one budget: the cycle stays short, a plan that
+        # does not fit is given up (held at rest) and tried again next cycle
+        budget = s.plan_budget_s if self.pls is not None else min(s.plan_budget_s, s.fallback_time_limit_s)
+        spent = 0.0
+        out.values["plan_budget_s"] = budget
         for attempt in range(s.max_plan_attempts):
+            if budget - spent < _MIN_PLAN_S:
+                reasons.append(f"plan budget of {budget * 1e3:.0f} ms spent")
+                break
             world = self.world
             if attempt == 0 and sweep is not None:
                 world = sweep
             elif other_q is not None:
                 self.world.set_other_arm_q(0, other_q)
             try:
-                res, step, target, kind = self._plan_once(q_start, s.fallback_time_limit_s, world)
+                res, step, target, kind = self._plan_once(q_start, budget - spent, world)
             finally:
                 if other_q is not None and pred is not None:
                     self.world.set_other_arm_q(0, pred.q)
+            spent += res.time_s
+            out.values["plan_time_s"] = spent
             out.values["plan_world"] = "sweep" if world is sweep else ("predicted" if other_q is not None else "latest")
             self.stats["plans"] += 1
             self.last_step = step
@@ -438,7 +462,7 @@ class PlannerCore:
         why = "; ".join(reasons[-2:]) or "no plan"
         out.level = WARN
         out.message = (f"{out.message}; " if out.message else "") + f"no collision-free segment: {why}"
-        if self._retreat(out, q_start, pred):
+        if self._retreat(out, q_start, pred, budget):  # a cycle's RRTConnect: at most 2 budgets
             return
         if self.segment is None or not self.segment.is_hold:
             st = self.own_state()
@@ -459,10 +483,11 @@ class PlannerCore:
         out.values.update({"segment_duration_s": traj.duration_s, "segment_check_states": chk.states,
                            "target_kind": kind})
 
-    def _retreat(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None) -> bool:
+    def _retreat(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None, budget_s: float) -> bool:
         """No segment towards the goal is safe. When staying at ``q_start`` is predicted to be hit
         within ``threat_horizon_s`` too (the other arm follows its own path regardless), go back to
-        a state the arm rested at before (most recent first) if that segment is safe."""
+        a state the arm rested at before (most recent first) if that segment is safe; the plans
+        back share ``budget_s`` of RRTConnect, a budget of their own (safety first)."""
         s = self.settings
         if pred is None or not pred.moving or s.threat_horizon_s <= 0:
             return False
@@ -472,11 +497,15 @@ class PlannerCore:
         if stay.ok:
             return False
         self.log.warning(f"staying put: {stay.describe(now)}; retreating")
+        spent = 0.0
         for q_back in reversed(self.rest_states):
             if np.max(np.abs(q_back - q_start)) < 1e-3:
                 continue
+            if budget_s - spent < _MIN_PLAN_S:
+                break
             res = plan(self.world, q_start, q_back, self.cfg.planning, shaping=self.cfg.range_shaping,
-                       time_limit_s=min(0.1, s.fallback_time_limit_s))
+                       time_limit_s=min(0.1, s.fallback_time_limit_s, budget_s - spent))
+            spent += res.time_s
             if not res.solved:
                 continue
             traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)

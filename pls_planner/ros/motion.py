@@ -21,7 +21,7 @@ from ..robot import NDOF, pose_to_se3
 from ..trajectory import Trajectory
 
 __all__ = ["ArmStateEstimator", "Prediction", "MotionCheck", "check_segment", "sample_times", "hold_trajectory",
-           "CapsuleKinematics", "segment_distances", "capsule_distances", "positions_at"]
+           "CapsuleKinematics", "segment_distances", "capsule_distances", "capsule_boxes", "positions_at"]
 
 
 @dataclass(frozen=True)
@@ -284,29 +284,49 @@ def segment_distances(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.nda
     return np.linalg.norm(p - q, axis=-1)
 
 
+def capsule_boxes(p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned bounding boxes of capsule sets ``p`` (N, S, 2, 3) with radii ``r`` (S,):
+    (N, 3) lower and upper corners."""
+    flat = p.reshape(len(p), -1, 3)
+    return flat.min(axis=1) - r.max(), flat.max(axis=1) + r.max()
+
+
 def capsule_distances(pa: np.ndarray, ra: np.ndarray, pb: np.ndarray, rb: np.ndarray,
-                      cutoff: float | None = None) -> np.ndarray:
+                      cutoff: float | None = None, b_index: np.ndarray | None = None,
+                      boxes: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
     """Smallest surface distance [m] between two sets of capsules per sample: ``pa`` (N, S, 2, 3)
     with radii ``ra`` (S,), ``pb`` (N, T, 2, 3) with ``rb`` (T,) -> (N,) (negative: overlap).
-    ``cutoff``: a broad phase over capsule pairs, each bounded by a sphere: only pairs whose
-    spheres are within ``cutoff`` get their exact distance, so a sample gets its exact distance
-    when that is <= ``cutoff``, else a lower bound > ``cutoff``."""
+    ``b_index`` (N,): sample k is ``pa[k]`` against ``pb[b_index[k]]`` (``pb`` then holds any
+    number of sets). ``cutoff``: a broad phase, per sample (the arms' bounding boxes, ``boxes`` =
+    (lo_a, hi_a, lo_b, hi_b) from :func:`capsule_boxes` when precomputed, b's indexed like
+    ``pb``) then per capsule pair (each bounded by a sphere): only pairs within ``cutoff`` get
+    their exact distance, so a sample gets its exact distance when that is <= ``cutoff``, else a
+    lower bound > ``cutoff``."""
     n = len(pa)
+    bi = np.arange(n) if b_index is None else np.asarray(b_index)
     if cutoff is None:
+        qb = pb[bi]
         a0, a1 = pa[:, :, None, 0], pa[:, :, None, 1]  # (n, S, 1, 3)
-        b0, b1 = pb[:, None, :, 0], pb[:, None, :, 1]  # (n, 1, T, 3)
+        b0, b1 = qb[:, None, :, 0], qb[:, None, :, 1]  # (n, 1, T, 3)
         d = segment_distances(a0, a1, b0, b1) - ra[None, :, None] - rb[None, None, :]
         return d.reshape(n, -1).min(axis=1)
-    ca, cb = 0.5 * (pa[:, :, 0] + pa[:, :, 1]), 0.5 * (pb[:, :, 0] + pb[:, :, 1])  # (n, S, 3), (n, T, 3)
-    rad_a = 0.5 * np.linalg.norm(pa[:, :, 1] - pa[:, :, 0], axis=-1) + ra  # (n, S) bounding spheres
-    rad_b = 0.5 * np.linalg.norm(pb[:, :, 1] - pb[:, :, 0], axis=-1) + rb
+    lo_a, hi_a, lo_b, hi_b = boxes if boxes is not None else (*capsule_boxes(pa, ra), *capsule_boxes(pb, rb))
+    lo_b, hi_b = lo_b[bi], hi_b[bi]
+    out = np.linalg.norm(np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a)), axis=1)
+    near = np.flatnonzero(out <= cutoff)
+    if not near.size:
+        return out
+    qa, qb = pa[near], pb[bi[near]]
+    ca, cb = 0.5 * (qa[:, :, 0] + qa[:, :, 1]), 0.5 * (qb[:, :, 0] + qb[:, :, 1])  # (m, S, 3), (m, T, 3)
+    rad_a = 0.5 * np.linalg.norm(qa[:, :, 1] - qa[:, :, 0], axis=-1) + ra  # (m, S) bounding spheres
+    rad_b = 0.5 * np.linalg.norm(qb[:, :, 1] - qb[:, :, 0], axis=-1) + rb
     diff = ca[:, :, None, :] - cb[:, None, :, :]
-    lower = np.sqrt(np.einsum("nstk,nstk->nst", diff, diff)) - rad_a[:, :, None] - rad_b[:, None, :]  # (n, S, T)
+    lower = np.sqrt(np.einsum("nstk,nstk->nst", diff, diff)) - rad_a[:, :, None] - rad_b[:, None, :]  # (m, S, T)
     k, i, j = np.nonzero(lower <= cutoff)
     if k.size:
-        d = segment_distances(pa[k, i, 0], pa[k, i, 1], pb[k, j, 0], pb[k, j, 1]) - ra[i] - rb[j]
-        lower[k, i, j] = d
-    return lower.reshape(n, -1).min(axis=1)
+        lower[k, i, j] = segment_distances(qa[k, i, 0], qa[k, i, 1], qb[k, j, 0], qb[k, j, 1]) - ra[i] - rb[j]
+    out[near] = lower.reshape(len(near), -1).min(axis=1)
+    return out
 
 
 _KIN_CACHE: "weakref.WeakKeyDictionary[CollisionWorld, dict]" = weakref.WeakKeyDictionary()
@@ -343,11 +363,15 @@ def positions_at(traj: Trajectory, t: np.ndarray) -> np.ndarray:
 
 def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t_from_s: float,
                   prediction: Prediction | None, *, arm: int = 0, tail_s: float = 0.0, max_dt_s: float = 0.05,
-                  resolution_rad: float = 0.05, time_margin_s: float = 0.0, margin_growth: float = 0.0) -> MotionCheck:
+                  resolution_rad: float = 0.05, time_margin_s: float = 0.0, margin_growth: float = 0.0,
+                  check_static: bool = True) -> MotionCheck:
     """Check the rest of segment ``traj`` (started at absolute time ``seg_start_s``), from
     ``t_from_s`` to its end plus ``tail_s`` (the robot at rest at the end), densely in time:
 
     1. every state against the scene with the other arm at its latest state (``world`` as it is);
+       without ``check_static`` (re-checking a segment already checked against the static
+       scene and itself) only against the other arm's latest state, with capsules when the world
+       uses them (cause 'static' either way);
     2. when the other arm moves, every state at time t against the other arm at
        ``prediction.at(t)``, and with a time margin m(t) = ``time_margin_s`` + ``margin_growth``
        (t - ``t_from_s``) > 0 also at t - m, t - m/2, t + m/2 and t + m: the robot late or early
@@ -367,9 +391,19 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
     if not in_limits.all():
         first_bad, cause = int(np.argmin(in_limits)), "limits"
     has_arm = prediction is not None and len(world.scene.other_arms) > arm
-    if has_arm:
-        world.set_other_arm_q(arm, prediction.q)
-    hits = world.collisions_batch(qs)
+    if has_arm and not np.array_equal(np.asarray(world.scene.other_arms[arm].q, dtype=float), prediction.q):
+        world.set_other_arm_q(arm, prediction.q)  # (placing it rebuilds the broad phase: only when it moved)
+    capsules = has_arm and world.cfg.use_capsules
+    pa = None
+    if check_static or not capsules:
+        hits = world.collisions_batch(qs)
+    else:
+        own_kin, other_kin = _kinematics(world, arm)
+        pa = own_kin.points(qs)
+        pb = other_kin.points(prediction.q[None])
+        d = capsule_distances(pa, own_kin.radii, pb, other_kin.radii, cutoff=world.cfg.padding_m,
+                              b_index=np.zeros(len(qs), dtype=int))
+        hits = d < world.cfg.padding_m
     if hits.any():
         k = int(np.argmax(hits))
         if first_bad is None or k < first_bad:
@@ -383,7 +417,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
             # capsules in numpy: our arm at t against the other arm at t + j m(t), j in offsets;
             # the other arm's capsules are computed once on a time grid covering every window
             own_kin, other_kin = _kinematics(world, arm)
-            pa = own_kin.points(qs[:stop])
+            pa = own_kin.points(qs[:stop]) if pa is None else pa[:stop]
             m = time_margin_s + margin_growth * np.maximum(0.0, times[:stop] - t_from_s)
             offsets = np.array([0.0, -1.0, 1.0, -0.5, 0.5]) if use_margin else np.array([0.0])
             t_lo, t_hi = float(times[0] - m.max()), float(times[stop - 1] + m.max())
@@ -394,9 +428,11 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
             pb = other_kin.points(q_grid)
             states += stop + n_grid
             first = stop
+            boxes = (*capsule_boxes(pa, own_kin.radii), *capsule_boxes(pb, other_kin.radii))
             for j in offsets:
                 idx = np.clip(np.rint((times[:stop] + j * m - t_lo) / (grid[1] - grid[0])).astype(int), 0, n_grid - 1)
-                d = capsule_distances(pa, own_kin.radii, pb[idx], other_kin.radii, cutoff=world.cfg.padding_m)
+                d = capsule_distances(pa, own_kin.radii, pb, other_kin.radii, cutoff=world.cfg.padding_m, b_index=idx,
+                                      boxes=boxes)
                 bad = np.flatnonzero(d < world.cfg.padding_m)
                 if bad.size and bad[0] < first:
                     first, other_hit = int(bad[0]), q_grid[idx[int(bad[0])]]

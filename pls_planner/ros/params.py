@@ -93,6 +93,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("node.fallback_rrtconnect", False, "plan straight to the goal with range-shaped RRTConnect "
               "instead of PLS (also used when the model is missing)", "bool"),
     ParamSpec("node.fallback_time_limit_s", 0.5, "RRTConnect budget per cycle in fallback mode [s]", "double", 0.005, 10.0),
+    ParamSpec("node.plan_budget_s", 0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: "
+              "at most fallback_time_limit_s); a plan that does not fit is tried again next cycle [s]", "double",
+              0.002, 10.0),
     ParamSpec("node.max_plan_attempts", 3, "plans tried per cycle when a plan fails or its segment is predicted "
               "to collide", "integer", 1, 20),
     ParamSpec("node.goal_tolerance_rad", 0.01, "goal reached when every joint is within this [rad]", "double", 1e-5, 0.5),
@@ -261,6 +264,7 @@ class NodeSettings:
     joint_state_timeout_s: float = 0.5
     fallback_rrtconnect: bool = False
     fallback_time_limit_s: float = 0.5
+    plan_budget_s: float = 0.02
     max_plan_attempts: int = 3
     goal_tolerance_rad: float = 0.01
     hold_time_s: float = 0.1
