@@ -201,6 +201,7 @@ class PlannerCore:
             self.goal = d.q.copy()
             self.goal_source = d.source
             self.goal_reached = False
+            self._skip_direct = False
             self.goal_status = (OK, f"goal {self.goal_seq} accepted ({d.source})" + (f": {d.note}" if d.note else ""))
         else:
             self.goal_status = (ERROR, f"goal {self.goal_seq} rejected: {d.reason}")
