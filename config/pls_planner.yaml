@@ -53,11 +53,13 @@ pls_planner:
       final_fallback_s: 1.0    # beyond the paper: trials spent -> full-range RRTConnect to the goal for up to this long (0: off)
       line_check: false        # beyond the paper (variant suffix -V): straight segments to the goal and the best candidates first
       line_check_candidates: 16
+      inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)
     node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
       cycle_period_s: 0.1      # replanning timer
       joint_states_topic: /joint_states
       trajectory_topic: /scaled_joint_trajectory_controller/joint_trajectory
       fallback_rrtconnect: false  # true: range-shaped RRTConnect straight to the goal (also used without a model)
+      plan_budget_s: 0.02      # RRTConnect time per cycle, every attempt together; a plan that does not fit is retried next cycle
       goal_tolerance_rad: 0.01
       hold_time_s: 0.1         # time_from_start of the hold point
       check_time_margin_s: 0.1 # segment checks: the robot may run this much early or late

@@ -124,6 +124,7 @@ class SubgoalConfig:
     final_fallback_s: float = 0.0  # ours: when the trials are spent, full-range RRTConnect to the goal for this long (0: off, the paper)
     line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
     line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
+    inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
 
 
 @dataclass(frozen=True)
@@ -212,6 +213,9 @@ def _validate(cfg: PlsConfig) -> None:
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
     if cfg.pls.line_check_candidates < 0:
         raise ConfigError("pls.line_check_candidates must be >= 0")
+    if isinstance(cfg.pls.inference_threads, bool) or not isinstance(cfg.pls.inference_threads, int) \
+            or cfg.pls.inference_threads < 0:
+        raise ConfigError(f"pls.inference_threads must be an integer >= 0, got {cfg.pls.inference_threads!r}")
     if cfg.pls.batch_size < 1 or cfg.pls.max_trials < 1:
         raise ConfigError("pls.batch_size and pls.max_trials must be >= 1")
     if cfg.ik.restarts < 1 or cfg.ik.max_iterations < 1:
