@@ -416,74 +416,124 @@ def test_node_publishes_a_valid_segment_after_a_goal(stack, robot):
     # the planner, whose PLS cycles slowed it to a 71 Hz median; in its own process (make demo) it runs free
 
 
-@pytest.mark.xfail(strict=False, reason="timing race between the test starting the other arm and our arm passing: failed about 1 run in 3 on the loaded 2-core machine at the end of session 1 (issue 7 owns a robust fault test)")
-def test_node_holds_on_a_predicted_collision(stack, robot, cfg):
-    """The other arm, clear of the segment where it is, starts heading into it once the segment
-    runs: the node sees it coming by extrapolation, holds, then replans."""
-    start_move = []
+def _first_segment_trigger(holder):
+    """The receipt time of the first multi-point trajectory the probe got (None before): the
+    other arm's scripted moves start from it, not from a wall-clock delay, so they always begin
+    while our arm runs its first segment, however loaded the machine is."""
+    def t0():
+        if holder.get("t0") is None and "stack" in holder:
+            got = [t for t, m in holder["stack"].traj.items if len(m.points) > 1]
+            if got:
+                holder["t0"] = got[0]
+        return holder.get("t0")
+    return t0
 
-    def other(t):
-        if not start_move:
-            return sc.P_RIGHT
-        return p_at(max(0.3, 1.2 - 1.2 * (t - start_move[0])))
 
-    s = stack(other=other)
-    t_goal = s.send_joint_goal(sc.G_GOAL)
-    first = s.ros.wait_for(lambda: s.traj.since(t_goal), 3.0)
-    assert first and len(first[0][1].points) > 2
-    start_move.append(s.now())
-    t_seg = first[0][0]
-    hold = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_seg + 1e-6) if len(m.points) == 1], 3.0)
-    assert hold, [d.message for _t, d in s.diags_since(t_goal)]
-    t_hold, msg = hold[0]
-    # before the arms would have met had the segment run on (its timing and the other arm's law)
-    times, pos, _vel = pm.trajectory_points(first[0][1], UR_JOINTS)
-    world = CollisionWorld(robot, sc.scene(sc.P_RIGHT), cfg.collision.__class__(padding_m=0.0))
-    t_meet = None
+def _collision_time(robot, cfg, t_seg, msg, other, padding_m=0.0):
+    """When segment ``msg`` (started at ``t_seg``) would first touch the other arm moving as
+    ``other(t)``, had it run on; None when never."""
+    times, pos, _vel = pm.trajectory_points(msg, UR_JOINTS)
+    world = CollisionWorld(robot, sc.scene(sc.P_RIGHT), cfg.collision.__class__(padding_m=padding_m))
     for t in np.arange(t_seg, t_seg + times[-1], 0.005):
         world.set_other_arm_q(0, other(t))
         q = np.array([np.interp(t - t_seg, times, pos[:, j]) for j in range(6)])
         if world.collides(q):
-            t_meet = t
-            break
-    assert t_meet is not None  # the segment would really have hit the other arm
-    log = [(round(t - t_seg, 3), d.message[:60], pm.diagnostic_values(d).get("cycle_ms")) for t, d in s.diags_since(t_seg)]
-    assert t_hold < t_meet - 0.1, (t_meet - t_seg, t_hold - t_seg, log)
-    p = msg.points[0]
-    assert np.allclose(np.asarray(p.velocities, dtype=float), 0.0)
-    q_hold = np.asarray(p.positions, dtype=float)
-    assert np.max(np.abs(q_hold - _sim_state_at(s, t_hold))) < 0.15  # at the current state
-    warn = s.ros.wait_for(lambda: [d for t, d in s.diags_since(t_seg) if "predicted collision" in d.message], 2.0)
-    assert warn, [d.message for _t, d in s.diags_since(t_seg)][:6]
-    assert pm.byte_value(warn[0].level) == pm.WARN and "extrapolated" in warn[0].message
-    # afterwards every published segment avoids the other arm (checked against what it did)
-    s.ros.wait_for(lambda: False, 1.5)
+            return t
+    return None
+
+
+def _segment_time_of(msg, q):
+    """The time along segment ``msg`` whose configuration is nearest ``q``."""
+    times, pos, _vel = pm.trajectory_points(msg, UR_JOINTS)
+    ts = np.linspace(0.0, times[-1], 400)
+    qs = np.stack([np.interp(ts, times, pos[:, j]) for j in range(6)], axis=1)
+    return float(ts[int(np.argmin(np.max(np.abs(qs - q), axis=1)))])
+
+
+def _assert_no_contact(s, robot, t_from):
+    """Our (simulated) arm's measured states never touched the other arm's (no padding)."""
+    from pls_planner.ros.closed_loop import collisions_over_time
+
+    own = [(pm.stamp_to_s(m.header.stamp), pm.joint_state_to_q(m, UR_JOINTS)) for t, m in s.states.since(t_from)]
+    ot = np.array([t for t, _q in s.other_log])
+    oq = np.array([q for _t, q in s.other_log])
+    t_own = np.array([t for t, _q in own])
+    q_own = np.array([q for _t, q in own])
+    q_other = np.stack([np.interp(t_own, ot, oq[:, j]) for j in range(6)], axis=1)
+    res = collisions_over_time(robot, (sc.TABLE,), t_own[::3], q_own[::3], q_other[::3])
+    assert res["collisions"] == 0, res
+
+
+def _assert_segments_avoid_other(s, robot, cfg, t_from, skip=1):
     from pls_planner.ros.closed_loop import check_segments_against
 
-    segs = [(t, *pm.trajectory_points(m, UR_JOINTS)[:2]) for t, m in s.traj.since(t_goal)]
+    segs = [(t, *pm.trajectory_points(m, UR_JOINTS)[:2]) for t, m in s.traj.since(t_from)]
     ot = np.array([t for t, _q in s.other_log])
     oq = np.array([q for _t, q in s.other_log])
     checks = check_segments_against(robot, cfg, (sc.TABLE,), segs, ot, oq, padding_m=0.0)
-    assert all(c["collision_free"] for c in checks[1:]), checks
+    assert all(c["collision_free"] for c in checks[skip:]), checks
 
 
-@pytest.mark.xfail(strict=False, reason="DDS timing: failed about 1 run in 3 at the end of session 1 on the loaded 2-core machine; to be made deterministic (issue 7)")
+def test_node_holds_on_a_predicted_collision(stack, robot, cfg):
+    """The other arm, clear of the segment where it is, starts heading into it at 1.2 rad/s the
+    moment our first segment is published (triggered by it, not by a delay): the node sees it
+    coming by extrapolation and holds before the arms would meet, then replans around it."""
+    holder = {}
+    t0 = _first_segment_trigger(holder)
+
+    def other(t):
+        start = t0()
+        if start is None or t < start:
+            return sc.P_RIGHT
+        return p_at(max(0.3, 1.2 - 1.2 * (t - start)))
+
+    s = stack(other=other)
+    holder["stack"] = s
+    t_goal = s.send_joint_goal(sc.G_GOAL)
+    first = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_goal) if len(m.points) > 2], 10.0)
+    assert first, [d.message for _t, d in s.diags_since(t_goal)]
+    t_seg, seg = first[0]
+    assert s.ros.wait_for(t0, 2.0) == t_seg
+    t_meet = _collision_time(robot, cfg, t_seg, seg, other)
+    assert t_meet is not None  # the segment would really have hit the other arm
+    hold = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_seg + 1e-6) if len(m.points) == 1], 10.0)
+    assert hold, [d.message for _t, d in s.diags_since(t_goal)]
+    t_hold, msg = hold[0]
+    p = msg.points[0]
+    assert np.allclose(np.asarray(p.velocities, dtype=float), 0.0)
+    q_hold = np.asarray(p.positions, dtype=float)
+    # held at a state the arm measured, on the segment before the point where they would meet
+    assert min(np.max(np.abs(pm.joint_state_to_q(m, UR_JOINTS) - q_hold)) for _t, m in s.states.since(t_seg)) < 0.02
+    assert _segment_time_of(seg, q_hold) < t_meet - t_seg
+    warn = s.ros.wait_for(lambda: [d for t, d in s.diags_since(t_seg) if "predicted collision" in d.message], 5.0)
+    assert warn, [d.message for _t, d in s.diags_since(t_seg)][:6]
+    assert pm.byte_value(warn[0].level) == pm.WARN and "extrapolated" in warn[0].message
+    # then a new plan, and every later segment avoids the other arm (checked against what it did)
+    assert s.ros.wait_for(lambda: [m for t, m in s.traj.since(t_hold + 1e-6) if len(m.points) > 1], 10.0)
+    s.ros.wait_for(lambda: np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), sc.G_GOAL, atol=0.01), 15.0)
+    _assert_segments_avoid_other(s, robot, cfg, t_goal)
+    _assert_no_contact(s, robot, t_goal)
+
+
 def test_node_new_goal_preempts_the_running_segment(stack):
     s = stack()
     t_a = s.send_joint_goal(sc.G_GOAL)
-    first = s.ros.wait_for(lambda: s.traj.since(t_a), 3.0)
+    first = s.ros.wait_for(lambda: s.traj.since(t_a), 10.0)
     assert first
-    time.sleep(0.3)  # the arm is on its way to goal A
+    # goal B once the arm is seen moving on its way to goal A (not after a fixed delay)
+    moving = s.ros.wait_for(lambda: [m for _t, m in s.states.since(first[0][0])
+                                     if np.max(np.abs(pm.joint_state_to_q(m, UR_JOINTS) - sc.G_START)) > 0.05], 10.0)
+    assert moving
     goal_b = np.array([0.0, -1.4, 1.6, -1.8, -1.571, -1.5])
     t_b = s.send_joint_goal(goal_b)
-    got = s.ros.wait_for(lambda: [m for _t, m in s.traj.since(t_b) if len(m.points) > 1], 3.0)
+    got = s.ros.wait_for(lambda: [m for _t, m in s.traj.since(t_b) if len(m.points) > 1], 10.0)
     assert got, [d.message for _t, d in s.diags_since(t_b)]
     msgs = [m for _t, m in s.traj.since(t_b)]
     assert len(msgs[0].points) == 1  # held first, then
     _times, pos, _vel = pm.trajectory_points(got[0], UR_JOINTS)
     assert np.allclose(pos[-1], goal_b) and np.allclose(pos[0], np.asarray(msgs[0].points[0].positions, dtype=float))
     assert not np.allclose(pos[0], sc.G_START, atol=0.05)  # from where the arm was, not from the start
-    assert s.ros.wait_for(lambda: np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), goal_b, atol=0.01), 5.0)
+    assert s.ros.wait_for(lambda: np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), goal_b, atol=0.01), 15.0)
 
 
 def test_other_arm_sim_moves_right_to_left_on_start(ros):

@@ -263,8 +263,9 @@ class BagPlayer:
             return
         clock = self.node.get_clock()
         bag0 = self.messages[0][0]
-        wall0 = time.monotonic() + delay_s
+        # the clock first: a message's restamped time is then never later than its publication
         self.start_ns = clock.now().nanoseconds + int(delay_s * 1e9)
+        wall0 = time.monotonic() + delay_s
         self.offset_ns = self.start_ns - bag0
         for t_ns, topic, msgtype, raw in self.messages:
             due = wall0 + (t_ns - bag0) * 1e-9 / self.rate
