@@ -11,7 +11,7 @@ rosbags message objects alike, and never import rclpy.
 from .build import (ERROR, OK, STALE, WARN, diagnostic_array, diagnostic_status, diagnostic_values,
                     hold_trajectory, joint_state, joint_trajectory, markers, planner_diagnostics,
                     pose_stamped)
-from .convert import (JointSample, joint_goal_to_q, joint_state_sample, joint_state_to_q,
+from .convert import (JointSample, misnamed_arm_joints, joint_goal_to_q, joint_state_sample, joint_state_to_q,
                       pose_stamped_to_matrix, pose_stamped_to_se3, pose_to_matrix, prefixed, stamp_to_s,
                       trajectory_points)
 from .errors import FrameError, MessageError
@@ -20,7 +20,7 @@ from .factory import GeneratedFactory, RosbagsFactory, as_factory, byte_value, m
 __all__ = [
     "OK", "WARN", "ERROR", "STALE", "diagnostic_array", "diagnostic_status", "diagnostic_values",
     "hold_trajectory", "joint_state", "joint_trajectory", "markers", "planner_diagnostics", "pose_stamped",
-    "JointSample", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
+    "JointSample", "misnamed_arm_joints", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
     "pose_stamped_to_se3", "pose_to_matrix", "prefixed", "stamp_to_s", "trajectory_points",
     "FrameError", "MessageError", "GeneratedFactory", "RosbagsFactory", "as_factory", "byte_value", "msgtype_of",
 ]

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import FrameError, MessageError, NonFiniteError, ShapeError, UnknownJointError
 
-__all__ = ["JointSample", "stamp_to_s", "joint_state_to_q", "joint_state_sample", "joint_goal_to_q",
+__all__ = ["JointSample", "misnamed_arm_joints", "stamp_to_s", "joint_state_to_q", "joint_state_sample", "joint_goal_to_q",
            "pose_to_matrix", "pose_stamped_to_matrix", "pose_stamped_to_se3", "prefixed",
            "trajectory_points"]
 
@@ -73,10 +73,35 @@ class JointSample:
     v: np.ndarray | None
 
 
+ARM_JOINT_STEMS = ("shoulder_", "elbow_", "wrist_")  # what a UR arm joint's name starts with, after its prefix
+
+
+def misnamed_arm_joints(msg_names: Sequence[str], joint_names: Sequence[str], tf_prefix: str = "") -> list[str]:
+    """Names in a message that claim to be a joint of this arm -- ``tf_prefix`` followed by an
+    arm joint stem (``shoulder_``, ``elbow_``, ``wrist_``) -- but are not one of
+    ``joint_names``: misspelt or unknown joints of our arm. Other arms' joints (another prefix)
+    and other devices' joints (a gripper's) are not ours and not listed."""
+    want = set(prefixed(joint_names, tf_prefix))
+    out = []
+    for n in msg_names:
+        n = str(n)
+        if n in want or not n.startswith(tf_prefix):
+            continue
+        if n[len(tf_prefix):].startswith(ARM_JOINT_STEMS):
+            out.append(n)
+    return out
+
+
 def joint_state_sample(msg: Any, joint_names: Sequence[str], tf_prefix: str = "",
-                       what: str = "joint_states") -> JointSample:
-    """Positions and (when present) velocities of ``joint_names`` with the header stamp."""
+                       what: str = "joint_states", strict: bool = False) -> JointSample:
+    """Positions and (when present) velocities of ``joint_names`` with the header stamp.
+    ``strict``: also raise :class:`UnknownJointError` when the message names an unknown joint of
+    this arm (see :func:`misnamed_arm_joints`)."""
     names = prefixed(joint_names, tf_prefix)
+    if strict:
+        bad = misnamed_arm_joints(list(msg.name), names, tf_prefix)
+        if bad:
+            raise UnknownJointError(f"{what}: unknown joint(s) {bad} of this arm; expected {list(names)}")
     q = _select(msg, "position", names, True, what)
     try:
         v = _select(msg, "velocity", names, False, what)

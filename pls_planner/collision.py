@@ -121,9 +121,11 @@ class CollisionWorld:
     """
 
     def __init__(self, robot: Robot, scene: Scene = Scene(), cfg: CollisionConfig = CollisionConfig(),
-                 batch_threads: int = 1):
+                 batch_threads: int = 1, other_padding_m: float | None = None):
         self.robot = robot
         self.cfg = cfg
+        # margin vs the other arms (default cfg.padding_m; larger when their state is uncertain)
+        self.other_padding_m = cfg.padding_m if other_padding_m is None else float(other_padding_m)
         self.scene = scene
         self.counter = CheckCounter()
         self.batch_threads = batch_threads
@@ -165,8 +167,9 @@ class CollisionWorld:
         self.n_world_pairs = len(world_pairs)
         self.excluded_pairs = tuple(sorted(excluded))
         margins = np.zeros((gm.ngeoms, gm.ngeoms))
+        other_geoms = {o for ids in self.other_ids for o in ids}
         for i, j in world_pairs:
-            margins[i, j] = margins[j, i] = cfg.padding_m
+            margins[i, j] = margins[j, i] = self.other_padding_m if j in other_geoms else cfg.padding_m
         for i, j in self_pairs:
             margins[i, j] = margins[j, i] = cfg.self_padding_m
         self._margins = margins

@@ -47,10 +47,29 @@ from .goals import GoalDecision, joint_goal, pose_goal
 from .motion import ArmStateEstimator, MotionCheck, Prediction, check_segment, hold_trajectory
 from .params import NodeSettings
 
-__all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "OK", "WARN", "ERROR"]
+__all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "InputFault", "OK", "WARN",
+           "ERROR", "STALE", "worse"]
 
-OK, WARN, ERROR = 0, 1, 2
+OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
+_SEVERITY = {OK: 0, WARN: 1, STALE: 2, ERROR: 3}
 log = logging.getLogger(__name__)
+
+
+def worse(a: int, b: int) -> int:
+    """The more severe of two diagnostic levels (OK < WARN < STALE < ERROR)."""
+    return a if _SEVERITY[a] >= _SEVERITY[b] else b
+
+
+@dataclass(frozen=True)
+class InputFault:
+    """The latest bad input message of one arm: ``arm`` 'own' | 'other', where it came from,
+    why it was refused, when (node clock) and how many bad messages so far."""
+
+    arm: str
+    topic: str
+    reason: str
+    t_s: float
+    count: int
 
 
 @dataclass(frozen=True)
@@ -126,7 +145,7 @@ class PlannerCore:
             scene = Scene(self.obstacles, (OtherArm(pose, (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)),))
         else:
             scene = Scene(self.obstacles)
-        self.world = CollisionWorld(robot, scene, cfg.collision)
+        self._world = CollisionWorld(robot, scene, cfg.collision)
         self.other_kin = robot.copy()
         self.model = model
         self.pls = PlsPlanner(robot, model, cfg) if model is not None and not settings.fallback_rrtconnect else None
@@ -138,6 +157,11 @@ class PlannerCore:
         self.goal_reached = False
         self.goal_seq = 0
         self.goal_status: tuple[int, str] = (OK, "no goal")
+        self.faults: dict[str, InputFault] = {}  # arm -> its latest bad input message
+        self._fault_lock = threading.Lock()
+        self._inflated: CollisionWorld | None = None
+        self._inflating = False
+        self._notes: list[tuple[int, str]] = []  # (level, text) the cycle's diagnostic must carry
         self.segment: ActiveSegment | None = None
         self.last_step: Step | None = None
         self.rest_states: deque[np.ndarray] = deque(maxlen=4)  # where segments started from rest
@@ -145,7 +169,29 @@ class PlannerCore:
         self._pending: list[tuple[str, Any, float]] = []
         self._lock = threading.Lock()
         self.command_sink: Callable[[Command], None] | None = None  # called as each command is issued
-        self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0}
+        self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
+                      "rejected_goals": 0, "unsafe_segments": 0}
+
+    @property
+    def world(self) -> CollisionWorld:
+        """The collision world of this cycle: the scene with the other arm at its latest state,
+        or, while it is stale and ``other_arm.on_stale`` is 'inflate', the same scene with the
+        other arm padded by ``other_arm.stale_padding_m`` more."""
+        if self._inflating:
+            return self._inflated_world()
+        return self._world
+
+    @world.setter
+    def world(self, w: CollisionWorld) -> None:
+        self._world = w
+        self._inflated = None
+
+    def _inflated_world(self) -> CollisionWorld:
+        pad = self.cfg.collision.padding_m + self.settings.other_arm_stale_padding_m
+        w = self._inflated
+        if w is None or w.cfg != self.cfg.collision or w.other_padding_m != pad:
+            w = self._inflated = CollisionWorld(self.robot, self._world.scene, self.cfg.collision, other_padding_m=pad)
+        return w
 
     def reconfigure(self, cfg: PlsConfig, settings: NodeSettings, model: Any = None) -> None:
         """Apply changed parameters between cycles (the robot, obstacles and other arm's base stay);
@@ -162,15 +208,43 @@ class PlannerCore:
 
     # -- inputs (any thread) -------------------------------------------------------------------
     def on_joint_state(self, msg: Any, recv_s: float | None = None) -> None:
-        """The planned arm's joint states (other joints in the message are ignored). Raises the
-        typed errors of :func:`pls_msgs_py.joint_state_sample` on a bad message."""
-        s = joint_state_sample(msg, self.robot.joint_names)
-        self.own.update(self.clock() if recv_s is None else recv_s, s.q, s.stamp_s, s.v)
+        """The planned arm's joint states (other arms' and devices' joints in the message are
+        ignored). A bad message (NaN/inf, a missing, repeated or misnamed joint of this arm) is
+        recorded as this arm's input fault (:attr:`faults`, reported by the cycle) and raises the
+        typed error of :func:`pls_msgs_py.joint_state_sample`."""
+        t = self.clock() if recv_s is None else recv_s
+        try:
+            s = joint_state_sample(msg, self.robot.joint_names, self.robot.tf_prefix, strict=True)
+        except PlsError as exc:
+            self._fault("own", self.settings.joint_states_topic, exc, t)
+            raise
+        self.own.update(t, s.q, s.stamp_s, s.v)
 
     def on_other_joint_state(self, msg: Any, recv_s: float | None = None) -> None:
-        s = joint_state_sample(msg, _ur_names(self.robot), self.settings.other_arm_tf_prefix,
-                              what="other arm joint_states")
-        self.other.update(self.clock() if recv_s is None else recv_s, s.q, s.stamp_s, s.v)
+        """The other arm's joint states (names with ``other_arm.tf_prefix``); as :meth:`on_joint_state`."""
+        t = self.clock() if recv_s is None else recv_s
+        try:
+            s = joint_state_sample(msg, _ur_names(self.robot), self.settings.other_arm_tf_prefix,
+                                   what="other arm joint_states", strict=True)
+        except PlsError as exc:
+            self._fault("other", self.settings.other_arm_joint_states_topic, exc, t)
+            raise
+        self.other.update(t, s.q, s.stamp_s, s.v)
+
+    def _fault(self, arm: str, topic: str, exc: Exception, t: float) -> None:
+        with self._fault_lock:
+            n = self.faults[arm].count + 1 if arm in self.faults else 1
+            self.faults[arm] = InputFault(arm, topic, str(exc), t, n)
+            self.stats["bad_inputs"] += 1
+
+    def recent_fault(self, arm: str, now: float | None = None) -> InputFault | None:
+        """The arm's latest bad input when it is at most ``input_fault_hold_s`` old, else None."""
+        with self._fault_lock:
+            f = self.faults.get(arm)
+        now = self.clock() if now is None else now
+        if f is None or now - f.t_s > self.settings.input_fault_hold_s:
+            return None
+        return f
 
     def submit_goal(self, kind: str, msg: Any) -> None:
         """A goal message, ``kind`` 'joints' (JointState) or 'pose' (PoseStamped); handled at
@@ -226,6 +300,8 @@ class PlannerCore:
         t_cycle = time.perf_counter()
         out = CycleOutput()
         self.stats["cycles"] += 1
+        self._notes: list[tuple[int, str]] = []
+        self._inflating = False
         try:
             self._cycle(out)
         except PlsError as exc:  # a broken contract inside planning: report, hold, keep running
@@ -234,8 +310,18 @@ class PlannerCore:
             st = self.own_state()
             if st is not None and self.segment is not None and not self.segment.is_hold:
                 self._hold(out, st[0], f"cycle failed: {exc}")
+        finally:
+            self._inflating = False
+        for level, text in reversed(self._notes):  # what must not be hidden by the cycle's own message
+            if text not in out.message:
+                out.message = f"{text}; {out.message}" if out.message else text
+            out.level = worse(out.level, level)
         out.cycle_s = time.perf_counter() - t_cycle
+        faults = {a: f for a in ("own", "other") if (f := self.recent_fault(a)) is not None}
+        for a, f in faults.items():
+            out.values[f"{a}_input_fault"] = f"{f.topic}: {f.reason}"
         out.values.update({
+            "bad_inputs": self.stats["bad_inputs"],
             "goal_status": self.goal_status[1],
             "goal": self.goal if self.goal is not None else "none",
             "goal_reached": self.goal_reached,
@@ -244,6 +330,42 @@ class PlannerCore:
             "mode": "pls" if self.pls is not None else "rrtconnect",
         })
         return out
+
+    def _running(self, now: float) -> bool:
+        """A segment (not a hold) of ours is being executed."""
+        seg = self.segment
+        return seg is not None and not seg.is_hold and now < seg.end_s
+
+    def _latest_prediction(self, pred: Prediction | None) -> Prediction | None:
+        """The other arm's prediction from its latest state (states may have arrived while
+        planning); standing when the cycle planned against a stale arm."""
+        if pred is None:
+            return None
+        latest = self.other_prediction(stationary=self._inflating)
+        return latest if latest is not None else pred
+
+    def unsafe_reason(self, traj: Trajectory, q_start: np.ndarray) -> str:
+        """Why ``traj`` must not be published now ('' when it may): non-finite values, outside
+        the joint or velocity limits, or not starting at the present measured state (within
+        ``start_tolerance_rad``), or that state stale or bad."""
+        s = self.settings
+        pos, vel = np.asarray(traj.positions, dtype=float), np.asarray(traj.velocities, dtype=float)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(traj.times_s))):
+            return "segment holds non-finite values"
+        if np.any(pos < self.robot.lower - 1e-9) or np.any(pos > self.robot.upper + 1e-9):
+            return "segment leaves the joint limits"
+        if np.any(np.abs(vel) > self.robot.velocity_limits * (1 + 1e-6)):
+            return "segment exceeds the velocity limits"
+        latest = self.own.latest()
+        now = self.clock()
+        if latest is None or now - self.own.last_receipt_s > s.joint_state_timeout_s:
+            return "joint states went stale while planning"
+        if self.recent_fault("own", now) is not None:
+            return "bad joint states arrived while planning"
+        dev = float(np.max(np.abs(latest[1] - pos[0])))
+        if dev > s.start_tolerance_rad or float(np.max(np.abs(pos[0] - q_start))) > 1e-9:
+            return f"segment does not start at the measured state ({dev:.3f} rad off)"
+        return ""
 
     def _emit(self, out: CycleOutput, cmd: Command) -> None:
         out.commands.append(cmd)
@@ -278,37 +400,71 @@ class PlannerCore:
                 self.log.info(self.goal_status[1])
             else:
                 self.log.warning(self.goal_status[1])
+                self.stats["rejected_goals"] += 1
+                self._notes.append((ERROR, self.goal_status[1]))
+                if s.on_rejected_goal == "hold" and self.goal is not None:
+                    self.goal = None  # hold: the previous goal is dropped too
+                    self.goal_source = ""
+                    if own is not None and self._running(now):
+                        self._hold(out, own[0], "goal rejected (node.on_rejected_goal: hold)")
             preempt |= d.accepted
-        # inputs fresh?
+        # inputs good and fresh?
+        own_fault = self.recent_fault("own", now)
         if own is None:
-            out.level, out.message = WARN, "waiting for joint states on " + s.joint_states_topic
+            out.level, out.message = STALE, "waiting for joint states on " + s.joint_states_topic
+            if own_fault is not None:
+                out.level, out.message = ERROR, f"bad joint states on {own_fault.topic}: {own_fault.reason}"
             return
         q_now, v_now = own
         own_age = now - self.own.last_receipt_s
-        pred = self.other_prediction()
-        other_age = now - self.other.last_receipt_s if pred is not None else 0.0
         out.values.update({"joint_state_age_s": own_age, "q": q_now})
-        if pred is not None:
-            out.values.update({"other_arm_age_s": other_age, "other_arm_q": pred.q, "other_arm_speed_rad_s": pred.speed})
-        stale = ""
-        if own_age > s.joint_state_timeout_s:
-            stale = f"joint states are stale ({own_age:.2f} s old)"
-        elif s.other_arm_enabled and pred is None:
-            stale = "waiting for the other arm's joint states on " + s.other_arm_joint_states_topic
-        elif s.other_arm_enabled and other_age > s.other_arm_timeout_s:
-            stale = f"the other arm's joint states are stale ({other_age:.2f} s old)"
+        bad_own = ""
+        if own_fault is not None:
+            bad_own = (f"bad joint states on {own_fault.topic} ({now - own_fault.t_s:.2f} s ago, "
+                       f"{own_fault.count} so far): {own_fault.reason}")
+            out.level = ERROR
+        elif own_age > s.joint_state_timeout_s:
+            bad_own = f"joint states on {s.joint_states_topic} are stale ({own_age:.2f} s old)"
+            out.level = STALE
+        if bad_own:
+            out.message = bad_own + (": holding, no new segment" if self.goal is not None else "")
+            if self._running(now):
+                self._hold(out, q_now, bad_own)
+            return
+        pred, other_why, other_level = self.other_prediction(), "", OK
+        if s.other_arm_enabled:
+            other_fault = self.recent_fault("other", now)
+            other_age = now - self.other.last_receipt_s if pred is not None else math.inf
+            if pred is not None:
+                out.values.update({"other_arm_age_s": other_age, "other_arm_q": pred.q,
+                                   "other_arm_speed_rad_s": pred.speed})
+            if other_fault is not None:
+                other_why, other_level = (f"bad other arm joint states on {other_fault.topic} "
+                                          f"({now - other_fault.t_s:.2f} s ago): {other_fault.reason}"), ERROR
+            elif pred is None:
+                other_why, other_level = "waiting for the other arm's joint states on " + s.other_arm_joint_states_topic, WARN
+            elif other_age > s.other_arm_timeout_s:
+                other_why, other_level = f"the other arm's joint states are stale ({other_age:.2f} s old)", WARN
+        if other_why and s.other_arm_on_stale == "inflate" and pred is not None:
+            # plan on against where it was last seen, standing, with more padding
+            pred = self.other_prediction(stationary=True)
+            self._inflating = True
+            self._notes.append((other_level, f"{other_why}: planning against its last known state with "
+                                             f"{s.other_arm_stale_padding_m:.2f} m more padding"))
+            other_why = ""
+            out.values["other_arm_padding_m"] = self.world.other_padding_m
         if pred is not None:
             self.world.set_other_arm_q(0, pred.q)
             out.values["clearance_m"] = self.world.clearance(q_now)
         if self.goal is None:
             out.level, out.message = self.goal_status if self.goal_status[0] != OK else (OK, "idle: no goal")
-            if stale:
-                out.level, out.message = WARN, stale
+            if other_why:
+                out.level, out.message = worse(out.level, other_level), other_why
             return
-        if stale:
-            out.level, out.message = WARN, f"{stale}: no new segment"
-            if self.segment is not None and not self.segment.is_hold and now < self.segment.end_s:
-                self._hold(out, q_now, stale)
+        if other_why:
+            out.level, out.message = other_level, f"{other_why}: holding, no new segment"
+            if self._running(now):
+                self._hold(out, q_now, other_why)
             return
         # running segment still safe?
         seg = self.segment
@@ -337,6 +493,13 @@ class PlannerCore:
         elif seg is not None and seg.is_hold:
             need_plan = True
         if not need_plan:
+            return
+        if self.segment is None and float(np.max(np.abs(v_now))) > 0.05:
+            # moving, but not on a segment of ours (the node restarted mid-motion): stop first,
+            # plan from rest at the measured state next cycle
+            why = "the arm moves without a segment of this node (restarted?): holding at the measured state"
+            self._hold(out, q_now, why)
+            out.level, out.message = WARN, why
             return
         # from where: at rest at the current state (just held) or at the end of the last segment
         q_start = q_now
@@ -427,7 +590,7 @@ class PlannerCore:
                 continue
             traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)
             t_pub = self.clock()
-            chk = self._check(traj, t_pub, t_pub, pred)
+            chk = self._check(traj, t_pub, t_pub, self._latest_prediction(pred))  # the latest scene
             if not chk.ok:
                 self.stats["rejected_segments"] += 1
                 reasons.append(f"{kind} segment rejected: {chk.describe(t_pub)}")
@@ -447,6 +610,16 @@ class PlannerCore:
 
     def _accept(self, out: CycleOutput, q_start: np.ndarray, traj: Trajectory, target: np.ndarray, kind: str,
                 step: Step | None, res: PlanResult, chk: MotionCheck) -> None:
+        why = self.unsafe_reason(traj, q_start)
+        if why:  # never published: hold where the arm is, plan again next cycle
+            self.stats["unsafe_segments"] += 1
+            self.log.warning(f"{kind} segment not published: {why}")
+            out.level = worse(out.level, WARN)
+            out.message = (f"{out.message}; " if out.message else "") + f"{kind} segment not published: {why}"
+            st = self.own.latest()
+            if st is not None:
+                self._hold(out, st[1], why)
+            return
         self._emit(out, Command("trajectory", q_start.copy(), traj))
         self.segment = ActiveSegment(traj, self.clock(), np.asarray(target, dtype=float).copy(), kind)
         self.stats["segments"] += 1
@@ -481,7 +654,7 @@ class PlannerCore:
                 continue
             traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)
             t_pub = self.clock()
-            chk = self._check(traj, t_pub, t_pub, pred)
+            chk = self._check(traj, t_pub, t_pub, self._latest_prediction(pred))
             if chk.ok:
                 out.events.append(f"retreat: {stay.describe(now)}")
                 self._accept(out, q_start, traj, q_back, "retreat", None, res, chk)

@@ -353,8 +353,9 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
             first = stop
             for j in offsets:
                 idx = np.clip(np.rint((times[:stop] + j * m - t_lo) / (grid[1] - grid[0])).astype(int), 0, n_grid - 1)
-                d = capsule_distances(pa, own_kin.radii, pb[idx], other_kin.radii, cutoff=world.cfg.padding_m)
-                bad = np.flatnonzero(d < world.cfg.padding_m)
+                pad = getattr(world, "other_padding_m", world.cfg.padding_m)
+                d = capsule_distances(pa, own_kin.radii, pb[idx], other_kin.radii, cutoff=pad)
+                bad = np.flatnonzero(d < pad)
                 if bad.size and bad[0] < first:
                     first, other_hit = int(bad[0]), q_grid[idx[int(bad[0])]]
             if first < stop:

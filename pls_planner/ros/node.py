@@ -20,9 +20,11 @@ subscriptions in one callback group, the timer in another, on a MultiThreadedExe
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import traceback
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -75,20 +77,26 @@ def resolve_model_dir(path: str) -> Path:
     return p if p.is_absolute() or p.exists() else share_dir() / p
 
 
-def load_model(cfg: Any, logger: Any) -> Any:
-    """The SubgoalModel of ``cfg.pls.model_dir``, or None (with a WARN) when it is missing or
-    unreadable."""
+def load_model(cfg: Any, logger: Any, fallback: bool = True) -> Any:
+    """The SubgoalModel of ``cfg.pls.model_dir``. When it is missing, corrupt or for another
+    robot: None with a WARN (``fallback``: plain range-shaped RRTConnect), else
+    :class:`ModelFileError` naming the directory and the reason."""
     path = resolve_model_dir(cfg.pls.model_dir)
-    if not path.exists():
-        logger.warning(f"no PLS model at {path}: planning straight to the goal with range-shaped RRTConnect")
-        return None
     try:
+        if not path.exists():
+            raise ModelFileError(f"PLS model {path}: no such directory")
         from ..learning.inference import SubgoalModel
 
-        return SubgoalModel.load(path)
-    except (ModelFileError, PlsError, OSError, RuntimeError, ValueError) as exc:
-        logger.warning(f"cannot load the PLS model {path} ({exc}): planning straight to the goal with "
-                       "range-shaped RRTConnect")
+        try:
+            return SubgoalModel.load(path)
+        except ModelFileError:
+            raise
+        except (PlsError, OSError, RuntimeError, ValueError) as exc:
+            raise ModelFileError(f"PLS model {path}: {type(exc).__name__}: {exc}") from exc
+    except ModelFileError as exc:
+        if not fallback:
+            raise ModelFileError(f"{exc} (node.model_fallback is false: not starting)") from exc
+        logger.warning(f"{exc}: planning straight to the goal with range-shaped RRTConnect (node.model_fallback)")
         return None
 
 
@@ -124,7 +132,7 @@ class PlsPlannerNode(Node):
         obstacles = obstacles_from(settings)
         self._injected_model = model
         if model is None and not settings.fallback_rrtconnect:
-            model = load_model(cfg, self.get_logger())
+            model = load_model(cfg, self.get_logger(), settings.model_fallback)
         elif settings.fallback_rrtconnect:
             self.get_logger().warning("node.fallback_rrtconnect: planning straight to the goal with range-shaped "
                                       "RRTConnect, no PLS")
@@ -134,7 +142,7 @@ class PlsPlannerNode(Node):
         self._flat = flat
         self._dirty = False
         self._param_lock = threading.Lock()
-        self._cycle_ms: list[float] = []
+        self._cycle_ms: deque[float] = deque(maxlen=1000)  # the latest cycle times [ms]
         self.cycle_errors = 0
 
         self._sub_group = MutuallyExclusiveCallbackGroup()
@@ -158,7 +166,7 @@ class PlsPlannerNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, s.diagnostics_topic, RELIABLE)
         self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._bad_input_logged: set[str] = set()
+        self._bad_input_logged: dict[str, float] = {}  # kind -> when last logged
         self.get_logger().info(
             f"pls_planner ready: mode {'PLS' if self.core.pls is not None else 'RRTConnect fallback'}, "
             f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
@@ -177,9 +185,12 @@ class PlsPlannerNode(Node):
         return out
 
     def _bad_input(self, what: str, exc: Exception) -> None:
+        """Log a refused input message: at most once per kind and second, not at 125 Hz (the
+        cycle's diagnostic reports every fault while it is recent)."""
         key = f"{what}:{type(exc).__name__}"
-        if key not in self._bad_input_logged:  # once per kind, not at 125 Hz
-            self._bad_input_logged.add(key)
+        now = self.now_s()
+        if now - self._bad_input_logged.get(key, -math.inf) >= 1.0:
+            self._bad_input_logged[key] = now
             self.get_logger().error(f"ignoring {what}: {exc}")
 
     # -- callbacks ------------------------------------------------------------------------------
@@ -231,7 +242,7 @@ class PlsPlannerNode(Node):
         old = self.core.settings
         model = None
         if self.core.model is None and not settings.fallback_rrtconnect and old.fallback_rrtconnect:
-            model = self._injected_model or load_model(cfg, self.get_logger())
+            model = self._injected_model or load_model(cfg, self.get_logger(), fallback=True)
         self.core.reconfigure(cfg, settings, model)
         if settings.cycle_period_s != old.cycle_period_s:
             self.timer.timer_period_ns = int(settings.cycle_period_s * 1e9)

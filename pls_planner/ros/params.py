@@ -88,8 +88,17 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               check=_check_topic),
     ParamSpec("node.controller_joint_names", [], "joint names the controller expects, in the robot's joint "
               "order (empty: the robot's, with robot.tf_prefix)", "string_array", read_only=True),
-    ParamSpec("node.joint_state_timeout_s", 0.5, "joint states older than this are stale: no new segment [s]",
-              "double", 0.01, 60.0),
+    ParamSpec("node.joint_state_timeout_s", 0.2, "joint states older than this are stale: hold, no new segment, "
+              "diagnostic STALE [s]", "double", 0.01, 60.0),
+    ParamSpec("node.input_fault_hold_s", 0.5, "after a bad joint state (NaN/inf, missing, duplicate or misnamed "
+              "joints of the arm) the node holds, plans nothing and reports ERROR for this long [s]", "double", 0.0, 60.0),
+    ParamSpec("node.on_rejected_goal", "keep", "a rejected goal: keep the previous goal (keep) or hold and drop it "
+              "(hold)", "string", choices=("keep", "hold")),
+    ParamSpec("node.model_fallback", True, "a PLS model that is missing, corrupt or for another robot: plan with "
+              "range-shaped RRTConnect with a WARN (true), or refuse to start with a ModelFileError (false)", "bool",
+              read_only=True),
+    ParamSpec("node.start_tolerance_rad", 0.05, "a segment is published only if the measured state is within this "
+              "of its first point (it starts at the current state) [rad]", "double", 1e-4, 0.5),
     ParamSpec("node.fallback_rrtconnect", False, "plan straight to the goal with range-shaped RRTConnect "
               "instead of PLS (also used when the model is missing)", "bool"),
     ParamSpec("node.fallback_time_limit_s", 0.5, "RRTConnect budget per cycle in fallback mode [s]", "double", 0.005, 10.0),
@@ -123,8 +132,13 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("node.other_arm.tf_prefix", "other_", "joint name prefix of the other arm", "string", read_only=True),
     ParamSpec("node.other_arm.base_pose", [1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0], "other arm base pose in our base "
               "frame [x, y, z, qx, qy, qz, qw]", "double_array", read_only=True, check=_check_pose),
-    ParamSpec("node.other_arm.timeout_s", 0.5, "other arm states older than this are stale: hold, no new "
-              "segment [s]", "double", 0.01, 60.0),
+    ParamSpec("node.other_arm.timeout_s", 0.5, "other arm states older than this are stale (see on_stale) [s]",
+              "double", 0.01, 60.0),
+    ParamSpec("node.other_arm.on_stale", "hold", "the other arm's states stale, missing or bad: hold, no new segment "
+              "(hold), or plan against its last known state with stale_padding_m more padding (inflate)", "string",
+              choices=("hold", "inflate")),
+    ParamSpec("node.other_arm.stale_padding_m", 0.1, "extra padding against a stale other arm (on_stale: inflate) [m]",
+              "double", 0.0, 1.0),
     ParamSpec("node.other_arm.velocity_window_s", 0.1, "window of the other arm's velocity estimate [s]",
               "double", 0.0, 5.0),
     ParamSpec("node.other_arm.horizon_s", 0.0, "cap of the constant velocity extrapolation (0: over the whole "
@@ -258,7 +272,11 @@ class NodeSettings:
     markers_topic: str = "~/markers"
     diagnostics_topic: str = "/diagnostics"
     controller_joint_names: tuple[str, ...] = ()
-    joint_state_timeout_s: float = 0.5
+    joint_state_timeout_s: float = 0.2
+    input_fault_hold_s: float = 0.5
+    on_rejected_goal: str = "keep"
+    model_fallback: bool = True
+    start_tolerance_rad: float = 0.05
     fallback_rrtconnect: bool = False
     fallback_time_limit_s: float = 0.5
     max_plan_attempts: int = 3
@@ -282,6 +300,8 @@ class NodeSettings:
     other_arm_tf_prefix: str = "other_"
     other_arm_base_pose: tuple[float, ...] = (1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     other_arm_timeout_s: float = 0.5
+    other_arm_on_stale: str = "hold"
+    other_arm_stale_padding_m: float = 0.1
     other_arm_velocity_window_s: float = 0.1
     other_arm_horizon_s: float = 0.0
 
