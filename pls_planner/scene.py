@@ -212,6 +212,9 @@ def iter_problems(path: str | Path) -> Iterator[Problem | RecordError]:
             except json.JSONDecodeError as exc:
                 yield RecordError(str(p), lineno, f"line {lineno}", f"not valid JSON ({exc.msg} at column {exc.colno})")
                 continue
+            except (RecursionError, ValueError) as exc:  # nested too deep, a number too long to convert
+                yield RecordError(str(p), lineno, f"line {lineno}", f"not readable JSON ({type(exc).__name__}: {exc})")
+                continue
             try:
                 yield parse_problem(record, fallback_id=f"line {lineno}")
             except ProblemError as exc:

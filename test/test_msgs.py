@@ -311,3 +311,98 @@ def test_pls_msgs_py_never_imports_rclpy():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "RCLPY []" in out.stdout
+
+
+# -- property-based: thousands of random and malformed messages -------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)
+_NAME_POOL = list(UR_JOINTS) + list(OTHER) + ["finger_joint", "elbow_jiont", "wrist_4_joint", "shoulder_pan",
+                                               "left_" + UR_JOINTS[0], "", "élan"]
+_PROP = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def _joint_states(draw):
+    names = draw(st.lists(st.one_of(st.sampled_from(_NAME_POOL), st.text(max_size=12)), max_size=14))
+    if draw(st.booleans()):  # most messages carry our joints (among others), maybe broken
+        names = draw(st.permutations(list(UR_JOINTS) + names[:6]))
+    n = len(names) + draw(st.sampled_from([0, 0, 0, -1, 1]))
+    pos = draw(st.lists(st.one_of(st.floats(-7, 7), _ANY_FLOAT), min_size=max(0, n), max_size=max(0, n)))
+    vel = draw(st.one_of(st.just([]), st.lists(_ANY_FLOAT, min_size=len(names), max_size=len(names))))
+    return native_joint_state(("rclpy", None), names, pos, vel, stamp=(draw(st.integers(0, 2**31 - 1)), 0))
+
+
+@_PROP
+@given(msg=_joint_states(), strict=st.booleans())
+def test_property_joint_state_sample_returns_our_joints_or_a_typed_error(msg, strict):
+    """Any JointState: either our six positions, finite and by name, or a typed PlsError."""
+    try:
+        s = pm.joint_state_sample(msg, UR_JOINTS, strict=strict)
+    except PlsError as exc:
+        assert str(exc)
+        return
+    names, pos = list(msg.name), list(msg.position)
+    assert s.q.shape == (6,) and np.all(np.isfinite(s.q))
+    assert all(names.count(n) == 1 for n in UR_JOINTS) and len(names) == len(pos)
+    assert np.array_equal(s.q, [pos[names.index(n)] for n in UR_JOINTS])
+    if strict:
+        assert not pm.misnamed_arm_joints(names, UR_JOINTS)
+    if s.v is not None:
+        assert s.v.shape == (6,) and np.all(np.isfinite(s.v))
+
+
+@_PROP
+@given(frame=st.sampled_from(["base_link", "/base_link", "world", "", "tool0"]),
+       xyz=st.lists(st.one_of(st.floats(-5, 5), _ANY_FLOAT), min_size=3, max_size=3),
+       quat=st.lists(st.one_of(st.floats(-1, 1), _ANY_FLOAT), min_size=4, max_size=4))
+def test_property_pose_is_a_rigid_transform_in_the_base_frame_or_a_typed_error(frame, xyz, quat):
+    msg = native_pose(("rclpy", None), frame, xyz, quat)
+    try:
+        m = pm.pose_stamped_to_matrix(msg, "base_link")
+    except PlsError as exc:
+        assert str(exc)
+        return
+    assert frame.lstrip("/") == "base_link"
+    assert np.all(np.isfinite(m)) and np.allclose(m[:3, 3], xyz) and np.allclose(m[3], [0, 0, 0, 1])
+    r = m[:3, :3]
+    assert np.allclose(r.T @ r, np.eye(3), atol=1e-6) and np.linalg.det(r) == pytest.approx(1.0, abs=1e-6)
+
+
+@_PROP
+@given(steps=st.lists(st.floats(1e-3, 0.5), min_size=1, max_size=30), data=st.data())
+def test_property_trajectory_round_trip(robot, steps, data):
+    """Any valid segment built into a JointTrajectory reads back the same, both flavours alike."""
+    from pls_planner.trajectory import Trajectory
+
+    t = np.concatenate([[0.0], np.cumsum(steps)])
+    k = len(t)
+    pos = np.array(data.draw(st.lists(st.lists(st.floats(-6.2, 6.2), min_size=6, max_size=6), min_size=k, max_size=k)))
+    vel = np.array(data.draw(st.lists(st.lists(st.floats(-3, 3), min_size=6, max_size=6), min_size=k, max_size=k)))
+    vel[-1] = 0.0
+    traj = Trajectory(t, pos, vel, np.zeros_like(pos))
+    msg = pm.joint_trajectory(pm.as_factory(None), traj, UR_JOINTS)
+    times, p, v = pm.trajectory_points(msg, list(reversed(UR_JOINTS)))
+    assert np.allclose(times, t, atol=1e-9) and np.array_equal(p, pos[:, ::-1]) and np.array_equal(v, vel[:, ::-1])
+
+
+@_PROP
+@given(n_names=st.integers(0, 8), points=st.lists(st.tuples(st.floats(-1, 5), st.lists(_ANY_FLOAT, max_size=8),
+                                                           st.lists(_ANY_FLOAT, max_size=8)), max_size=6))
+def test_property_malformed_trajectory_messages_give_a_typed_error(n_names, points):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from builtin_interfaces.msg import Duration
+
+    msg = JointTrajectory(joint_names=list(UR_JOINTS[:n_names]) + ["extra_%d" % i for i in range(max(0, n_names - 6))])
+    for t, p, v in points:
+        sec = math.floor(t)
+        msg.points.append(JointTrajectoryPoint(positions=p, velocities=v, time_from_start=Duration(
+            sec=int(sec), nanosec=int((t - sec) * 1e9) % 1_000_000_000)))
+    try:
+        times, pos, vel = pm.trajectory_points(msg)
+    except PlsError as exc:
+        assert str(exc)
+        return
+    assert np.all(np.isfinite(times)) and np.all(np.isfinite(pos)) and pos.shape == (len(points), len(msg.joint_names))
+    assert vel is None or np.all(np.isfinite(vel))

@@ -305,7 +305,8 @@ def ros():
 
 class Stack:
     """Planner node + simulated driver + a probe publishing the other arm's states (a function
-    of time set by the test) and goals, and collecting what the node publishes."""
+    of time set by the test; None: nothing sent) and goals, and collecting what the node
+    publishes."""
 
     def __init__(self, ros, overrides=(), model=None, other=lambda t: sc.P_RIGHT):
         from diagnostic_msgs.msg import DiagnosticArray
@@ -340,7 +341,10 @@ class Stack:
 
     def _publish_other(self):
         t = self.now()
-        q = np.asarray(self.other(t), dtype=float)
+        q = self.other(t)
+        if q is None:  # silent: the other arm's states stop
+            return
+        q = np.asarray(q, dtype=float)
         self.other_log.append((t, q))
         self.other_pub.publish(pm.joint_state(F, sc.OTHER_JOINTS, q, stamp_s=t))
 

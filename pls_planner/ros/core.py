@@ -362,7 +362,10 @@ class PlannerCore:
             return "joint states went stale while planning"
         if self.recent_fault("own", now) is not None:
             return "bad joint states arrived while planning"
-        dev = float(np.max(np.abs(latest[1] - pos[0])))
+        # where the arm is now: the latest state, moved on at its measured velocity since (a
+        # state up to joint_state_timeout_s old may lag an arm still moving, e.g. into a hold)
+        q_est = latest[1] + self.own.velocity() * max(0.0, now - self.own.last_receipt_s)
+        dev = max(float(np.max(np.abs(latest[1] - pos[0]))), float(np.max(np.abs(q_est - pos[0]))))
         if dev > s.start_tolerance_rad or float(np.max(np.abs(pos[0] - q_start))) > 1e-9:
             return f"segment does not start at the measured state ({dev:.3f} rad off)"
         return ""
