@@ -53,6 +53,11 @@ pls_planner:
       joint_states_topic: /joint_states
       trajectory_topic: /scaled_joint_trajectory_controller/joint_trajectory
       fallback_rrtconnect: false  # true: range-shaped RRTConnect straight to the goal (also used without a model)
+      model_fallback: true     # a model missing, corrupt or for another robot: true: RRTConnect with a WARN; false: ModelFileError, exit 2
+      joint_state_timeout_s: 0.2  # no joint state for this long: STALE, hold, no new segment
+      input_fault_hold_s: 0.5  # a bad joint state (NaN/inf, missing, repeated or misnamed joint): ERROR, hold, no new segment for this long
+      on_rejected_goal: keep   # a goal out of limits, in collision, unreachable, in another frame, NaN: keep the previous goal | hold (and drop it)
+      start_tolerance_rad: 0.05  # a segment is published only if the measured state is within this of its first point
       goal_tolerance_rad: 0.01
       hold_time_s: 0.1         # time_from_start of the hold point
       check_time_margin_s: 0.1 # segment checks: the robot may run this much early or late
@@ -63,3 +68,6 @@ pls_planner:
         joint_states_topic: /other_arm/joint_states
         tf_prefix: other_
         base_pose: [1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]  # in our base frame, x y z qx qy qz qw
+        timeout_s: 0.5         # its states older than this are stale
+        on_stale: hold         # stale, missing or bad: hold (no new segment) | inflate (plan against its last state, padded)
+        stale_padding_m: 0.1   # inflate: this much more padding against it

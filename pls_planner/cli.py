@@ -83,6 +83,13 @@ def _cmd_plan(args) -> int:
 def _cmd_bench(args) -> int:
     if args.what == "models":
         return _cmd_bench_models(args)
+    if args.what == "soak":
+        from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
+
+        r = run_soak(args.duration_s, fallback=args.fallback, config=args.config)
+        print(format_soak(r))
+        main_json(r, args.json)
+        return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
     from . import bench
     from .scene import load_problems
 
@@ -252,8 +259,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.set_defaults(fn=_cmd_plan)
 
-    p = sub.add_parser("bench", help="benchmarks: collision checking, planning")
-    p.add_argument("what", choices=["collision", "plan", "models"])
+    p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, the node's soak")
+    p.add_argument("what", choices=["collision", "plan", "models", "soak"])
+    p.add_argument("--duration-s", type=float, default=600.0, help="soak: how long [s]")
+    p.add_argument("--fallback", action="store_true", help="soak: RRTConnect fallback instead of PLS")
     p.add_argument("--model", help="models: model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
     p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")

@@ -1,0 +1,203 @@
+"""Soak benchmark of the node: ``pls bench soak --duration-s 600``.
+
+In one process, on an isolated ROS domain: the ``pls_planner`` node (the shipped configuration
+and model, or ``--fallback``), the simulated UR10e driver and the second arm sweeping back and
+forth across the table without end. Goals alternate between the scenario's start and goal each
+time one is reached (or after ``goal_timeout_s``), so the node replans at its 10 Hz cycle beside
+a moving arm for the whole run.
+
+Every second it samples the process's resident memory (RSS, /proc/self/status) and, every cycle,
+the cycle time from ``/diagnostics``; every 0.1 s it checks the two arms' latest measured states
+for contact (no padding). Per minute: RSS at its end, cycle p50/p95/max, segments, holds, goals
+reached, diagnostic levels. At the end: RSS at the start (after the first minute, the warm-up,
+and before it), at the end, the growth in percent against the 10 % target, and the totals.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["rss_mb", "run_soak", "format_soak"]
+
+
+def rss_mb() -> float:
+    """Resident set size of this process [MiB]."""
+    with open("/proc/self/status", encoding="ascii") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str | None = None,
+             goal_timeout_s: float = 20.0, other_duration_s: float = 6.0, minute_s: float = 60.0) -> dict[str, Any]:
+    """Run the soak for ``duration_s``; returns the figures (see the module docstring)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    import pls_msgs_py as pm
+
+    from ..collision import CollisionWorld
+    from ..config import CollisionConfig, read_parameters
+    from ..robot import UR_JOINTS, Robot
+    from . import scenario as sc
+    from .node import PlsPlannerNode
+    from .params import flatten
+    from .sim import OtherArmSim, SimDriver
+    from .testing import RosHarness
+
+    f = pm.as_factory(None)
+    rss0 = rss_mb()
+    overrides = [Parameter(k, value=v) for k, v in flatten(read_parameters(config)).items()
+                 if not k.startswith("robot.")] if config else []
+    if fallback:
+        overrides.append(Parameter("node.fallback_rrtconnect", value=True))
+    lock = threading.Lock()
+    cycle_ms: list[float] = []
+    levels = {0: 0, 1: 0, 2: 0, 3: 0}
+    counts = {"segments": 0, "holds": 0, "reached": 0, "goals": 0, "contacts": 0, "checks": 0}
+    reached_flag = threading.Event()
+    latest: dict[str, np.ndarray] = {}
+    with RosHarness(threads=4) as ros:
+        node = ros.add(PlsPlannerNode(parameter_overrides=overrides, context=ros.context))
+        ros.add(SimDriver(context=ros.context))
+        ros.add(OtherArmSim(parameter_overrides=[Parameter("back_and_forth", value=True),
+                                                 Parameter("start_delay_s", value=0.0),
+                                                 Parameter("duration_s", value=float(other_duration_s))],
+                            context=ros.context))
+        probe = ros.node("pls_soak")
+
+        def on_diag(msg: Any) -> None:
+            st = msg.status[0]
+            vals = {kv.key: kv.value for kv in st.values}
+            with lock:
+                try:
+                    cycle_ms.append(float(vals.get("cycle_ms", "nan")))
+                except ValueError:
+                    pass
+                levels[pm.byte_value(st.level)] = levels.get(pm.byte_value(st.level), 0) + 1
+            if "goal reached" in st.message:
+                reached_flag.set()
+
+        def on_traj(msg: Any) -> None:
+            with lock:
+                counts["holds" if len(msg.points) == 1 else "segments"] += 1
+
+        def on_own(msg: Any) -> None:
+            latest["own"] = pm.joint_state_to_q(msg, UR_JOINTS)
+
+        def on_other(msg: Any) -> None:
+            latest["other"] = pm.joint_state_to_q(msg, UR_JOINTS, sc.OTHER_PREFIX)
+
+        from rclpy.qos import qos_profile_sensor_data
+
+        from .node import RELIABLE
+
+        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE)
+        probe.create_subscription(JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory", on_traj,
+                                  RELIABLE)
+        probe.create_subscription(JointState, "/joint_states", on_own, qos_profile_sensor_data)
+        probe.create_subscription(JointState, sc.OTHER_TOPIC, on_other, qos_profile_sensor_data)
+        goal_pub = probe.create_publisher(JointState, "/pls_planner/goal_joints", RELIABLE)
+        robot = Robot()
+        world = CollisionWorld(robot, sc.scene(), CollisionConfig(padding_m=0.0))
+
+        def contact_check() -> None:
+            if "own" in latest and "other" in latest:
+                world.set_other_arm_q(0, latest["other"])
+                hit = world.collides(latest["own"])
+                with lock:
+                    counts["checks"] += 1
+                    counts["contacts"] += int(hit)
+
+        probe.create_timer(0.1, contact_check)
+        if not ros.wait_for(lambda: goal_pub.get_subscription_count() > 0 and cycle_ms, 60.0):
+            raise RuntimeError("the node did not come up within 60 s")
+        minutes: list[dict[str, Any]] = []
+        rss_start = rss_mb()
+        t0 = time.monotonic()
+        goals = [sc.G_GOAL, sc.G_START]
+        k_goal, t_goal = 0, -math.inf
+        t_minute, n_cycles = t0, 0
+        seg0 = holds0 = reached0 = 0
+        log.info("soak: %.0f s, RSS %.1f MiB at start (%.1f before the nodes)", duration_s, rss_start, rss0)
+        while True:
+            now = time.monotonic()
+            if reached_flag.is_set() or now - t_goal > goal_timeout_s:
+                if reached_flag.is_set():
+                    with lock:
+                        counts["reached"] += 1
+                reached_flag.clear()
+                goal_pub.publish(pm.joint_state(f, UR_JOINTS, goals[k_goal % 2]))
+                counts["goals"] += 1
+                k_goal += 1
+                t_goal = now
+            if now - t_minute >= minute_s or now - t0 >= duration_s:
+                with lock:
+                    window = np.array(cycle_ms[n_cycles:], dtype=float)
+                    n_cycles = len(cycle_ms)
+                    seg, holds, reached = counts["segments"], counts["holds"], counts["reached"]
+                    lv = dict(levels)
+                window = window[np.isfinite(window)]
+                row = {"minute": len(minutes) + 1, "t_s": round(now - t0, 1), "rss_mb": round(rss_mb(), 1),
+                       "cycles": int(len(window)),
+                       "cycle_ms_p50": round(float(np.percentile(window, 50)), 2) if len(window) else math.nan,
+                       "cycle_ms_p95": round(float(np.percentile(window, 95)), 2) if len(window) else math.nan,
+                       "cycle_ms_max": round(float(window.max()), 2) if len(window) else math.nan,
+                       "segments": seg - seg0, "holds": holds - holds0, "goals_reached": reached - reached0,
+                       "levels": lv}
+                seg0, holds0, reached0 = seg, holds, reached
+                minutes.append(row)
+                log.info("soak minute %d: RSS %.1f MiB, cycle p50 %.1f ms p95 %.1f ms, %d segments, %d holds, "
+                         "%d goals reached", row["minute"], row["rss_mb"], row["cycle_ms_p50"], row["cycle_ms_p95"],
+                         row["segments"], row["holds"], row["goals_reached"])
+                t_minute = now
+                if now - t0 >= duration_s:
+                    break
+            time.sleep(0.05)
+        rss_end = rss_mb()
+        cycle_errors = node.cycle_errors
+        harness_errors = len(ros.errors)
+    rss_warm = minutes[0]["rss_mb"] if minutes else rss_start
+    return {
+        "duration_s": duration_s, "mode": "rrtconnect" if fallback else "pls",
+        "rss_mb_before_nodes": round(rss0, 1), "rss_mb_start": round(rss_start, 1),
+        "rss_mb_after_first_minute": rss_warm, "rss_mb_end": round(rss_end, 1),
+        "rss_growth_pct": round(100.0 * (rss_end - rss_start) / rss_start, 2),
+        "rss_growth_after_first_minute_pct": round(100.0 * (rss_end - rss_warm) / rss_warm, 2),
+        "minutes": minutes, "cycle_errors": cycle_errors, "callback_errors": harness_errors, **counts,
+        "levels": dict(levels),
+    }
+
+
+def format_soak(r: dict[str, Any]) -> str:
+    lines = [f"soak: {r['duration_s']:.0f} s, mode {r['mode']}",
+             "minute  t_s     RSS_MiB  cycles  p50_ms  p95_ms  max_ms  segments  holds  reached"]
+    for m in r["minutes"]:
+        lines.append(f"{m['minute']:>6}  {m['t_s']:>6.0f}  {m['rss_mb']:>7.1f}  {m['cycles']:>6}  {m['cycle_ms_p50']:>6.1f}  "
+                     f"{m['cycle_ms_p95']:>6.1f}  {m['cycle_ms_max']:>6.1f}  {m['segments']:>8}  {m['holds']:>5}  "
+                     f"{m['goals_reached']:>7}")
+    lines.append(f"RSS: {r['rss_mb_start']:.1f} MiB at start, {r['rss_mb_after_first_minute']:.1f} after the first "
+                 f"minute, {r['rss_mb_end']:.1f} at the end: growth {r['rss_growth_pct']:+.2f} % from the start, "
+                 f"{r['rss_growth_after_first_minute_pct']:+.2f} % after the first minute (target < 10 %)")
+    lines.append(f"segments {r['segments']}, holds {r['holds']}, goals sent {r['goals']}, reached {r['reached']}, "
+                 f"contacts {r['contacts']} of {r['checks']} checks, cycle errors {r['cycle_errors']}, "
+                 f"callback errors {r['callback_errors']}, diagnostic levels {r['levels']}")
+    return "\n".join(lines)
+
+
+def main_json(r: dict[str, Any], path: str | None) -> None:
+    if path:
+        Path(path).write_text(json.dumps(r, indent=2) + "\n")
