@@ -140,7 +140,8 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     # replay kept the timing: every other-arm state arrived once, none early (its restamped
     # header stamp is when the player was due to send it: bag time + offset, 20 ms apart), so
     # the bag's 12 s took at least 12 s. How late each arrived depends on the machine's load and
-    # is not asserted; nor is the receipt order (the recorder's callbacks are reentrant).
+    # is not asserted (a late first one shortens the receipt span); nor is the receipt order (the
+    # recorder's callbacks are reentrant).
     other = sorted(data[sc.OTHER_TOPIC], key=lambda r: _stamp(r[1]))
     t_other = np.array([t for t, _m in other]) * 1e-9  # receipt times
     stamps = np.array([_stamp(m) for _t, m in other])
@@ -148,7 +149,7 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     assert np.allclose(np.diff(stamps), 0.02, atol=1e-6), np.diff(stamps)[np.abs(np.diff(stamps) - 0.02) > 1e-6]
     early = stamps - t_other
     assert np.all(early <= 0.002), (early.max(), int(np.argmax(early)))
-    assert t_other.max() - t_other.min() >= 12.0 - 0.005
+    assert t_other.max() - stamps.min() >= 12.0 - 0.002  # the last arrived at least 12 s after the first was due
     q_other = np.array([pm.joint_state_to_q(m, UR_JOINTS, "other_") for _t, m in other])
     s_other = np.array([_stamp(m) for _t, m in other])  # header stamps: when each state was true
     segs = []
