@@ -69,7 +69,8 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
     levels = {0: 0, 1: 0, 2: 0, 3: 0}
     counts = {"segments": 0, "holds": 0, "reached": 0, "goals": 0, "contacts": 0, "checks": 0}
     reached_flag = threading.Event()
-    latest: dict[str, np.ndarray] = {}
+    latest: dict[str, Any] = {}
+    contact_events: list[dict[str, Any]] = []
     with RosHarness(threads=4) as ros:
         node = ros.add(PlsPlannerNode(parameter_overrides=overrides, context=ros.context))
         ros.add(SimDriver(context=ros.context))
@@ -88,12 +89,14 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
                 except ValueError:
                     pass
                 levels[pm.byte_value(st.level)] = levels.get(pm.byte_value(st.level), 0) + 1
+            latest["diag"] = (pm.byte_value(st.level), st.message, time.monotonic())
             if "goal reached" in st.message:
                 reached_flag.set()
 
         def on_traj(msg: Any) -> None:
             with lock:
                 counts["holds" if len(msg.points) == 1 else "segments"] += 1
+                latest["command"] = ("hold" if len(msg.points) == 1 else "segment", time.monotonic())
 
         def on_own(msg: Any) -> None:
             latest["own"] = pm.joint_state_to_q(msg, UR_JOINTS)
@@ -121,13 +124,23 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
                 with lock:
                     counts["checks"] += 1
                     counts["contacts"] += int(hit)
+                    if hit and len(contact_events) < 20:
+                        now = time.monotonic()
+                        cmd, diag = latest.get("command"), latest.get("diag")
+                        ev = {"t_s": round(now - t_start[0], 2), "own_q": np.round(latest["own"], 3).tolist(),
+                              "other_q": np.round(latest["other"], 3).tolist(),
+                              "last_command": None if cmd is None else [cmd[0], round(now - cmd[1], 2)],
+                              "last_diagnostic": None if diag is None else [diag[0], diag[1][:160], round(now - diag[2], 2)]}
+                        contact_events.append(ev)
+                        log.warning("soak: contact %s", ev)
 
+        t_start = [time.monotonic()]
         probe.create_timer(0.1, contact_check)
         if not ros.wait_for(lambda: goal_pub.get_subscription_count() > 0 and cycle_ms, 60.0):
             raise RuntimeError("the node did not come up within 60 s")
         minutes: list[dict[str, Any]] = []
         rss_start = rss_mb()
-        t0 = time.monotonic()
+        t0 = t_start[0] = time.monotonic()
         goals = [sc.G_GOAL, sc.G_START]
         k_goal, t_goal = 0, -math.inf
         t_minute, n_cycles = t0, 0
@@ -178,7 +191,7 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
         "rss_growth_pct": round(100.0 * (rss_end - rss_start) / rss_start, 2),
         "rss_growth_after_first_minute_pct": round(100.0 * (rss_end - rss_warm) / rss_warm, 2),
         "minutes": minutes, "cycle_errors": cycle_errors, "callback_errors": harness_errors, **counts,
-        "levels": dict(levels),
+        "levels": dict(levels), "contact_events": contact_events,
     }
 
 
