@@ -755,7 +755,10 @@ def test_node_restart_mid_motion_resumes_from_the_measured_state(ros, robot, cfg
         goal_pub.publish(pm.joint_state(F, UR_JOINTS, sc.G_GOAL))
         first = ros.wait_for(lambda: [(t, m) for t, m in traj.since(t_goal) if len(m.points) > 1], 20.0)
         assert first
-        assert ros.wait_for(lambda: np.max(np.abs(pm.joint_state_to_q(states.last(), UR_JOINTS) - sc.G_START)) > 0.1, 10.0)
+        def speed():
+            return float(np.max(np.abs(np.asarray(states.last().velocity, dtype=float))))
+
+        assert ros.wait_for(lambda: speed() > 0.15, 10.0)  # at cruise speed
         proc.send_signal(signal.SIGKILL)
         proc.wait(10.0)
         t_kill = probe.get_clock().now().nanoseconds * 1e-9
@@ -763,7 +766,7 @@ def test_node_restart_mid_motion_resumes_from_the_measured_state(ros, robot, cfg
         node = ros.add(PlsPlannerNode(parameter_overrides=[Parameter(k, value=v) for k, v in slow], context=ros.context))
         t_new = probe.get_clock().now().nanoseconds * 1e-9
         q_new = pm.joint_state_to_q(states.last(), UR_JOINTS)
-        assert np.max(np.abs(q_new - q_kill)) > 0.01 and np.max(np.abs(q_new - sc.G_GOAL)) > 0.1  # still moving
+        assert speed() > 0.1 and np.max(np.abs(q_new - sc.G_GOAL)) > 0.1, (speed(), q_new - q_kill)  # still moving
         goal_pub.publish(pm.joint_state(F, UR_JOINTS, sc.G_GOAL))
         seg = ros.wait_for(lambda: [(t, m) for t, m in traj.since(t_new) if len(m.points) > 1], 20.0)
         assert seg, [d.status[0].message for d in diag.messages()][-4:]

@@ -13,6 +13,10 @@ Topics (names are parameters, see :mod:`pls_planner.ros.params`):
   reliable), ``~/markers`` (visualization_msgs/MarkerArray), ``/diagnostics``
   (diagnostic_msgs/DiagnosticArray: cycle time, predicted and measured planning time, status).
 
+Bad or stale input (NaN, missing or misnamed joints, no states, a stale other arm, rejected
+goals, a missing model) never crashes the node: it holds, publishes nothing unchecked and says
+why on ``/diagnostics`` (ERROR, or STALE for stale states); see README, *Reliability*.
+
 The cycle itself is :class:`pls_planner.ros.core.PlannerCore` (no ROS in it); this module only
 wires it: parameters with descriptors and a validating ``add_on_set_parameters_callback``,
 subscriptions in one callback group, the timer in another, on a MultiThreadedExecutor.
