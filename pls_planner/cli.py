@@ -85,6 +85,13 @@ def _cmd_bench(args) -> int:
         return _cmd_bench_models(args)
     if args.what == "two-arm":
         return _cmd_bench_two_arm(args)
+    if args.what == "soak":
+        from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
+
+        r = run_soak(600.0 if args.duration_s is None else args.duration_s, fallback=args.fallback, config=args.config)
+        print(format_soak(r))
+        main_json(r, args.json)
+        return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
     from . import bench
     from .scene import load_problems
 
@@ -239,7 +246,7 @@ def _cmd_bench_two_arm(args) -> int:
 
         model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(_resolve_model_dir(args.model)))))
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
-                            duration_s=args.duration_s)
+                            duration_s=30.0 if args.duration_s is None else args.duration_s)
     print(format_two_arm(summary))
     if args.out:
         print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
@@ -301,8 +308,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.set_defaults(fn=_cmd_plan)
 
-    p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop")
-    p.add_argument("what", choices=["collision", "plan", "models", "two-arm"])
+    p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop, the node's soak")
+    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak"])
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30)")
+    p.add_argument("--fallback", action="store_true", help="soak: RRTConnect fallback instead of PLS")
     p.add_argument("--model", help="models: model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
     p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
@@ -313,7 +323,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="two-arm: PLS, the RRTConnect fallback, or both on the same scenarios (default)")
     p.add_argument("--out", help="two-arm: write summary.json, runs.csv, cycles.csv and two_arm.png here")
     p.add_argument("--quick", action="store_true", help="two-arm: 3 runs unless --runs")
-    p.add_argument("--duration-s", type=float, default=30.0, help="two-arm: give up a run after this (simulated)")
     p.add_argument("--limit", type=int, default=0, help="first N problems only")
     p.add_argument("--states", type=int, default=20000)
     p.add_argument("--json", help="also write the figures as JSON here")

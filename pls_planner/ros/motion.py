@@ -401,9 +401,9 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
         own_kin, other_kin = _kinematics(world, arm)
         pa = own_kin.points(qs)
         pb = other_kin.points(prediction.q[None])
-        d = capsule_distances(pa, own_kin.radii, pb, other_kin.radii, cutoff=world.cfg.padding_m,
-                              b_index=np.zeros(len(qs), dtype=int))
-        hits = d < world.cfg.padding_m
+        pad = getattr(world, "other_padding_m", world.cfg.padding_m)
+        d = capsule_distances(pa, own_kin.radii, pb, other_kin.radii, cutoff=pad, b_index=np.zeros(len(qs), dtype=int))
+        hits = d < pad
     if hits.any():
         k = int(np.argmax(hits))
         if first_bad is None or k < first_bad:
@@ -429,11 +429,11 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
             states += stop + n_grid
             first = stop
             boxes = (*capsule_boxes(pa, own_kin.radii), *capsule_boxes(pb, other_kin.radii))
+            pad = getattr(world, "other_padding_m", world.cfg.padding_m)
             for j in offsets:
                 idx = np.clip(np.rint((times[:stop] + j * m - t_lo) / (grid[1] - grid[0])).astype(int), 0, n_grid - 1)
-                d = capsule_distances(pa, own_kin.radii, pb, other_kin.radii, cutoff=world.cfg.padding_m, b_index=idx,
-                                      boxes=boxes)
-                bad = np.flatnonzero(d < world.cfg.padding_m)
+                d = capsule_distances(pa, own_kin.radii, pb, other_kin.radii, cutoff=pad, b_index=idx, boxes=boxes)
+                bad = np.flatnonzero(d < pad)
                 if bad.size and bad[0] < first:
                     first, other_hit = int(bad[0]), q_grid[idx[int(bad[0])]]
             if first < stop:
