@@ -51,6 +51,7 @@ pls_planner:
       subgoal_time_limit_s: 0.1 # RRTConnect budget per subgoal or goal plan: a plan past 2 x t_d is in the heavy tail; another subgoal is tried
       shaping_fallback_s: 0.2  # beyond the paper: a shaped plan to the goal continues over the full range after this (0: never)
       final_fallback_s: 1.0    # beyond the paper: trials spent -> full-range RRTConnect to the goal for up to this long (0: off)
+      fallback_after_failures: 2  # ... or as soon as this many plans in a row failed (0: only when the trials are spent)
       line_check: false        # beyond the paper (variant suffix -V): straight segments to the goal and the best candidates first
       line_check_candidates: 16
       inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)

@@ -122,6 +122,7 @@ class SubgoalConfig:
     subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
     shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
     final_fallback_s: float = 0.0  # ours: when the trials are spent, full-range RRTConnect to the goal for this long (0: off, the paper)
+    fallback_after_failures: int = 0  # ours: ... or as soon as this many plans in a row failed (0: only when the trials are spent)
     line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
     line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
     inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
@@ -211,6 +212,8 @@ def _validate(cfg: PlsConfig) -> None:
     non_negative("pls.final_fallback_s", cfg.pls.final_fallback_s)
     if not (0.5 <= cfg.pls.confidence < 1.0):
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
+    if cfg.pls.fallback_after_failures < 0:
+        raise ConfigError("pls.fallback_after_failures must be >= 0")
     if cfg.pls.line_check_candidates < 0:
         raise ConfigError("pls.line_check_candidates must be >= 0")
     if isinstance(cfg.pls.inference_threads, bool) or not isinstance(cfg.pls.inference_threads, int) \

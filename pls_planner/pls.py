@@ -237,6 +237,7 @@ class PlsPlanner:
         trials = 0
         reached = False
         direct = True  # a failed plan to the goal is not retried from the same state
+        failures = 0  # failed plans in a row
         while trials < p.max_trials:
             st = self.step(ctx, cur, goal, rng, v, allow_direct=direct)
             steps.append(st)
@@ -244,6 +245,9 @@ class PlsPlanner:
                 trials += 1
             else:
                 direct = st.solved
+            failures = 0 if st.solved else failures + 1
+            if p.final_fallback_s > 0 and p.fallback_after_failures and failures >= p.fallback_after_failures:
+                break  # the shaped boxes around here hold no quick solution: fall back now
             if st.solved:
                 path.extend(st.plan.path[1:])
                 cur = st.target.copy()

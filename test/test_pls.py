@@ -95,6 +95,9 @@ def test_rollout_reaches_goals_on_hard_problems(robot, model):
             reached += 1
             assert np.allclose(res.path[-1], prob.goal)
             assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
+    early = replace(on, pls=replace(on.pls, max_trials=8, fallback_after_failures=1))
+    res = PlsPlanner(robot, _FoldedModel(model), early).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert res.reached_goal and res.trials == 1  # the first failed step sends it to the fallback
     assert reached >= 2
 
 
