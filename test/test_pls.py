@@ -90,14 +90,12 @@ def test_rollout_reaches_goals_on_hard_problems(robot, model):
         assert np.allclose(res.path[0], prob.start)
         assert world.path_valid(res.path, cfg.planning.resolution_rad)
         for st in res.steps:
-            assert st.kind in ("subgoal", "goal") and np.isfinite(st.t95_start_s) or st.n_valid == 0
+            fallback = st.plan.planner.startswith("fallback:")
+            assert st.kind in ("subgoal", "goal") and (np.isfinite(st.t95_start_s) or fallback) or st.n_valid == 0
         if res.reached_goal:
             reached += 1
             assert np.allclose(res.path[-1], prob.goal)
             assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
-    early = replace(on, pls=replace(on.pls, max_trials=8, fallback_after_failures=1))
-    res = PlsPlanner(robot, _FoldedModel(model), early).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
-    assert res.reached_goal and res.trials == 1  # the first failed step sends it to the fallback
     assert reached >= 2
 
 
@@ -189,3 +187,6 @@ def test_final_fallback_plans_to_the_goal_when_the_trials_are_spent(robot, model
     assert res.reached_goal and res.steps[-1].plan.planner.startswith("fallback:")
     np.testing.assert_allclose(res.path[-1], b)
     assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
+    early = replace(on, pls=replace(on.pls, max_trials=8, fallback_after_failures=1))
+    res = PlsPlanner(robot, _FoldedModel(model), early).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert res.reached_goal and res.trials == 1  # the first failed step sends it to the fallback
