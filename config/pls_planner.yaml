@@ -70,6 +70,10 @@ pls_planner:
       hold_time_s: 0.1         # time_from_start of the hold point
       check_time_margin_s: 0.1 # segment checks: the robot may run this much early or late
       check_margin_growth: 0.3 # ... plus this per second of look-ahead (the other arm speeds up)
+      threat_horizon_s: 1.0    # no safe segment and staying put predicted to be hit within this: retreat to an earlier rest state, else escape
+      escape_budget_s: 0.03    # escape: wall time to find a segment out of the other arm's predicted path (0: never escape, only hold)
+      escape_candidates: 32    # escape targets sampled near the current state (arm raised, pan turned, random 0.3-1.0 rad)
+      escape_tries: 6          # the clearest of them whose segments are checked over time (resting threat_horizon_s at the end)
       obstacles: ['{"type": "box", "size": [2.2, 1.6, 0.06], "pose": [0.7, 0.0, -0.031, 0.0, 0.0, 0.0, 1.0]}']
       other_arm:
         enabled: true

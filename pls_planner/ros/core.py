@@ -46,7 +46,8 @@ from ..robot import Robot, pose_to_se3
 from ..scene import Obstacle, OtherArm, Scene
 from ..trajectory import Trajectory, time_parameterize
 from .goals import GoalDecision, joint_goal, pose_goal
-from .motion import ArmStateEstimator, MotionCheck, Prediction, check_segment, hold_trajectory
+from .motion import (ArmStateEstimator, MotionCheck, Prediction, _kinematics, capsule_distances, check_segment,
+                     hold_trajectory)
 from .params import NodeSettings
 
 __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "InputFault", "OK", "WARN",
@@ -55,6 +56,7 @@ __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 _SEVERITY = {OK: 0, WARN: 1, STALE: 2, ERROR: 3}
 _MIN_PLAN_S = 0.002  # a plan budget left below this is not started
+_ESCAPE_CUTOFF_M = 0.3  # escape targets: clearances to the other arm beyond this are only bounded from below
 log = logging.getLogger(__name__)
 
 
@@ -93,7 +95,7 @@ class ActiveSegment:
     trajectory: Trajectory
     start_s: float
     target: np.ndarray
-    kind: str  # 'subgoal' | 'goal' | 'retreat' | 'hold'
+    kind: str  # 'subgoal' | 'goal' | 'retreat' | 'escape' | 'hold'
 
     @property
     def end_s(self) -> float:
@@ -176,7 +178,7 @@ class PlannerCore:
         self._lock = threading.Lock()
         self.command_sink: Callable[[Command], None] | None = None  # called as each command is issued
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
-                      "rejected_goals": 0, "unsafe_segments": 0}
+                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0}
 
     @property
     def world(self) -> CollisionWorld:
@@ -651,7 +653,7 @@ class PlannerCore:
         self._emit(out, Command("trajectory", q_start.copy(), traj))
         self.segment = ActiveSegment(traj, self.clock(), np.asarray(target, dtype=float).copy(), kind)
         self.stats["segments"] += 1
-        if kind != "retreat" and (not self.rest_states or np.max(np.abs(self.rest_states[-1] - q_start)) > 1e-3):
+        if kind not in ("retreat", "escape") and (not self.rest_states or np.max(np.abs(self.rest_states[-1] - q_start)) > 1e-3):
             self.rest_states.append(q_start.copy())
         out.markers = self._markers(step, traj)
         out.level = WARN if out.level == WARN else OK
@@ -692,7 +694,98 @@ class PlannerCore:
                 out.events.append(f"retreat: {stay.describe(now)}")
                 self._accept(out, q_start, traj, q_back, "retreat", None, res, chk)
                 return True
+        return self._escape(out, q_start, pred, stay, now)
+
+    def _escape_candidates(self, q: np.ndarray, n: int) -> np.ndarray:
+        """(M, 6) escape targets near ``q``: the arm raised (shoulder lift up, elbow opened) and
+        turned (shoulder pan both ways), then random offsets of 0.3-1.0 rad (L2 over the first
+        three joints, the wrist up to 0.3 rad); within the joint limits, not yet collision-checked."""
+        offs = [np.array([pan, lift, elbow, 0.0, 0.0, 0.0])
+                for lift in (-0.4, -0.8) for elbow in (0.0, -0.5) for pan in (0.0, 0.5, -0.5, 1.0, -1.0)]
+        k = max(0, n - len(offs))
+        if k:
+            d = self.rng.normal(size=(k, 3))
+            d *= (self.rng.uniform(0.3, 1.0, k) / np.linalg.norm(d, axis=1))[:, None]
+            offs.extend(np.concatenate([d, self.rng.uniform(-0.3, 0.3, (k, 3))], axis=1))
+        c = q[None, :] + np.array(offs[:max(n, 1)])
+        ok = np.all((c >= self.robot.lower) & (c <= self.robot.upper), axis=1)
+        return c[ok]
+
+    def _escape(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction, stay: MotionCheck, now: float) -> bool:
+        """Staying at ``q_start`` is predicted to be hit (``stay``) and no retreat works: move out
+        of the other arm's way. Candidates near ``q_start`` (:meth:`_escape_candidates`) free of
+        the static scene are ordered by their clearance to the other arm's predicted capsules over
+        ``threat_horizon_s`` (the smallest over that window, largest first); for the best ones a
+        straight segment (or, when that touches the scene, a short RRTConnect plan) is
+        time-parameterized and the first whose check over time, resting at its end for
+        ``threat_horizon_s``, is clear is published as an 'escape' segment. Bounded by
+        ``escape_budget_s`` of wall time, checked before each candidate after the first (the
+        clearest is always checked, so the escape may overrun it by one check; 0: never escape)."""
+        s = self.settings
+        if s.escape_budget_s <= 0 or s.escape_candidates < 1:
+            return False
+        t0 = time.perf_counter()
+        deadline = t0 + s.escape_budget_s
+        cands = self._escape_candidates(q_start, int(s.escape_candidates))
+        if len(cands):
+            cands = cands[~self.static_world.collisions_batch(cands)]
+        if not len(cands):
+            self._escape_failed(out, stay, now, "no candidate free of the scene")
+            return False
+        # clearance to the other arm over the threat horizon (and the check's time margin)
+        horizon = s.threat_horizon_s + s.check_time_margin_s + s.check_margin_growth * s.threat_horizon_s
+        grid = now + np.linspace(0.0, horizon, max(2, int(math.ceil(horizon / 0.1)) + 1))
+        own_kin, other_kin = _kinematics(self.world, 0)
+        pa = own_kin.points(cands)  # (M, S, 2, 3)
+        pb = other_kin.points(pred.at_many(grid))  # (G, T, 2, 3)
+        m, g = len(cands), len(grid)
+        # exact below _ESCAPE_CUTOFF_M, a lower bound above it (enough to order by)
+        d = capsule_distances(np.repeat(pa, g, axis=0), own_kin.radii, pb, other_kin.radii, cutoff=_ESCAPE_CUTOFF_M,
+                              b_index=np.tile(np.arange(g), m)).reshape(m, g).min(axis=1)
+        order = np.argsort(-d)
+        pad = getattr(self.world, "other_padding_m", self.cfg.collision.padding_m)
+        tried = 0
+        latest = self._latest_prediction(pred)
+        for i in order[:max(1, int(s.escape_tries))]:
+            if d[i] < pad or (tried and time.perf_counter() >= deadline):  # the clearest is always checked
+                break
+            tried += 1
+            q_to = cands[i]
+            path = np.stack([q_start, q_to])
+            traj = time_parameterize(path, self.robot.velocity_limits, self.cfg.trajectory)
+            t_pub = self.clock()
+            chk = self._check(traj, t_pub, t_pub, latest, tail_s=s.threat_horizon_s)
+            res = PlanResult(PlanStatus.SOLVED, path, time_s=0.0, planner="straight")
+            if not chk.ok and chk.cause == "static" and deadline - time.perf_counter() > _MIN_PLAN_S:
+                res = plan(self.world, q_start, q_to, self.cfg.planning, shaping=self.cfg.range_shaping,
+                           time_limit_s=deadline - time.perf_counter())
+                if not res.solved:
+                    continue
+                traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)
+                t_pub = self.clock()
+                chk = self._check(traj, t_pub, t_pub, latest, tail_s=s.threat_horizon_s)
+            if chk.ok:
+                spent = time.perf_counter() - t0
+                why = (f"escape: {stay.describe(now)} and no retreat: moving {np.linalg.norm(q_to - q_start):.2f} rad "
+                       f"to a state {d[i]:.2f} m from the other arm's predicted path ({tried} tried, "
+                       f"{spent * 1e3:.1f} ms)")
+                self.log.warning(why)
+                out.events.append(why)
+                out.values.update({"escape": why, "escape_clearance_m": float(d[i]), "escape_time_s": spent})
+                self.stats["escapes"] += 1
+                self._accept(out, q_start, traj, q_to, "escape", None, res, chk)
+                return True
+        self._escape_failed(out, stay, now, f"{tried} of {len(cands)} candidates tried in "
+                                            f"{(time.perf_counter() - t0) * 1e3:.1f} ms, none clear")
         return False
+
+    def _escape_failed(self, out: CycleOutput, stay: MotionCheck, now: float, why: str) -> None:
+        text = f"escape failed: {stay.describe(now)} and no retreat; {why}"
+        self.log.warning(text)
+        out.events.append(text)
+        out.values["escape"] = text
+        out.level = worse(out.level, WARN)
+        out.message = (f"{out.message}; " if out.message else "") + text
 
     def _markers(self, step: Step | None, traj: Trajectory | None) -> MarkerData:
         cands = sub_seg = sub_tool = path = None

@@ -121,6 +121,12 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("node.plan_sweep_samples", 4, "predicted states of the other arm in that sweep", "integer", 2, 16),
     ParamSpec("node.threat_horizon_s", 1.0, "when no segment towards the goal is safe and staying put is "
               "predicted to be hit within this, retreat to an earlier rest state (0: never) [s]", "double", 0.0, 10.0),
+    ParamSpec("node.escape_budget_s", 0.03, "when staying put is predicted to be hit and no retreat works, search "
+              "this much wall time for an escape segment away from the other arm's predicted path (0: never) [s]",
+              "double", 0.0, 1.0),
+    ParamSpec("node.escape_candidates", 32, "escape targets sampled near the current state", "integer", 1, 1000),
+    ParamSpec("node.escape_tries", 6, "escape targets (the clearest) whose segments are checked over time", "integer",
+              1, 100),
     ParamSpec("node.max_points", 0, "most points per JointTrajectory (0: every sample)", "integer", 0, 100000),
     ParamSpec("node.publish_markers", True, "publish the MarkerArray", "bool"),
     ParamSpec("node.seed", 0, "seed of the subgoal sampling", "integer", 0, 2**31 - 1),
@@ -291,6 +297,9 @@ class NodeSettings:
     check_time_margin_s: float = 0.1
     check_margin_growth: float = 0.3
     threat_horizon_s: float = 1.0
+    escape_budget_s: float = 0.03
+    escape_candidates: int = 32
+    escape_tries: int = 6
     plan_sweep_s: float = 1.5
     plan_sweep_samples: int = 4
     max_points: int = 0
