@@ -117,3 +117,30 @@ def test_escape_parameters_are_declared():
     for name in ("node.escape_budget_s", "node.escape_candidates", "node.escape_tries"):
         assert name in specs and specs[name].description
     assert specs["node.escape_budget_s"].default == pytest.approx(NodeSettings().escape_budget_s)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_closed_loop_escapes_from_the_goal_and_returns(robot, cfg, seed):
+    """Simulated-clock closed loop: the arm reaches its goal (next to Q_REST) and rests there; the
+    other arm's sweep then runs through it. Resting at the goal is checked like a hold: the core
+    escapes, lets it pass, and returns to the goal without contact. With the escape off, the arm
+    stays at its goal and is hit."""
+    from pls_planner.ros.closed_loop import run_closed_loop_simulated
+
+    script = sc.OtherArmScript(t0_s=0.5 + 0.1 * seed, duration_s=4.0)
+    goal = Q_REST.copy()
+    goal[5] += 0.1
+    runs = {}
+    for esc in (0.03, 0.0) if seed == 1 else (0.03,):
+        core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True, seed=seed, escape_budget_s=esc),
+                           (sc.TABLE,), model=None, clock=SimClock(0.0))
+        log = run_closed_loop_simulated(core, Q_REST, goal, script, duration_s=7.0, stop_when_reached=False)
+        res = collisions_over_time(robot, (sc.TABLE,), np.array(log.times), np.array(log.own_q),
+                                   np.array(log.other_q), clearance_every=10)
+        runs[esc] = (core, log, res)
+    core, log, res = runs[0.03]
+    assert res["collisions"] == 0 and res["min_clearance_other_m"] > 0, (res, log.messages)
+    assert core.stats["escapes"] >= 1 and core.goal_reached and np.allclose(log.own_q[-1], goal, atol=0.02)
+    if 0.0 in runs:
+        core, log, res = runs[0.0]
+        assert core.stats["escapes"] == 0 and res["collisions"] > 0

@@ -525,6 +525,9 @@ class PlannerCore:
             self.goal_reached = True
             self.segment = None
             out.level, out.message = OK, "goal reached"
+            # resting at the goal is a hold too: out of the way of the other arm when it is coming
+            if self._retreat(out, q_now, pred, s.plan_budget_s):
+                self.goal_reached = False
             return
         self._plan(out, q_start, pred)
 
@@ -665,8 +668,10 @@ class PlannerCore:
     def _retreat(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None, budget_s: float) -> bool:
         """No segment towards the goal is safe. When staying at ``q_start`` is predicted to be hit
         within ``threat_horizon_s`` too (the other arm follows its own path regardless), go back to
-        a state the arm rested at before (most recent first) if that segment is safe; the plans
-        back share ``budget_s`` of RRTConnect, a budget of their own (safety first)."""
+        a state the arm rested at before (most recent first) if that segment, resting at its end
+        for ``threat_horizon_s``, is safe; the plans back share ``budget_s`` of RRTConnect, a
+        budget of their own (safety first). Else :meth:`_escape`. Also called at the goal (resting
+        there is a hold too)."""
         s = self.settings
         if pred is None or not pred.moving or s.threat_horizon_s <= 0:
             return False
@@ -689,7 +694,8 @@ class PlannerCore:
                 continue
             traj = time_parameterize(res.path, self.robot.velocity_limits, self.cfg.trajectory)
             t_pub = self.clock()
-            chk = self._check(traj, t_pub, t_pub, self._latest_prediction(pred))
+            # resting there must be safe over the threat horizon too (else it is no way out)
+            chk = self._check(traj, t_pub, t_pub, self._latest_prediction(pred), tail_s=s.threat_horizon_s)
             if chk.ok:
                 out.events.append(f"retreat: {stay.describe(now)}")
                 self._accept(out, q_start, traj, q_back, "retreat", None, res, chk)
