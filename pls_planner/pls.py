@@ -218,10 +218,13 @@ class PlsPlanner:
     def solve(self, problem: Problem, rng: np.random.Generator, variant: Variant | None = None,
               ctx: Context | None = None) -> PlsResult:
         """Roll out PLS on ``problem`` until the goal is reached or ``max_trials`` generation
-        trials are spent (then, with ``pls.final_fallback_s``, full-range RRTConnect from where
-        the rollout stands to the goal, its time counted). A failed subgoal plan costs its trial and the rollout stays put; a
+        trials are spent. A failed subgoal plan costs its trial and the rollout stays put; a
         failed plan straight to the goal costs no trial but is not retried before the rollout
-        has moved (so every loop iteration either spends a trial or moves)."""
+        has moved (so every loop iteration either spends a trial or moves).
+
+        Beyond the paper, with ``pls.final_fallback_s`` > 0: when the trials are spent, or after
+        ``pls.fallback_after_failures`` failed plans in a row, full-range RRTConnect plans from
+        where the rollout stands to the goal; its time counts in the path time."""
         t0 = time.perf_counter()
         ctx = ctx or self.context(problem.scene)
         p = self.cfg.pls
@@ -262,7 +265,6 @@ class PlsPlanner:
                 path.extend(res.path[1:])
                 reached = True
         return PlsResult(reached, tuple(steps), np.array(path), trials, time.perf_counter() - t0)
-
 
 
 def preference_order(mode: Selection | None, valid: np.ndarray, t95_start: np.ndarray, t95_goal: np.ndarray | None,
