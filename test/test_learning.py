@@ -532,20 +532,9 @@ def test_candidate_evaluation_measures_collision_free_and_planning_time(model, t
         assert m["selected_runs"] <= 2 * 2 and m["random_runs"] <= 2 * 2
     assert r["samplers"]["straight"]["collision_free"] > 0.0  # start and goal of a request are free
 
-    class Folded:  # every sample folds the elbow onto the upper arm (self-collision in any scene)
-        def __init__(self, inner):
-            self.inner = inner
+    from test_pls import _FoldedModel  # every candidate self-collides
 
-        def encode(self, scene):
-            return self.inner.encode(scene)
-
-        def sample(self, emb, start, goal, n, rng):
-            return np.tile([0.0, -1.57, 3.1, 0.0, 0.0, 0.0], (n, 1))
-
-        def t95(self, *a, **k):
-            return self.inner.t95(*a, **k)
-
-    bad = evaluate_candidates(Folded(model), [tiny_ds], cfg, robot, split="train", requests=2, candidates=4,
+    bad = evaluate_candidates(_FoldedModel(model), [tiny_ds], cfg, robot, split="train", requests=2, candidates=4,
                               measured=1, runs=1, samplers=("cvae",), progress=False)
     assert bad["samplers"]["cvae"]["collision_free"] == 0.0
     assert bad["samplers"]["cvae"]["selected_runs"] == 0

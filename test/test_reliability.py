@@ -451,21 +451,7 @@ def ros():
         yield h
 
 
-@pytest.fixture
-def stack(ros):
-    from test_node import Stack
-
-    made = []
-
-    def make(**kw):
-        s = Stack(ros, **kw)
-        made.append(s)
-        s.wait_ready()
-        return s
-
-    yield make
-    for s in made:
-        s.close()
+from test_node import stack  # noqa: E402,F401 - the same node + driver + other arm stack fixture, on this module's `ros`
 
 
 def _levels_since(s, t0, words):

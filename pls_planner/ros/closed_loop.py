@@ -54,6 +54,18 @@ class ClosedLoopLog:
     reached_s: float = math.nan
 
 
+
+def _apply_command(follower: TrajectoryFollower, names: Sequence[str], core: PlannerCore, log: ClosedLoopLog,
+                   cmd: Any, t_cmd: float, t0: float) -> None:
+    """Hand a core's command to the follower at ``t_cmd`` (as the controller would) and log it."""
+    if cmd.kind == "hold":
+        follower.set_trajectory(t_cmd, names, [core.settings.hold_time_s or 1e-3], cmd.q[None], np.zeros((1, 6)))
+        log.holds.append(t_cmd - t0)
+    else:
+        tr = cmd.trajectory
+        follower.set_trajectory(t_cmd, names, tr.times_s, tr.positions, tr.velocities)
+        log.segments.append((t_cmd - t0, tr))
+
 def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, script: OtherArmScript | None,
                     duration_s: float, goal_at_s: float = 0.0, state_rate_hz: float = 125.0,
                     stop_when_reached: bool = True, command_delay_s: float = 0.0) -> ClosedLoopLog:
@@ -84,14 +96,7 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
             apply(cmd)
 
     def apply(cmd) -> None:
-        t_cmd = core.clock()
-        if cmd.kind == "hold":
-            follower.set_trajectory(t_cmd, names, [core.settings.hold_time_s or 1e-3], cmd.q[None], np.zeros((1, 6)))
-            log.holds.append(t_cmd - t0)
-        else:
-            tr = cmd.trajectory
-            follower.set_trajectory(t_cmd, names, tr.times_s, tr.positions, tr.velocities)
-            log.segments.append((t_cmd - t0, tr))
+        _apply_command(follower, names, core, log, cmd, core.clock(), t0)
 
     core.command_sink = execute
     while True:
@@ -189,14 +194,7 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
     stop_at = math.inf
 
     def apply(cmd) -> None:
-        t_cmd = clock()
-        if cmd.kind == "hold":
-            follower.set_trajectory(t_cmd, names, [core.settings.hold_time_s or 1e-3], cmd.q[None], np.zeros((1, 6)))
-            log.holds.append(t_cmd - t0)
-        else:
-            tr = cmd.trajectory
-            follower.set_trajectory(t_cmd, names, tr.times_s, tr.positions, tr.velocities)
-            log.segments.append((t_cmd - t0, tr))
+        _apply_command(follower, names, core, log, cmd, clock(), t0)
 
     core.command_sink = apply
     while True:
