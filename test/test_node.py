@@ -533,7 +533,9 @@ def test_node_new_goal_preempts_the_running_segment(stack):
     got = s.ros.wait_for(lambda: [m for _t, m in s.traj.since(t_b) if len(m.points) > 1], 10.0)
     assert got, [d.message for _t, d in s.diags_since(t_b)]
     msgs = [m for _t, m in s.traj.since(t_b)]
-    assert len(msgs[0].points) == 1  # held first, then
+    assert len(msgs[0].points) == 1  # held first, then planned from the hold, at rest
+    first_b = next(k for k, m in enumerate(msgs) if len(m.points) > 1)
+    assert first_b == 1, [len(m.points) for m in msgs]  # one hold: no new target while it brakes
     _times, pos, _vel = pm.trajectory_points(got[0], UR_JOINTS)
     assert np.allclose(pos[-1], goal_b) and np.allclose(pos[0], np.asarray(msgs[0].points[0].positions, dtype=float))
     assert not np.allclose(pos[0], sc.G_START, atol=0.05)  # from where the arm was, not from the start

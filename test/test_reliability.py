@@ -470,8 +470,6 @@ def _bad_rclpy_state(kind, names, q, j=2):
     return _js_msg(m.name, m.position)
 
 
-@pytest.mark.xfail(strict=False, reason="DDS timing: failed 3 of 3 tries on a quiet machine at the end of session 2 "
-                   "after passing on a loaded one; to be made deterministic (see the README's reliability section)")
 def test_node_bad_joint_states_error_hold_and_recovery(stack, robot, cfg):
     """Each bad kind on /joint_states among the driver's good states, mid-segment: ERROR with the
     reason, a hold at the measured state, no segment while the fault is recent; the node plans
@@ -677,8 +675,6 @@ def p_at(pan):
     return q
 
 
-@pytest.mark.xfail(strict=False, reason="DDS timing: failed 3 of 3 tries on a quiet machine at the end of session 2 "
-                   "after passing on a loaded one; to be made deterministic (see the README's reliability section)")
 def test_node_other_arm_jumps_into_the_running_segment(stack, robot, cfg):
     """Fault: once our first segment runs (triggered by it), the other arm is suddenly in its
     path (its state jumps there): the first cycle that sees it publishes a hold, then the node
@@ -751,7 +747,11 @@ def test_node_restart_mid_motion_resumes_from_the_measured_state(ros, robot, cfg
         def speed():
             return float(np.max(np.abs(np.asarray(states.last().velocity, dtype=float))))
 
-        assert ros.wait_for(lambda: speed() > 0.15, 10.0)  # at cruise speed
+        def travelled():
+            return float(np.max(np.abs(pm.joint_state_to_q(states.last(), UR_JOINTS) - sc.G_START)))
+
+        # at cruise speed and well away from the start (the check below tells the two apart)
+        assert ros.wait_for(lambda: speed() > 0.15 and travelled() > 0.15, 10.0)
         proc.send_signal(signal.SIGKILL)
         proc.wait(10.0)
         t_kill = probe.get_clock().now().nanoseconds * 1e-9

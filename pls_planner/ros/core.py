@@ -371,13 +371,20 @@ class PlannerCore:
             return "joint states went stale while planning"
         if self.recent_fault("own", now) is not None:
             return "bad joint states arrived while planning"
-        # where the arm is now: the latest state, moved on at its measured velocity since (a
-        # state up to joint_state_timeout_s old may lag an arm still moving, e.g. into a hold)
-        q_est = latest[1] + self.own.velocity() * max(0.0, now - self.own.last_receipt_s)
-        dev = max(float(np.max(np.abs(latest[1] - pos[0]))), float(np.max(np.abs(q_est - pos[0]))))
+        dev = self.start_deviation(pos[0], now)
         if dev > s.start_tolerance_rad or float(np.max(np.abs(pos[0] - q_start))) > 1e-9:
             return f"segment does not start at the measured state ({dev:.3f} rad off)"
         return ""
+
+    def start_deviation(self, q: np.ndarray, now: float) -> float:
+        """How far [rad] the arm is from ``q``: the latest measured state, and that state moved on
+        at its measured velocity since (a state up to joint_state_timeout_s old may lag an arm
+        still moving, e.g. into a hold); the larger of the two."""
+        latest = self.own.latest()
+        if latest is None:
+            return math.inf
+        q_est = latest[1] + self.own.velocity() * max(0.0, now - self.own.last_receipt_s)
+        return max(float(np.max(np.abs(latest[1] - q))), float(np.max(np.abs(q_est - q))))
 
     def _emit(self, out: CycleOutput, cmd: Command) -> None:
         out.commands.append(cmd)
@@ -518,6 +525,15 @@ class PlannerCore:
         q_start = q_now
         if self.segment is not None and self.segment.is_hold:
             q_start = self.segment.target
+            dev = self.start_deviation(q_start, self.clock())
+            if dev > s.start_tolerance_rad:
+                # still braking into the hold: a segment from the hold would be refused (it must
+                # start at the measured state), and a new hold would only move the target
+                out.level = worse(out.level, OK)
+                out.message = (f"{out.message}; " if out.message else "") + (
+                    f"settling into the hold ({dev:.3f} rad off), planning when at rest")
+                out.values["settling_rad"] = dev
+                return
         if np.max(np.abs(q_now - self.goal)) <= s.goal_tolerance_rad and float(np.max(np.abs(v_now))) < 0.05:
             if not self.goal_reached:
                 out.events.append("goal reached")
