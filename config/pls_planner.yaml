@@ -68,6 +68,7 @@ pls_planner:
       start_tolerance_rad: 0.05  # a segment is published only if the measured state is within this of its first point
       goal_tolerance_rad: 0.01
       hold_time_s: 0.1         # time_from_start of the hold point
+      hold_settle_timeout_s: 0.5  # plan from a hold once the arm is within start_tolerance_rad of it; not there after this long: hold again where it is
       check_time_margin_s: 0.1 # segment checks: the robot may run this much early or late
       check_margin_growth: 0.3 # ... plus this per second of look-ahead (the other arm speeds up)
       threat_horizon_s: 1.0    # no safe segment and staying put predicted to be hit within this: retreat to an earlier rest state, else escape
@@ -83,3 +84,4 @@ pls_planner:
         timeout_s: 0.5         # its states older than this are stale
         on_stale: hold         # stale, missing or bad: hold (no new segment) | inflate (plan against its last state, padded)
         stale_padding_m: 0.1   # inflate: this much more padding against it
+        max_acceleration_rad_s2: 2.0  # extrapolate it at constant acceleration (clipped to this; braking joints stop); 0: constant velocity

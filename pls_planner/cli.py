@@ -168,7 +168,7 @@ def _cmd_eval(args) -> int:
     model = SubgoalModel.load(_resolve_model_dir(args.model or cfg.pls.model_dir))
     variants = [v for v in args.variants.split(",") if v] if args.variants else list(DEFAULT_VARIANTS)
     summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
-                       seed=args.seed)
+                       seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s)
     Path(args.out, "command.txt").write_text("pls " + " ".join(sys.argv[1:] if args.argv is None else args.argv) + "\n")
     print(Path(args.out, "tables.md").read_text())
     for e in errors:
@@ -391,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--select-hard", action="store_true", help="keep problems whose RRTConnect runs all take >= 0.05 s")
     p.add_argument("--quick", action="store_true", help="few problems, 2 runs: finishes in a few minutes")
     p.add_argument("--quick-problems", type=int, default=3)
+    p.add_argument("--baseline-time-limit-s", type=float, default=None,
+                   help="RRTConnect baselines' limit per plan (default planning.time_limit_s; the paper's ran to success)")
     p.add_argument("--seed", type=int, default=0)
     _add_config(p)
     p.set_defaults(fn=_cmd_eval, argv=None)

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from .collision import CollisionWorld, validate_problem
 from .config import PlsConfig
+from .errors import ConfigError
 from .planning import plan, reference_path
 from .pls import PlsPlanner, SubgoalModelLike, Variant
 from .robot import Robot
@@ -64,8 +65,13 @@ class _Acc:
 def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfig, out_dir: str | Path,
              variants: Sequence[str] = DEFAULT_VARIANTS, runs: int = 10, select_hard: bool = False,
              hard_threshold_s: float = 0.05, seed: int = 0, progress: bool = True,
-             reference_time_limit_s: float | None = None) -> dict:
-    """Run both tables; write the outputs to ``out_dir``; return the summary."""
+             reference_time_limit_s: float | None = None, baseline_time_limit_s: float | None = None) -> dict:
+    """Run both tables; write the outputs to ``out_dir``; return the summary. The RRTConnect
+    baselines get ``baseline_time_limit_s`` per plan (default: ``planning.time_limit_s``); the
+    paper's baseline ran to success (its RRTConnect success is 100%), so a short limit censors
+    the slowest runs out of the baseline's path time."""
+    if baseline_time_limit_s is not None and not (baseline_time_limit_s > 0 and math.isfinite(baseline_time_limit_s)):
+        raise ConfigError(f"baseline_time_limit_s must be a positive number of seconds, got {baseline_time_limit_s!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     parsed = [Variant.parse(v) for v in variants]
@@ -73,7 +79,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
     planner = PlsPlanner(robot, model, cfg)
     rng = np.random.default_rng(seed)
     acc = {v.name: _Acc() for v in parsed}
-    base_cfg = replace(cfg.planning, planner="rrtconnect")
+    base_cfg = replace(cfg.planning, planner="rrtconnect",
+                       time_limit_s=baseline_time_limit_s or cfg.planning.time_limit_s)
     invalid, dropped_easy, per_problem, ref_lengths = [], [], [], []
     bar = tqdm(problems, desc="eval", unit="problem", disable=not progress)
     for prob in bar:
@@ -136,7 +143,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         per_problem.append(row)
     n = len(per_problem)
     summary = {"problems": n, "runs": runs, "variants": {}, "reference_path_length_rad": _mean(ref_lengths)}
-    details = {"invalid": invalid, "dropped_not_hard": dropped_easy, "per_problem": per_problem, "variants": {}}
+    details = {"invalid": invalid, "dropped_not_hard": dropped_easy, "per_problem": per_problem, "variants": {},
+               "baseline_time_limit_s": base_cfg.time_limit_s}
     for var in parsed:
         a = acc[var.name]
         summary["variants"][var.name] = {
@@ -172,7 +180,8 @@ def tables_markdown(summary: dict, details: dict) -> str:
              f"Invalid problems left out: {len(details['invalid'])}"
              + (f" ({', '.join(i['id'] + ': ' + i['reason'] for i in details['invalid'])})" if details["invalid"] else "")
              + (f". Not hard (dropped by --select-hard): {len(details['dropped_not_hard'])}" if details["dropped_not_hard"] else "")
-             + ".", "",
+             + "." + (f" RRTConnect baselines: {details['baseline_time_limit_s']:g} s per plan."
+                      if "baseline_time_limit_s" in details else ""), "",
              "**Table I: planning to one selected subgoal** (RRTConnect: start to goal)", "",
              "| | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | mean [s] | std [s] | checks |",
              "|---|---|---|---|---|---|---|"]

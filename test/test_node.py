@@ -89,6 +89,31 @@ def test_estimator_velocity_and_clock_fallback():
     assert np.allclose(est2.prediction(stationary=True).v, 0.0)
 
 
+def test_constant_acceleration_prediction_brakes_and_caps():
+    """With max_acceleration the other arm is extrapolated at constant acceleration (a parabola
+    over the window): along the scenario's minimum-jerk sweep it predicts 1 s ahead several times
+    better than constant velocity while the arm speeds up or slows down; a braking joint stops
+    instead of turning back, one speeding up goes no faster than v_max."""
+    script = sc.OtherArmScript(t0_s=0.0, duration_s=6.0)
+    for t_now in (0.8, 1.5, 4.5):
+        errs = {}
+        for acc in (0.0, 2.0):
+            est = ArmStateEstimator(window_s=0.1)
+            for k in range(40):
+                t = t_now - (39 - k) / 125
+                est.update(t, script.at(t)[0], stamp_s=t)
+            p = est.prediction(max_acceleration=acc, v_max=np.full(6, 2.0))
+            assert (p.a is None) == (acc == 0.0)
+            errs[acc] = float(np.max(np.abs(p.at(t_now + 1.0) - script.at(t_now + 1.0)[0])))
+        assert errs[2.0] < errs[0.0] / 4, (t_now, errs)
+    v, a = np.array([1.0, -1.0, 0, 0, 0, 0.5]), np.array([-2.0, 2.0, 0, 0, 0, 1.0])
+    p = Prediction(0.0, np.zeros(6), v, a=a, v_max=np.full(6, 1.0))
+    q = p.at_many(np.array([0.25, 0.5, 2.0]))
+    assert np.allclose(q[:, 0], [0.1875, 0.25, 0.25]) and np.allclose(q[:, 1], [-0.1875, -0.25, -0.25])  # stopped
+    assert np.allclose(q[:, 5], [0.15625, 0.375, 1.875])  # 0.5 -> 1.0 rad/s in 0.5 s, then at 1.0 rad/s
+    assert np.allclose(p.at(0.25), q[0]) and p.moving and not Prediction(0.0, np.zeros(6), np.zeros(6)).moving
+
+
 def test_segment_check_sees_the_extrapolated_motion(world, line_traj):
     # the other arm is clear of the whole segment where it is now ...
     static = check_segment(world, line_traj, 0.0, 0.0, Prediction(0.0, p_at(1.2), np.zeros(6)))

@@ -363,6 +363,43 @@ def test_core_recovers_after_bad_and_stale_input(robot, cfg):
     assert rig.published[-1][1] > 1, out.message
 
 
+def test_core_plans_from_a_hold_once_settled_and_holds_again_an_arm_that_is_not(robot, cfg):
+    """After a hold the core plans only once the measured arm is within start_tolerance_rad of
+    the hold ('settling' meanwhile, nothing else published); an arm that ignores the hold (its
+    controller runs on) is held again at its measured state after hold_settle_timeout_s."""
+    rig = CoreRig(robot, cfg, other_arm_enabled=False)
+    rig.advance(0.05)
+    rig.core.submit_goal("joints", _js(UR_JOINTS, sc.G_GOAL))
+    rig.cycle()
+    rig.advance(0.3, cycles=False)  # the arm is at speed on its segment
+    ignore = {"on": True}
+    follow = rig.arm.set_trajectory
+    rig.arm.set_trajectory = lambda *a, **k: None if ignore["on"] else follow(*a, **k)
+    rig.driver_on = False  # unseen for a while: STALE, a hold where it was last measured
+    rig.advance(0.25, cycles=False)
+    n = len(rig.published)
+    out = rig.cycle()
+    assert out.level == STALE and rig.published[n:] and rig.published[n][1] == 1, out.message
+    rig.driver_on = True  # seen again, still running its segment: away from the hold
+    t_hold, msgs = rig.clock.t, []
+    while rig.clock.t - t_hold < rig.core.settings.hold_settle_timeout_s + 0.25:
+        rig.advance(0.1, cycles=False)
+        msgs.append((rig.clock.t - t_hold, rig.cycle().message))
+    settling = [m for _t, m in msgs if "settling into the hold" in m]
+    again = [(t, m) for t, m in msgs if "did not settle into the hold" in m]
+    assert settling and again and again[0][0] > rig.core.settings.hold_settle_timeout_s, msgs
+    kinds = [k for _t, k in rig.published[n:]]
+    assert kinds.count(1) >= 2 and all(k == 1 for k in kinds), kinds  # holds only, never a segment from the hold
+    ignore["on"] = False  # the controller follows again: settles, then plans from there
+    rig.core.submit_goal("joints", _js(UR_JOINTS, GOAL_B))  # (it ran on to the first goal meanwhile)
+    for _ in range(6):
+        rig.advance(0.1, cycles=False)
+        rig.cycle()
+        if rig.published[-1][1] > 1:
+            break
+    assert rig.published[-1][1] > 1, msgs[-2:]
+
+
 def test_core_other_arm_stale_hold_or_inflate(robot, cfg):
     for mode in ("hold", "inflate"):
         rig = CoreRig(robot, cfg, other_arm_on_stale=mode, other_arm_timeout_s=0.2)

@@ -291,7 +291,9 @@ class PlannerCore:
     def other_prediction(self, stationary: bool = False) -> Prediction | None:
         if not self.settings.other_arm_enabled:
             return None
-        return self.other.prediction(self.robot.lower, self.robot.upper, self.settings.other_arm_horizon_s, stationary)
+        s = self.settings
+        return self.other.prediction(self.robot.lower, self.robot.upper, s.other_arm_horizon_s, stationary,
+                                     s.other_arm_max_acceleration_rad_s2, self.robot.velocity_limits)
 
     def _check(self, traj: Trajectory, start_s: float, from_s: float, pred: Prediction | None,
                tail_s: float | None = None, check_static: bool = True) -> MotionCheck:
@@ -528,7 +530,15 @@ class PlannerCore:
             dev = self.start_deviation(q_start, self.clock())
             if dev > s.start_tolerance_rad:
                 # still braking into the hold: a segment from the hold would be refused (it must
-                # start at the measured state), and a new hold would only move the target
+                # start at the measured state), and a new hold would only move the target; an arm
+                # that has not got there in hold_settle_timeout_s is held where it is instead
+                held_s = self.clock() - self.segment.start_s
+                if held_s > s.hold_settle_timeout_s:
+                    why = (f"the arm did not settle into the hold in {held_s:.2f} s ({dev:.3f} rad off): "
+                           "holding at the measured state")
+                    self._hold(out, q_now, why)
+                    out.level, out.message = WARN, why
+                    return
                 out.level = worse(out.level, OK)
                 out.message = (f"{out.message}; " if out.message else "") + (
                     f"settling into the hold ({dev:.3f} rad off), planning when at rest")

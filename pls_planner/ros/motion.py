@@ -26,8 +26,12 @@ __all__ = ["ArmStateEstimator", "Prediction", "MotionCheck", "check_segment", "s
 
 @dataclass(frozen=True)
 class Prediction:
-    """Constant joint velocity extrapolation of an arm: ``q(t) = q + v (t - t_ref)``, with the time
-    offset capped at ``horizon_s`` (0: no cap) and the result clipped to [lower, upper]."""
+    """Extrapolation of an arm from its latest state ``q`` at ``t_ref``: constant joint velocity
+    ``v``, ``q(t) = q + v (t - t_ref)``; with an acceleration ``a`` (n,) [rad/s^2] each joint
+    moves at constant acceleration, a joint that brakes stops where its velocity reaches zero
+    (it does not turn back), one that speeds up does so up to ``v_max`` (n,) [rad/s] and goes on
+    at that speed. The time offset is capped at ``horizon_s`` (0: no cap) and the result
+    clipped to [lower, upper]."""
 
     t_ref: float
     q: np.ndarray
@@ -35,31 +39,59 @@ class Prediction:
     lower: np.ndarray | None = None
     upper: np.ndarray | None = None
     horizon_s: float = 0.0
+    a: np.ndarray | None = None
+    v_max: np.ndarray | None = None
 
     @property
     def speed(self) -> float:
-        """Joint-space L2 speed [rad/s]."""
-        return float(np.linalg.norm(self.v))
+        """Joint-space L2 speed [rad/s]: now, or with an acceleration the larger of now and
+        0.5 s on (what the checks sample their time steps for)."""
+        v = float(np.linalg.norm(self.v))
+        if self.a is None:
+            return v
+        return max(v, float(np.linalg.norm(self._velocity_after(np.array([0.5]))[0])))
 
     @property
     def moving(self) -> bool:
-        return self.speed > 1e-6
+        return float(np.linalg.norm(self.v)) > 1e-6 or (self.a is not None and float(np.linalg.norm(self.a)) > 1e-6)
+
+    def _velocity_after(self, dt: np.ndarray) -> np.ndarray:
+        v1 = self.v[None, :] + dt[:, None] * self.a[None, :]
+        braking = self.a * self.v < 0
+        v1 = np.where(braking[None, :] & (v1 * self.v[None, :] < 0), 0.0, v1)
+        if self.v_max is not None:
+            v1 = np.clip(v1, -self.v_max, self.v_max)
+        return v1
+
+    def _offsets(self, dt: np.ndarray) -> np.ndarray:
+        """(N,) time offsets -> (N, n) displacements."""
+        if self.a is None:
+            return dt[:, None] * self.v[None, :]
+        v, a = self.v[None, :], self.a[None, :]
+        safe_a = np.where(np.abs(a) > 1e-12, a, 1.0)
+        braking = (a * v < 0)
+        # time each joint moves at constant acceleration: to a stop (braking) or to v_max
+        t_acc = np.full(a.shape, np.inf)
+        t_acc = np.where(braking, -v / safe_a, t_acc)
+        if self.v_max is not None:
+            vm = np.broadcast_to(self.v_max[None, :], a.shape)
+            to_cap = np.where(np.abs(a) > 1e-12, (np.sign(a) * vm - v) / safe_a, np.inf)
+            t_acc = np.where(~braking, np.maximum(0.0, to_cap), t_acc)
+        t1 = np.minimum(dt[:, None], t_acc)
+        d = v * t1 + 0.5 * a * t1 * t1
+        v_end = v + a * t1  # zero (stopped) or the capped speed after t_acc
+        v_end = np.where(braking, 0.0, v_end)
+        return d + v_end * np.maximum(0.0, dt[:, None] - t1)
 
     def at(self, t: float) -> np.ndarray:
-        dt = max(0.0, float(t) - self.t_ref)
-        if self.horizon_s > 0:
-            dt = min(dt, self.horizon_s)
-        q = self.q + self.v * dt
-        if self.lower is not None and self.upper is not None:
-            q = np.clip(q, self.lower, self.upper)
-        return q
+        return self.at_many(np.array([float(t)]))[0]
 
     def at_many(self, t: np.ndarray) -> np.ndarray:
         """(N,) times -> (N, n) predicted configurations."""
-        dt = np.maximum(0.0, np.asarray(t, dtype=float) - self.t_ref)
+        dt = np.maximum(0.0, np.atleast_1d(np.asarray(t, dtype=float)) - self.t_ref)
         if self.horizon_s > 0:
             dt = np.minimum(dt, self.horizon_s)
-        q = self.q[None, :] + dt[:, None] * self.v[None, :]
+        q = self.q[None, :] + self._offsets(dt)
         if self.lower is not None and self.upper is not None:
             q = np.clip(q, self.lower, self.upper)
         return q
@@ -148,16 +180,44 @@ class ArmStateEstimator:
             return np.zeros(qs.shape[1])
         return (tc @ (qs - qs.mean(axis=0))) / den
 
+    def _quadratic_locked(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Velocity at the latest state and acceleration, from a least-squares parabola through
+        the positions of the last ``window_s`` seconds (None with fewer than 4 states there)."""
+        if len(self._buf) < 4:
+            return None
+        t_last = self._buf[-1][0]
+        pts = [(t, q) for t, q in self._buf if t >= t_last - self.window_s]
+        if len(pts) < 4:
+            return None
+        ts = np.array([p[0] for p in pts]) - t_last
+        qs = np.array([p[1] for p in pts])
+        A = np.stack([np.ones_like(ts), ts, 0.5 * ts * ts], axis=1)
+        if np.linalg.matrix_rank(A) < 3:
+            return None
+        coef, *_ = np.linalg.lstsq(A, qs, rcond=None)
+        return coef[1], coef[2]
+
     def prediction(self, lower: np.ndarray | None = None, upper: np.ndarray | None = None,
-                   horizon_s: float = 0.0, stationary: bool = False) -> Prediction | None:
-        """The constant velocity extrapolation from the latest state (None without a state).
-        ``stationary``: zero velocity (a stale arm assumed standing)."""
+                   horizon_s: float = 0.0, stationary: bool = False, max_acceleration: float = 0.0,
+                   v_max: np.ndarray | None = None) -> Prediction | None:
+        """The extrapolation from the latest state (None without a state): constant velocity,
+        or with ``max_acceleration`` > 0 [rad/s^2] constant acceleration (a parabola fitted over
+        the window, each joint's acceleration clipped to that, velocities to ``v_max``; see
+        :class:`Prediction`). ``stationary``: zero velocity (a stale arm assumed standing)."""
         with self._lock:
             if not self._buf:
                 return None
             t, q = self._buf[-1]  # t: the header stamp when usable (on the node's clock), else receipt
-            v = np.zeros_like(q) if stationary else self._velocity_locked()
-            return Prediction(t, q.copy(), v, lower, upper, horizon_s)
+            if stationary:
+                return Prediction(t, q.copy(), np.zeros_like(q), lower, upper, horizon_s)
+            fit = self._quadratic_locked() if max_acceleration > 0 else None
+            if fit is None:
+                return Prediction(t, q.copy(), self._velocity_locked(), lower, upper, horizon_s)
+            v, a = fit
+            if v_max is not None:
+                v = np.clip(v, -v_max, v_max)
+            a = np.clip(a, -max_acceleration, max_acceleration)
+            return Prediction(t, q.copy(), v, lower, upper, horizon_s, a, None if v_max is None else np.asarray(v_max, dtype=float))
 
 
 @dataclass(frozen=True)

@@ -109,6 +109,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "to collide", "integer", 1, 20),
     ParamSpec("node.goal_tolerance_rad", 0.01, "goal reached when every joint is within this [rad]", "double", 1e-5, 0.5),
     ParamSpec("node.hold_time_s", 0.1, "time_from_start of the hold point [s]", "double", 0.0, 2.0),
+    ParamSpec("node.hold_settle_timeout_s", 0.5, "after a hold the node plans once the arm is within "
+              "start_tolerance_rad of it; an arm not there this long after the hold is held again at its "
+              "measured state [s]", "double", 0.05, 10.0),
     ParamSpec("node.check_dt_s", 0.04, "largest time step when checking a segment over time [s]", "double", 0.001, 0.5),
     ParamSpec("node.check_tail_s", 0.3, "the end state of a segment is also checked for this long after the "
               "segment's end [s]", "double", 0.0, 10.0),
@@ -152,6 +155,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "double", 0.0, 5.0),
     ParamSpec("node.other_arm.horizon_s", 0.0, "cap of the constant velocity extrapolation (0: over the whole "
               "segment) [s]", "double", 0.0, 60.0),
+    ParamSpec("node.other_arm.max_acceleration_rad_s2", 2.0, "extrapolate the other arm at constant acceleration "
+              "(a parabola fitted over velocity_window_s, clipped to this per joint; a braking joint stops, one "
+              "speeding up reaches at most the velocity limit); 0: constant velocity [rad/s^2]", "double", 0.0, 50.0),
 )
 
 
@@ -292,6 +298,7 @@ class NodeSettings:
     max_plan_attempts: int = 3
     goal_tolerance_rad: float = 0.01
     hold_time_s: float = 0.1
+    hold_settle_timeout_s: float = 0.5
     check_dt_s: float = 0.04
     check_tail_s: float = 0.3
     check_time_margin_s: float = 0.1
@@ -317,6 +324,7 @@ class NodeSettings:
     other_arm_stale_padding_m: float = 0.1
     other_arm_velocity_window_s: float = 0.1
     other_arm_horizon_s: float = 0.0
+    other_arm_max_acceleration_rad_s2: float = 2.0
 
 
 def settings_from(flat: Mapping[str, Any]) -> NodeSettings:
