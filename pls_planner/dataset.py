@@ -33,7 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .collision import CollisionWorld
-from .config import PlsConfig, read_yaml_mapping, share_dir
+from .config import PlsConfig, RangeShapingConfig, read_yaml_mapping, share_dir
 from .errors import ConfigError
 from .planning import densify, plan, reference_path
 from .robot import Robot
@@ -92,12 +92,21 @@ class DatasetConfig:
     max_attempts: int = 50  # scene/start/goal draws per request before giving up
     split_val: float = 0.1
     split_test: float = 0.1
+    # labels planned with range shaping (paper III-E) at these per-joint paddings [rad], as the
+    # S variants and the node plan; None: over the full joint range (the paper's labels)
+    label_shaping_padding_rad: tuple | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):  # types first: a float shard_size or runs fails only mid-run
             v, want = getattr(self, f.name), {"int": (int,), "float": (int, float), "dict": (dict,)}.get(f.type)
             if want and (isinstance(v, bool) or not isinstance(v, want)):
                 raise ConfigError(f"dataset.{f.name} must be of type {f.type}, got {v!r}")
+        pad = self.label_shaping_padding_rad
+        if pad is not None:
+            if (not isinstance(pad, (list, tuple)) or len(pad) != 6
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in pad)):
+                raise ConfigError(f"dataset.label_shaping_padding_rad must be 6 positive numbers, got {pad!r}")
+            object.__setattr__(self, "label_shaping_padding_rad", tuple(float(x) for x in pad))
         for name in ("shard_size", "runs", "max_waypoints", "max_attempts"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"dataset.{name} must be >= 1, got {getattr(self, name)}")
@@ -118,6 +127,15 @@ class DatasetConfig:
             raise ConfigError("dataset.families: weights sum to zero")
         if not (0 <= self.split_val < 1 and 0 <= self.split_test < 1 and self.split_val + self.split_test < 1):
             raise ConfigError("dataset.split_val + split_test must be in [0, 1)")
+
+
+def config_record(dcfg: DatasetConfig) -> dict:
+    """The dataset config as the manifest records it. Keys added after a directory was started
+    are left out while at their defaults, so that directory's record still matches and it resumes."""
+    d = asdict(dcfg)
+    if d.get("label_shaping_padding_rad") is None:
+        d.pop("label_shaping_padding_rad", None)
+    return d
 
 
 def load_dataset_config(path: str | Path | None = None) -> DatasetConfig:
@@ -144,10 +162,11 @@ def split_of(scene_seed: int, cfg: DatasetConfig) -> str:
 
 
 # -- one request ----------------------------------------------------------------------------
-def _label_runs(world: CollisionWorld, a: np.ndarray, b: np.ndarray, pcfg, runs: int):
+def _label_runs(world: CollisionWorld, a: np.ndarray, b: np.ndarray, pcfg, runs: int,
+                shaping: RangeShapingConfig | None = None):
     times, checks, success = [], [], []
     for _ in range(runs):
-        res = plan(world, a, b, pcfg)
+        res = plan(world, a, b, pcfg, shaping=shaping)
         times.append(float(res.time_s))
         checks.append(int(res.checks))
         success.append(bool(res.solved))
@@ -162,6 +181,8 @@ def make_request(index: int, dcfg: DatasetConfig, cfg: PlsConfig, robot: Robot) 
     weights /= weights.sum()
     label_cfg = replace(cfg.planning, planner="rrtconnect", time_limit_s=dcfg.label_time_limit_s)
     ref_cfg = replace(cfg.planning, reference_time_limit_s=dcfg.reference_time_limit_s)
+    shaping = (RangeShapingConfig(enabled=True, padding_rad=dcfg.label_shaping_padding_rad)
+               if dcfg.label_shaping_padding_rad is not None else None)
     for attempt in range(dcfg.max_attempts):
         scene_seed = dcfg.seed * 10_000_000 + index * 100 + attempt
         rng = np.random.default_rng(scene_seed)
@@ -195,13 +216,13 @@ def make_request(index: int, dcfg: DatasetConfig, cfg: PlsConfig, robot: Robot) 
         labels = []
         for kind, origin, code in (("start", sg.start, -1), ("goal", sg.goal, -2)):
             for i, w in enumerate(wps):
-                t, c, s = _label_runs(world, origin, w, label_cfg, dcfg.runs)
+                t, c, s = _label_runs(world, origin, w, label_cfg, dcfg.runs, shaping)
                 labels.append({"request_id": rid, "split": split, "kind": kind, "from_index": code, "to_index": i,
                                "from_q": origin.tolist(), "to_q": w.tolist(), "times_s": t, "checks": c, "success": s})
         if len(wps) >= 3 and dcfg.subpath_pairs:
             for _ in range(dcfg.subpath_pairs):
                 i, j = sorted(rng.choice(len(wps), size=2, replace=False))
-                t, c, s = _label_runs(world, wps[i], wps[j], label_cfg, dcfg.runs)
+                t, c, s = _label_runs(world, wps[i], wps[j], label_cfg, dcfg.runs, shaping)
                 labels.append({"request_id": rid, "split": split, "kind": "sub", "from_index": int(i), "to_index": int(j),
                                "from_q": wps[i].tolist(), "to_q": wps[j].tolist(), "times_s": t, "checks": c, "success": s})
         row = {"request_id": rid, "index": index, "scene_seed": scene_seed, "family": family, "split": split,
@@ -301,7 +322,7 @@ def generate(out: str | Path, n_requests: int, dcfg: DatasetConfig, cfg: PlsConf
     out = Path(out)
     _check_out_dir(out)
     manifest = read_manifest(out)
-    cfg_dict = asdict(dcfg)
+    cfg_dict = config_record(dcfg)
     if manifest:
         if manifest.get("schema_version") != SCHEMA_VERSION:
             raise ConfigError(f"{out}: schema version {manifest.get('schema_version')} != {SCHEMA_VERSION}")

@@ -17,7 +17,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["RosHarness", "Collector", "isolated_ros_env"]
+__all__ = ["RosHarness", "Collector", "isolated_ros_env", "pin_to_one_cpu"]
 
 _ENV_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
 
@@ -61,12 +61,34 @@ class Collector:
             return self.items[-1][1] if self.items else None
 
 
+def pin_to_one_cpu() -> set[int] | None:
+    """Pin this process to one CPU; returns the affinity before (None: not pinned).
+
+    Several nodes in one Python process hand the GIL between their executor threads thousands of
+    times a second. On the 2-vCPU virtual machine this project is built on, a handoff to the
+    other, idle vCPU costs milliseconds: the soak's cycle p50 rose from 10 ms to 40-290 ms, and
+    DDS tests failed, whenever the machine was otherwise idle, and recovered once another process
+    kept that vCPU busy. On one CPU the threads never wait for it. ``PLS_ROS_PIN_CPU=off``
+    leaves the affinity alone; a number picks the CPU."""
+    want = os.environ.get("PLS_ROS_PIN_CPU", "").strip().lower()
+    if want in ("off", "no", "false") or not hasattr(os, "sched_setaffinity"):
+        return None
+    before = os.sched_getaffinity(0)
+    if len(before) <= 1:
+        return None
+    cpu = int(want) if want.isdigit() and int(want) in before else min(before)
+    os.sched_setaffinity(0, {cpu})
+    return before
+
+
 class RosHarness:
     """``with RosHarness() as h:`` -- an rclpy context on its own domain, with an executor spinning
-    every node added with :meth:`add` on a background thread."""
+    every node added with :meth:`add` on a background thread; the process is pinned to one CPU
+    while it runs (:func:`pin_to_one_cpu`)."""
 
     def __init__(self, domain_id: int | None = None, threads: int = 4):
         self.env = isolated_ros_env(domain_id)
+        self._affinity: set[int] | None = None
         self.domain_id = int(self.env["ROS_DOMAIN_ID"])
         self.threads = threads
         self.context: Context | None = None
@@ -78,6 +100,7 @@ class RosHarness:
         self.errors: list[str] = []
 
     def __enter__(self) -> "RosHarness":
+        self._affinity = pin_to_one_cpu()
         self._saved = {k: os.environ.get(k) for k in _ENV_KEYS}
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
         os.environ.update(self.env)
@@ -149,3 +172,6 @@ class RosHarness:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
+            if self._affinity is not None:
+                os.sched_setaffinity(0, self._affinity)
+                self._affinity = None
