@@ -372,6 +372,8 @@ def test_ray_matches_local(ray_session, small_ds, dcfg, cfg, tmp_path):
     ({"runs": "3"}, "runs"),
     ({"families": ["tabletop"]}, "families"),
     ({"shards": 3}, "unknown dataset key"),
+    ({"label_shaping_padding_rad": [1.0] * 5}, "label_shaping_padding_rad"),
+    ({"label_shaping_padding_rad": [1.0, 1.0, 1.0, 1.0, 1.0, -1.0]}, "label_shaping_padding_rad"),
 ])
 def test_bad_dataset_config(tmp_path, change, needle):
     path = _write_yaml(tmp_path / "bad.yaml", {**TINY, **change})
@@ -465,3 +467,22 @@ def test_stats(small_ds, dcfg, tmp_path, capsys):
     printed = json.loads(capsys.readouterr().out)
     assert printed["requests"] == N_SMALL and printed["labelled_pairs"] == lab.num_rows
     assert png2.is_file() and png2.stat().st_size > 1000
+
+
+def test_range_shaped_labels(tmp_path, small_ds, dcfg, cfg):
+    """label_shaping_padding_rad: the labels are planned with range shaping (the manifest records
+    it, so this directory resumes only with it); a directory started before the key existed
+    still resumes with its old config (the key is left out of the record at its default)."""
+    from dataclasses import replace
+
+    shaped = replace(dcfg, label_shaping_padding_rad=(1.6, 1.6, 1.3, 1.0, 1.0, 1.0))
+    out = tmp_path / "shaped"
+    ds.generate(out, 2, shaped, cfg, workers=1, progress=False)
+    m = _check_dir_integrity(out)
+    assert m["dataset_config"]["label_shaping_padding_rad"] == [1.6, 1.6, 1.3, 1.0, 1.0, 1.0]
+    with pytest.raises(ConfigError, match="another dataset config"):
+        ds.generate(out, 4, dcfg, cfg, workers=1, progress=False)
+    assert "label_shaping_padding_rad" not in ds.read_manifest(small_ds)["dataset_config"]
+    assert ds.config_record(dcfg) == ds.read_manifest(small_ds)["dataset_config"]
+    labels = pq.read_table(sorted(out.glob("shard-*.labels.parquet"))[0]).to_pylist()
+    assert labels and all(all(r["success"]) for r in labels)
