@@ -18,11 +18,12 @@ ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py
 RELIABILITY_TESTS := test/test_reliability.py
 
 # The DDS tests run in their own pytest process, so their nodes and executors cannot slow the
-# timed planning tests of the core. A DDS test that fails is rerun up to twice (pytest-rerunfailures):
-# several assert on message timing over real DDS and fail now and then on a loaded 2-core machine;
-# the reruns are listed in the summary (R), and a test that keeps failing still fails. The reliability
-# tests get a process of their own: after test_node.py in the same process some of them failed every
-# time (an interaction between the tests' nodes, not yet found), alone they pass.
+# timed planning tests of the core; the ROS harness pins that process to one CPU (GIL handoffs to an
+# idle vCPU cost milliseconds on a VM: see the README's reliability section). A DDS test that fails
+# is rerun up to twice (pytest-rerunfailures), as a guard for a loaded machine; the reruns are listed
+# in the summary (R), and a test that keeps failing still fails. The reliability tests get a process
+# of their own, as they did when some failed after test_node.py in the same process (before the
+# pinning and the settle rule for holds; not retried together since).
 test: $(STAMP)
 	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)
