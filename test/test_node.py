@@ -147,11 +147,11 @@ def test_capsule_check_matches_the_collision_world(robot):
     """The numpy capsule distances used for the extrapolated check equal coal's distances."""
     from pls_planner.config import CollisionConfig
     from pls_planner.scene import OtherArm
-    from pls_planner.ros.motion import _kinematics, capsule_distances
+    from pls_planner.ros.motion import arm_capsule_kinematics, capsule_distances
 
     near = (0.8, 0.1, 0.0, 0.0, 0.0, 1.0, 0.0)  # closer than the scenario's, so that some samples touch
     world = CollisionWorld(robot, Scene((), (OtherArm(near, tuple(sc.P_RIGHT)),)), CollisionConfig(padding_m=0.0))
-    own, other = _kinematics(world, 0)
+    own, other = arm_capsule_kinematics(world, 0)
     rng = np.random.default_rng(0)
     qa = rng.uniform(-np.pi, np.pi, (120, 6))
     qb = rng.uniform(-np.pi, np.pi, (120, 6))

@@ -46,8 +46,8 @@ from ..robot import Robot, pose_to_se3
 from ..scene import Obstacle, OtherArm, Scene
 from ..trajectory import Trajectory, time_parameterize
 from .goals import GoalDecision, joint_goal, pose_goal
-from .motion import (ArmStateEstimator, MotionCheck, Prediction, _kinematics, capsule_distances, check_segment,
-                     hold_trajectory)
+from .motion import (ArmStateEstimator, MotionCheck, Prediction, arm_capsule_kinematics, capsule_distances,
+                     check_segment, hold_trajectory)
 from .params import NodeSettings
 
 __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "InputFault", "OK", "WARN",
@@ -767,7 +767,7 @@ class PlannerCore:
         # clearance to the other arm over the threat horizon (and the check's time margin)
         horizon = s.threat_horizon_s + s.check_time_margin_s + s.check_margin_growth * s.threat_horizon_s
         grid = now + np.linspace(0.0, horizon, max(2, int(math.ceil(horizon / 0.1)) + 1))
-        own_kin, other_kin = _kinematics(self.world, 0)
+        own_kin, other_kin = arm_capsule_kinematics(self.world, 0)
         pa = own_kin.points(cands)  # (M, S, 2, 3)
         pb = other_kin.points(pred.at_many(grid))  # (G, T, 2, 3)
         m, g = len(cands), len(grid)

@@ -21,7 +21,7 @@ from ..robot import NDOF, pose_to_se3
 from ..trajectory import Trajectory
 
 __all__ = ["ArmStateEstimator", "Prediction", "MotionCheck", "check_segment", "sample_times", "hold_trajectory",
-           "CapsuleKinematics", "segment_distances", "capsule_distances", "capsule_boxes", "positions_at"]
+           "CapsuleKinematics", "arm_capsule_kinematics", "segment_distances", "capsule_distances", "capsule_boxes", "positions_at"]
 
 
 @dataclass(frozen=True)
@@ -393,7 +393,7 @@ _KIN_CACHE: "weakref.WeakKeyDictionary[CollisionWorld, dict]" = weakref.WeakKeyD
 _KIN_LOCK = threading.Lock()
 
 
-def _kinematics(world: CollisionWorld, arm: int) -> tuple[CapsuleKinematics, CapsuleKinematics]:
+def arm_capsule_kinematics(world: CollisionWorld, arm: int) -> tuple[CapsuleKinematics, CapsuleKinematics]:
     """Capsule kinematics of our arm and of other arm ``arm`` (same URDF, at its base pose) of
     ``world``, built once per world and thread (pinocchio Data is not thread-safe)."""
     key = (arm, threading.get_ident())
@@ -458,7 +458,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
     if check_static or not capsules:
         hits = world.collisions_batch(qs)
     else:
-        own_kin, other_kin = _kinematics(world, arm)
+        own_kin, other_kin = arm_capsule_kinematics(world, arm)
         pa = own_kin.points(qs)
         pb = other_kin.points(prediction.q[None])
         pad = getattr(world, "other_padding_m", world.cfg.padding_m)
@@ -476,7 +476,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
         if stop > 0 and world.cfg.use_capsules:
             # capsules in numpy: our arm at t against the other arm at t + j m(t), j in offsets;
             # the other arm's capsules are computed once on a time grid covering every window
-            own_kin, other_kin = _kinematics(world, arm)
+            own_kin, other_kin = arm_capsule_kinematics(world, arm)
             pa = own_kin.points(qs[:stop]) if pa is None else pa[:stop]
             m = time_margin_s + margin_growth * np.maximum(0.0, times[:stop] - t_from_s)
             offsets = np.array([0.0, -1.0, 1.0, -0.5, 0.5]) if use_margin else np.array([0.0])
