@@ -148,7 +148,7 @@ def _assert_same_requests(a, b) -> None:
 def test_generate_and_read_back(small_ds, dcfg, cfg, robot):
     m = _check_dir_integrity(small_ds)
     assert sorted(m["shards"], key=int) == ["0", "1"]
-    assert m["dataset_config"] == json.loads(json.dumps(ds.asdict(dcfg)))
+    assert m["dataset_config"] == json.loads(json.dumps(ds.config_record(dcfg)))
     assert m["machine"]["us_per_check"] > 0
 
     req, lab = ds.read_dataset(small_ds)
