@@ -187,7 +187,9 @@ class CoreRig:
 
     def __init__(self, robot, cfg, **settings):
         self.clock = Clock()
-        kw = dict(fallback_rrtconnect=True, fallback_time_limit_s=0.05, max_plan_attempts=2, seed=1)
+        # the fake clock stands still while the core plans, so a generous wall-clock budget costs
+        # no simulated time and keeps the plans (and this rig) independent of machine load
+        kw = dict(fallback_rrtconnect=True, fallback_time_limit_s=0.2, plan_budget_s=0.2, max_plan_attempts=2, seed=1)
         kw.update(settings)
         self.core = PlannerCore(robot, cfg, NodeSettings(**kw), (sc.TABLE,), clock=self.clock)
         self.core.command_sink = self._on_command
@@ -279,14 +281,14 @@ class CoreRig:
 
 
 def test_core_stays_safe_under_random_and_malformed_input(robot, cfg):
-    """Thousands of messages: 50 property-based runs of up to 80 events (each ``advance`` feeds
+    """Thousands of messages: 100 property-based runs of up to 80 events (each ``advance`` feeds
     driver and other-arm states at 125 Hz; bad and good states of both arms, the other arm
     anywhere on its sweep, goals of every kind, the driver or the other arm going quiet). The
     core raises nothing but its typed errors for a bad message, reports every recent bad input
     at ERROR, and every command it issues keeps the contract (:class:`Checker`)."""
     total = {"messages": 0, "segments": 0, "holds": 0, "cycles": 0}
 
-    @settings(max_examples=50, deadline=None, derandomize=True, database=None,
+    @settings(max_examples=100, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(events=st.lists(EVENT, min_size=20, max_size=80))
     def run(events):
@@ -314,8 +316,9 @@ def test_core_stays_safe_under_random_and_malformed_input(robot, cfg):
         total["holds"] += rig.checker.holds
 
     run()
-    # thousands of messages (8k-12k here: how many depends on how long the cycles take)
-    assert total["messages"] >= 5000 and total["segments"] >= 5 and total["holds"] >= 5, total
+    # thousands of messages (32k here) and enough segments and holds to check (50 and 43-44
+    # here, on a quiet and on a loaded machine; with 50 examples they were 4-5 and varied with load)
+    assert total["messages"] >= 20000 and total["segments"] >= 20 and total["holds"] >= 20, total
 
 
 def test_core_recovers_after_bad_and_stale_input(robot, cfg):
