@@ -153,12 +153,36 @@ def _resolve_model_dir(path: str) -> Path:
     return p if p.is_absolute() or p.exists() else share_dir() / p
 
 
+def _set_overrides(items: list[str] | None) -> dict:
+    """``--set SECTION.KEY=VALUE`` options as a nested mapping (values parsed as YAML)."""
+    import yaml
+
+    from .errors import ConfigError
+
+    overrides: dict = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set expects SECTION.KEY=VALUE, got {item!r}")
+        node = overrides
+        *parents, leaf = key.split(".")
+        for k in parents:
+            node = node.setdefault(k, {})
+        node[leaf] = yaml.safe_load(value)
+    return overrides
+
+
 def _cmd_eval(args) -> int:
+    from .config import config_from_mapping, read_parameters
     from .evaluation import DEFAULT_VARIANTS, evaluate
+    from .learning.config import merge
     from .learning.inference import SubgoalModel
     from .scene import load_problems
 
     cfg = load_config(args.config)
+    if args.set:  # the parameter file with --set values on top, validated like the file itself
+        cfg = config_from_mapping(merge(read_parameters(args.config), _set_overrides(args.set)),
+                                  where=f"{args.config or 'config'} with --set")
     problems, errors = load_problems(args.problems)
     for e in errors:
         log.error("%s", e)
@@ -203,24 +227,11 @@ def _cmd_demo(args) -> int:
 
 def _cmd_train(args) -> int:
     """Train the PLS CVAE and estimators (pls_planner.learning.train) into a model directory."""
-    import yaml
-
-    from .errors import ConfigError
     from .learning.config import load_learning_config
     from .learning.train import format_metrics, train
     from .robot import Robot
 
-    overrides: dict = {}
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"--set expects SECTION.KEY=VALUE, got {item!r}")
-        node = overrides
-        *parents, leaf = key.split(".")
-        for k in parents:
-            node = node.setdefault(k, {})
-        node[leaf] = yaml.safe_load(value)
-    lcfg = load_learning_config(args.learning_config, overrides)
+    lcfg = load_learning_config(args.learning_config, _set_overrides(args.set))
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
@@ -393,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick-problems", type=int, default=3)
     p.add_argument("--baseline-time-limit-s", type=float, default=None,
                    help="RRTConnect baselines' limit per plan (default planning.time_limit_s; the paper's ran to success)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="override a parameter of --config, e.g. --set pls.t_d_s=0.02 (repeatable)")
     p.add_argument("--seed", type=int, default=0)
     _add_config(p)
     p.set_defaults(fn=_cmd_eval, argv=None)

@@ -118,6 +118,20 @@ def test_eval_quick_writes_summary_in_its_shape(tmp_path):
     assert "Table II" in (out / "tables.md").read_text()
 
 
+def test_eval_set_and_baseline_limit(tmp_path):
+    """--set overrides a parameter of the config (validated like the file: a bad value is refused
+    before any work), and --baseline-time-limit-s is recorded in the tables."""
+    out = tmp_path / "eval"
+    assert main(["eval", str(HARD), "--quick", "--quick-problems", "1", "--runs", "1", "--out", str(out),
+                 "--variants", "RRTConnect,G-L-S", "--set", "pls.t_d_s=0.02", "--set", "pls.model_dir=models/pls_v2",
+                 "--baseline-time-limit-s", "3"]) == 0
+    assert "RRTConnect baselines: 3 s per plan" in (out / "tables.md").read_text()
+    assert json.loads((out / "details.json").read_text())["baseline_time_limit_s"] == 3.0
+    bad = tmp_path / "bad"
+    assert main(["eval", str(HARD), "--quick", "--out", str(bad), "--set", "pls.t_d_s=-1"]) == 2
+    assert not (bad / "summary.json").exists()
+
+
 class _AlwaysFitsModel:
     """A model wrapper whose goal t95 always fits t_d: the rollout must still terminate when
     planning straight to the goal keeps failing."""
