@@ -173,16 +173,15 @@ def _set_overrides(items: list[str] | None) -> dict:
 
 
 def _cmd_eval(args) -> int:
-    from .config import config_from_mapping, read_parameters
+    from .config import config_from_mapping, default_config_path, read_parameters
     from .evaluation import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
     from .learning.inference import SubgoalModel
     from .scene import load_problems
 
-    cfg = load_config(args.config)
-    if args.set:  # the parameter file with --set values on top, validated like the file itself
-        cfg = config_from_mapping(merge(read_parameters(args.config), _set_overrides(args.set)),
-                                  where=f"{args.config or 'config'} with --set")
+    # the parameter file with --set values on top, validated like the file itself
+    cfg = config_from_mapping(merge(read_parameters(args.config), _set_overrides(args.set)),
+                              where=str(args.config or default_config_path()) + (" with --set" if args.set else ""))
     problems, errors = load_problems(args.problems)
     for e in errors:
         log.error("%s", e)

@@ -527,19 +527,19 @@ class PlannerCore:
         q_start = q_now
         if self.segment is not None and self.segment.is_hold:
             q_start = self.segment.target
-            dev = self.start_deviation(q_start, self.clock())
+            t = self.clock()
+            dev = self.start_deviation(q_start, t)
             if dev > s.start_tolerance_rad:
                 # still braking into the hold: a segment from the hold would be refused (it must
                 # start at the measured state), and a new hold would only move the target; an arm
                 # that has not got there in hold_settle_timeout_s is held where it is instead
-                held_s = self.clock() - self.segment.start_s
+                held_s = t - self.segment.start_s
                 if held_s > s.hold_settle_timeout_s:
                     why = (f"the arm did not settle into the hold in {held_s:.2f} s ({dev:.3f} rad off): "
                            "holding at the measured state")
                     self._hold(out, q_now, why)
                     out.level, out.message = WARN, why
                     return
-                out.level = worse(out.level, OK)
                 out.message = (f"{out.message}; " if out.message else "") + (
                     f"settling into the hold ({dev:.3f} rad off), planning when at rest")
                 out.values["settling_rad"] = dev

@@ -49,24 +49,16 @@ class Prediction:
         v = float(np.linalg.norm(self.v))
         if self.a is None:
             return v
-        return max(v, float(np.linalg.norm(self._velocity_after(np.array([0.5]))[0])))
+        return max(v, float(np.linalg.norm(self._motion(np.array([0.5]))[1][0])))
 
     @property
     def moving(self) -> bool:
         return float(np.linalg.norm(self.v)) > 1e-6 or (self.a is not None and float(np.linalg.norm(self.a)) > 1e-6)
 
-    def _velocity_after(self, dt: np.ndarray) -> np.ndarray:
-        v1 = self.v[None, :] + dt[:, None] * self.a[None, :]
-        braking = self.a * self.v < 0
-        v1 = np.where(braking[None, :] & (v1 * self.v[None, :] < 0), 0.0, v1)
-        if self.v_max is not None:
-            v1 = np.clip(v1, -self.v_max, self.v_max)
-        return v1
-
-    def _offsets(self, dt: np.ndarray) -> np.ndarray:
-        """(N,) time offsets -> (N, n) displacements."""
+    def _motion(self, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) time offsets -> (N, n) displacements and (N, n) velocities then."""
         if self.a is None:
-            return dt[:, None] * self.v[None, :]
+            return dt[:, None] * self.v[None, :], np.broadcast_to(self.v[None, :], (len(dt), len(self.v)))
         v, a = self.v[None, :], self.a[None, :]
         safe_a = np.where(np.abs(a) > 1e-12, a, 1.0)
         braking = (a * v < 0)
@@ -78,10 +70,9 @@ class Prediction:
             to_cap = np.where(np.abs(a) > 1e-12, (np.sign(a) * vm - v) / safe_a, np.inf)
             t_acc = np.where(~braking, np.maximum(0.0, to_cap), t_acc)
         t1 = np.minimum(dt[:, None], t_acc)
-        d = v * t1 + 0.5 * a * t1 * t1
-        v_end = v + a * t1  # zero (stopped) or the capped speed after t_acc
-        v_end = np.where(braking, 0.0, v_end)
-        return d + v_end * np.maximum(0.0, dt[:, None] - t1)
+        v1 = v + a * t1  # the velocity at dt: zero once stopped, the capped speed once there
+        v1 = np.where(braking & (dt[:, None] >= t_acc), 0.0, v1)
+        return v * t1 + 0.5 * a * t1 * t1 + v1 * np.maximum(0.0, dt[:, None] - t1), v1
 
     def at(self, t: float) -> np.ndarray:
         return self.at_many(np.array([float(t)]))[0]
@@ -91,7 +82,7 @@ class Prediction:
         dt = np.maximum(0.0, np.atleast_1d(np.asarray(t, dtype=float)) - self.t_ref)
         if self.horizon_s > 0:
             dt = np.minimum(dt, self.horizon_s)
-        q = self.q[None, :] + self._offsets(dt)
+        q = self.q[None, :] + self._motion(dt)[0]
         if self.lower is not None and self.upper is not None:
             q = np.clip(q, self.lower, self.upper)
         return q
@@ -168,8 +159,7 @@ class ArmStateEstimator:
             return self._reported_v.copy()
         if len(self._buf) < 2:
             return np.zeros_like(self._buf[-1][1])
-        t_last = self._buf[-1][0]
-        pts = [(t, q) for t, q in self._buf if t >= t_last - self.window_s]
+        pts = self._window_locked()
         if len(pts) < 2:
             pts = list(self._buf)[-2:]
         ts = np.array([p[0] for p in pts])
@@ -180,16 +170,18 @@ class ArmStateEstimator:
             return np.zeros(qs.shape[1])
         return (tc @ (qs - qs.mean(axis=0))) / den
 
+    def _window_locked(self) -> list[tuple[float, np.ndarray]]:
+        """The states of the last ``window_s`` seconds (from the latest one back)."""
+        t_last = self._buf[-1][0]
+        return [(t, q) for t, q in self._buf if t >= t_last - self.window_s]
+
     def _quadratic_locked(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Velocity at the latest state and acceleration, from a least-squares parabola through
         the positions of the last ``window_s`` seconds (None with fewer than 4 states there)."""
-        if len(self._buf) < 4:
-            return None
-        t_last = self._buf[-1][0]
-        pts = [(t, q) for t, q in self._buf if t >= t_last - self.window_s]
+        pts = self._window_locked()
         if len(pts) < 4:
             return None
-        ts = np.array([p[0] for p in pts]) - t_last
+        ts = np.array([p[0] for p in pts]) - pts[-1][0]
         qs = np.array([p[1] for p in pts])
         A = np.stack([np.ones_like(ts), ts, 0.5 * ts * ts], axis=1)
         if np.linalg.matrix_rank(A) < 3:
