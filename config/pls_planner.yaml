@@ -52,6 +52,11 @@ pls_planner:
       shaping_fallback_s: 0.2  # beyond the paper: a shaped plan to the goal continues over the full range after this (0: never)
       final_fallback_s: 1.0    # beyond the paper: trials spent -> full-range RRTConnect to the goal for up to this long (0: off)
       fallback_after_failures: 2  # ... or as soon as this many plans in a row failed (0: only when the trials are spent)
+      final_fallback_shaped_s: 0.2  # beyond the paper: ... range-shaped for this long first, then over the full range (0: full range only)
+      shortcut_path: true      # beyond the paper: a whole planned problem (`pls eval`, PlsPlanner.solve) is shortened by greedy vertex skipping; its time counts in the path time
+      subgoal_limit_t95_factor: 0.0  # beyond the paper: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s)
+      subgoal_limit_min_s: 0.02
+      avoid_failed_rad: 0.0    # beyond the paper: candidates this near [rad] a subgoal that failed from the same state are not chosen again (0: off)
       line_check: false        # beyond the paper (variant suffix -V): straight segments to the goal and the best candidates first
       line_check_candidates: 16
       inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)

@@ -116,6 +116,20 @@ def _cmd_problems(args) -> int:
     from .scene import write_problems
 
     cfg = load_config(args.config)
+    if args.add_reference:
+        from .problem_sets import add_references
+        from .scene import load_problems
+
+        problems, errors = load_problems(args.add_reference)
+        if errors:
+            for e in errors:
+                log.error("%s", e)
+            return 1
+        problems = add_references(problems, cfg, time_limit_s=args.reference_time_limit_s, runs=args.reference_runs)
+        write_problems(args.out, problems)
+        solved = sum(p.meta["reference"]["path_length_rad"] is not None for p in problems)
+        print(f"wrote {len(problems)} problems with references ({solved} solved) to {args.out}")
+        return 0
     if args.family == "hard":
         from .problem_sets import generate_hard_problems
 
@@ -348,6 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--prefix", default="p")
     p.add_argument("--solve-time-limit-s", type=float, default=2.0)
+    p.add_argument("--add-reference", metavar="FILE", help="instead: store a reference path length in every "
+                   "problem of FILE (best of --reference-runs BIT* runs), written to --out (may be FILE)")
+    p.add_argument("--reference-time-limit-s", type=float, default=10.0)
+    p.add_argument("--reference-runs", type=int, default=3)
     p.add_argument("--out", required=True)
     _add_config(p)
     p.set_defaults(fn=_cmd_problems)

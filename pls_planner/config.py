@@ -123,6 +123,11 @@ class SubgoalConfig:
     shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
     final_fallback_s: float = 0.0  # ours: when the trials are spent, full-range RRTConnect to the goal for this long (0: off, the paper)
     fallback_after_failures: int = 0  # ours: ... or as soon as this many plans in a row failed (0: only when the trials are spent)
+    final_fallback_shaped_s: float = 0.0  # ours: with range shaping, the final fallback plans range-shaped for this long [s] first, then over the full range (0: full range only)
+    subgoal_limit_t95_factor: float = 0.0  # ours: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s)
+    subgoal_limit_min_s: float = 0.02  # ours: the least budget of a subgoal plan under subgoal_limit_t95_factor [s]
+    avoid_failed_rad: float = 0.0  # ours: candidates within this joint distance [rad] of a subgoal that failed from the same state are not chosen again (0: off)
+    shortcut_path: bool = False  # ours: solve() shortens the whole path by greedy vertex skipping; its time counts in the path time
     line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
     line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
     inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
@@ -210,6 +215,10 @@ def _validate(cfg: PlsConfig) -> None:
     positive("pls.subgoal_time_limit_s", cfg.pls.subgoal_time_limit_s)
     non_negative("pls.shaping_fallback_s", cfg.pls.shaping_fallback_s)
     non_negative("pls.final_fallback_s", cfg.pls.final_fallback_s)
+    non_negative("pls.final_fallback_shaped_s", cfg.pls.final_fallback_shaped_s)
+    non_negative("pls.subgoal_limit_t95_factor", cfg.pls.subgoal_limit_t95_factor)
+    positive("pls.subgoal_limit_min_s", cfg.pls.subgoal_limit_min_s)
+    non_negative("pls.avoid_failed_rad", cfg.pls.avoid_failed_rad)
     if not (0.5 <= cfg.pls.confidence < 1.0):
         raise ConfigError(f"pls.confidence must be in [0.5, 1), got {cfg.pls.confidence}")
     if cfg.pls.fallback_after_failures < 0:

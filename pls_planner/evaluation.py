@@ -9,6 +9,7 @@ in the paper), ``cdf.png`` (planning-time CDFs per variant) and ``histogram.png`
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -23,6 +24,7 @@ from .collision import CollisionWorld, validate_problem
 from .config import PlsConfig
 from .errors import ConfigError
 from .planning import plan, reference_path
+from .problem_sets import stored_reference_length
 from .pls import PlsPlanner, SubgoalModelLike, Variant
 from .robot import Robot
 from .scene import Problem
@@ -60,6 +62,8 @@ class _Acc:
     t2_lengths: list = field(default_factory=list)
     t2_inference_s: list = field(default_factory=list)
     t2_steps: list = field(default_factory=list)
+    t2_raw_lengths: list = field(default_factory=list)
+    t2_shortcut_s: list = field(default_factory=list)
 
 
 def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfig, out_dir: str | Path,
@@ -82,6 +86,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
     base_cfg = replace(cfg.planning, planner="rrtconnect",
                        time_limit_s=baseline_time_limit_s or cfg.planning.time_limit_s)
     invalid, dropped_easy, per_problem, ref_lengths = [], [], [], []
+    n_stored = 0  # problems whose reference length is stored in the problem file
     bar = tqdm(problems, desc="eval", unit="problem", disable=not progress)
     for prob in bar:
         world = CollisionWorld(robot, prob.scene, cfg.collision)
@@ -94,10 +99,15 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         if select_hard and not all(r.solved and r.time_s >= hard_threshold_s for r in base):
             dropped_easy.append(prob.id)
             continue
-        ref = reference_path(world, prob.start, prob.goal,
-                             replace(cfg.planning, reference_time_limit_s=reference_time_limit_s or cfg.planning.reference_time_limit_s))
-        if ref.solved:
-            ref_lengths.append(ref.path_length_rad)
+        stored = stored_reference_length(prob)
+        if stored is not None:  # the problem file's own (pls problems --add-reference)
+            ref_lengths.append(stored)
+            n_stored += 1
+        else:
+            ref = reference_path(world, prob.start, prob.goal, replace(
+                cfg.planning, reference_time_limit_s=reference_time_limit_s or cfg.planning.reference_time_limit_s))
+            if ref.solved:
+                ref_lengths.append(ref.path_length_rad)
         ctx = planner.context(prob.scene, world)
         row = {"id": prob.id, "rrt_mean_s": _mean([r.time_s for r in base]), "variants": {}}
         for var in parsed:
@@ -139,12 +149,18 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                     a.t2_path_checks.append(res.checks)
                     a.t2_lengths.append(res.path_length_rad)
                     a.t2_steps.append(len(res.steps))
+                    a.t2_raw_lengths.append(res.raw_path_length_rad)
+                    a.t2_shortcut_s.append(res.shortcut_time_s)
             row["variants"][var.name] = {"success": _mean(succ)}
         per_problem.append(row)
     n = len(per_problem)
     summary = {"problems": n, "runs": runs, "variants": {}, "reference_path_length_rad": _mean(ref_lengths)}
     details = {"invalid": invalid, "dropped_not_hard": dropped_easy, "per_problem": per_problem, "variants": {},
-               "baseline_time_limit_s": base_cfg.time_limit_s}
+               "baseline_time_limit_s": base_cfg.time_limit_s,
+               "reference": {"stored": n_stored, "computed": n - n_stored,
+                             "computed_time_limit_s": reference_time_limit_s or cfg.planning.reference_time_limit_s},
+               "shortcut_path": cfg.pls.shortcut_path,
+               "config": {k: dataclasses.asdict(getattr(cfg, k)) for k in ("pls", "planning", "range_shaping")}}
     for var in parsed:
         a = acc[var.name]
         summary["variants"][var.name] = {
@@ -157,6 +173,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         details["variants"][var.name] = {
             "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
             "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
+            "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
             "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times,
             "t1_solved": a.t1_solved, "t2_subgoal_solved": a.t2_subgoal_solved}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -189,16 +206,25 @@ def tables_markdown(summary: dict, details: dict) -> str:
         t = v["table1"]
         lines.append(f"| {name} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
                      f"{_num(t['mean_s'])} | {_num(t['std_s'])} | {_num(t['mean_checks'], '{:.0f}')} |")
+    sc = bool(details.get("shortcut_path"))
     lines += ["", "**Table II: planning to final goals** (distribution over the subgoal plans, a failed plan counting as a miss; path time = sum of "
-              "subgoal planning times; length in joint space)", "",
-              "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | path checks | inference/step [ms] |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "subgoal planning times" + (" + the PLS path's shortcut (RRTConnect's path is not shortened)" if sc else "")
+              + "; length in joint space)", "",
+              "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | "
+              + ("before shortcut [rad] | shortcut [ms] | " if sc else "") + "path checks | inference/step [ms] |",
+              "|---|---|---|---|---|---|---|---|" + ("---|---|" if sc else "") + "---|---|"]
     for name, v in summary["variants"].items():
         t, d = v["table2"], details["variants"][name]
+        extra = (f"{_num(d.get('raw_path_length_rad'), '{:.2f}')} | {_num(d.get('shortcut_ms'), '{:.1f}')} | "
+                 if sc and name not in ("RRTConnect", "RRTConnect-S") else "- | - | " if sc else "")
         lines.append(f"| {name} | {_pct(t['success'])} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
                      f"{_num(t['path_time_s'])} | {_num(t['subgoal_time_s'])} | {_num(t['path_length_rad'], '{:.2f}')} | "
-                     f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} |")
-    lines += ["", f"Reference optimal planner (BIT*) path length: {_num(summary['reference_path_length_rad'], '{:.2f}')} rad.", ""]
+                     + extra + f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} |")
+    ref = details.get("reference") or {}
+    how = (f"stored in the problem file for {ref['stored']} problems (best of several long runs, shortcut as PLS paths)"
+           + (f", computed here ({ref['computed_time_limit_s']:g} s) for {ref['computed']}" if ref.get("computed") else "")
+           if ref.get("stored") else "computed here, one run per problem")
+    lines += ["", f"Reference optimal planner (BIT*) path length: {_num(summary['reference_path_length_rad'], '{:.2f}')} rad, {how}.", ""]
     return "\n".join(lines)
 
 

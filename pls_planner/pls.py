@@ -19,7 +19,7 @@ import numpy as np
 
 from .collision import CollisionWorld
 from .config import PlsConfig, SubgoalConfig
-from .planning import PlanResult, PlanStatus, path_length, plan
+from .planning import PlanResult, PlanStatus, path_length, plan, skip_vertices
 from .robot import NDOF, Robot
 from .scene import Problem, Scene
 from .selection import Choice, Selection, select
@@ -94,19 +94,26 @@ class Step:
 
 @dataclass(frozen=True)
 class PlsResult:
-    """A whole problem. ``path``: (N, 6) joint path through every reached subgoal;
-    ``planning_time_s``: sum of the subgoal planning times (the paper's path time);
-    ``total_time_s``: including generation and prediction."""
+    """A whole problem. ``path``: (N, 6) joint path through every reached subgoal, shortened
+    when ``pls.shortcut_path`` (``raw_path``: before; ``shortcut_time_s``: what shortening
+    took, 0 when off); ``planning_time_s``: sum of the subgoal planning times (the paper's path
+    time) plus the shortening; ``total_time_s``: including generation and prediction."""
 
     reached_goal: bool
     steps: tuple[Step, ...]
     path: np.ndarray
     trials: int
     total_time_s: float
+    raw_path: np.ndarray | None = field(default=None, repr=False)
+    shortcut_time_s: float = 0.0
 
     @property
     def planning_time_s(self) -> float:
-        return float(sum(s.plan.time_s for s in self.steps))
+        return float(sum(s.plan.time_s for s in self.steps)) + self.shortcut_time_s
+
+    @property
+    def raw_path_length_rad(self) -> float:
+        return path_length(self.path if self.raw_path is None else self.raw_path)
 
     @property
     def checks(self) -> int:
@@ -141,14 +148,15 @@ class PlsPlanner:
         return Context(w, self.model.encode(scene))
 
     def plan_to(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
-                time_limit_s: float, fallback_full_range: bool = False) -> PlanResult:
+                time_limit_s: float, fallback_full_range: bool = False, shaped_for_s: float | None = None) -> PlanResult:
         """RRTConnect from ``current`` to ``target`` within ``time_limit_s``, range-shaped
         (paper III-E) when ``shaping``. With ``fallback_full_range`` (used for plans to the
         goal, beyond the paper), a shaped plan that has not succeeded after
         ``pls.shaping_fallback_s`` continues over the full range, since the shaped box can
         exclude every solution; time and checks add up. Subgoal plans do not fall back: a
-        subgoal that is slow to reach is given up for another."""
-        fallback = self.cfg.pls.shaping_fallback_s if fallback_full_range else 0.0
+        subgoal that is slow to reach is given up for another. ``shaped_for_s``: that many
+        seconds instead of ``pls.shaping_fallback_s``."""
+        fallback = (self.cfg.pls.shaping_fallback_s if shaped_for_s is None else shaped_for_s) if fallback_full_range else 0.0
         if not shaping:
             return plan(ctx.world, current, target, self.cfg.planning, time_limit_s=time_limit_s)
         first_budget = min(time_limit_s, fallback) if fallback > 0 else time_limit_s
@@ -161,9 +169,14 @@ class PlsPlanner:
                        motions=first.motions + rest.motions, planner=f"{first.planner}+{rest.planner}")
 
     def step(self, ctx: Context, current: Sequence[float], goal: Sequence[float], rng: np.random.Generator,
-             variant: Variant | None = None, pcfg: SubgoalConfig | None = None, allow_direct: bool = True) -> Step:
+             variant: Variant | None = None, pcfg: SubgoalConfig | None = None, allow_direct: bool = True,
+             avoid: Sequence[np.ndarray] = ()) -> Step:
         """One cycle from ``current`` towards ``goal`` (6,) [rad]: plan to the goal when its
         predicted t95 fits t_d, else generate a batch, select a subgoal and plan to it.
+        ``avoid``: subgoals that failed from ``current``; with ``pls.avoid_failed_rad`` > 0,
+        candidates that near them are not chosen (beyond the paper). With
+        ``pls.subgoal_limit_t95_factor`` > 0 a subgoal plan gets that many times its
+        predicted t95 (see :func:`subgoal_time_limit`).
 
         With the variant's ``line_check`` (beyond the paper), the straight segment to the goal
         and then to up to ``pls.line_check_candidates`` collision-free candidates, in the
@@ -186,6 +199,9 @@ class PlsPlanner:
                         lines.result(cur, g))
         cands = np.clip(self.model.sample(ctx.embedding, cur, g, p.batch_size, rng), self.robot.lower, self.robot.upper)
         valid = ctx.world.valid_batch(cands)
+        if len(avoid) and p.avoid_failed_rad > 0:
+            d = np.linalg.norm(cands[:, None, :] - np.asarray(avoid, dtype=float)[None], axis=2).min(axis=1)
+            valid = valid & (d > p.avoid_failed_rad)
         ts = self.model.t95(ctx.embedding, np.repeat(cur[None], len(cands), 0), cands, v.distribution,
                             p.confidence, p.conformal)
         tg = None
@@ -206,7 +222,7 @@ class PlsPlanner:
             return Step("subgoal", cur, np.nan, np.nan, False, 0, 0, inf, res, cands)
         k = choice.index
         target = cands[k]
-        res = lines.added(self.plan_to(ctx, cur, target, v.shaping, p.subgoal_time_limit_s))
+        res = lines.added(self.plan_to(ctx, cur, target, v.shaping, subgoal_time_limit(p, float(ts[k]))))
         return Step("subgoal", target, float(ts[k]), float(tg[k]) if tg is not None else np.nan, choice.fits,
                     choice.n_valid, choice.n_fitting, inf, res, cands)
 
@@ -224,7 +240,9 @@ class PlsPlanner:
 
         Beyond the paper, with ``pls.final_fallback_s`` > 0: when the trials are spent, or after
         ``pls.fallback_after_failures`` failed plans in a row, full-range RRTConnect plans from
-        where the rollout stands to the goal; its time counts in the path time."""
+        where the rollout stands to the goal; its time counts in the path time. With
+        ``pls.shortcut_path`` the reached path is shortened (:func:`planning.skip_vertices`),
+        and that time counts too."""
         t0 = time.perf_counter()
         ctx = ctx or self.context(problem.scene)
         p = self.cfg.pls
@@ -241,11 +259,14 @@ class PlsPlanner:
         reached = False
         direct = True  # a failed plan to the goal is not retried from the same state
         failures = 0  # failed plans in a row
+        failed_here: list[np.ndarray] = []  # subgoals that failed from ``cur``
         while trials < p.max_trials:
-            st = self.step(ctx, cur, goal, rng, v, allow_direct=direct)
+            st = self.step(ctx, cur, goal, rng, v, allow_direct=direct, avoid=failed_here)
             steps.append(st)
             if st.kind == "subgoal":
                 trials += 1
+                if not st.solved and st.n_valid:
+                    failed_here.append(st.target)
             else:
                 direct = st.solved
             failures = 0 if st.solved else failures + 1
@@ -255,16 +276,35 @@ class PlsPlanner:
                 path.extend(st.plan.path[1:])
                 cur = st.target.copy()
                 direct = True
+                failed_here = []
                 if st.kind == "goal" or np.linalg.norm(cur - goal) < 1e-6:
                     reached = True
                     break
         if not reached and p.final_fallback_s > 0:  # beyond the paper: never worse than RRTConnect from here
-            res = plan(ctx.world, cur, goal, self.cfg.planning, time_limit_s=p.final_fallback_s)
+            shaped = v.shaping and p.final_fallback_shaped_s > 0
+            res = self.plan_to(ctx, cur, goal, shaped, p.final_fallback_s, fallback_full_range=shaped,
+                               shaped_for_s=p.final_fallback_shaped_s)
             steps.append(Step("goal", goal, np.nan, np.nan, False, 1, 0, 0.0, replace(res, planner=f"fallback:{res.planner}")))
             if res.solved:
                 path.extend(res.path[1:])
                 reached = True
-        return PlsResult(reached, tuple(steps), np.array(path), trials, time.perf_counter() - t0)
+        raw = np.array(path)
+        if not (reached and p.shortcut_path):
+            return PlsResult(reached, tuple(steps), raw, trials, time.perf_counter() - t0)
+        ts = time.perf_counter()
+        short = skip_vertices(ctx.world, raw, self.cfg.planning.resolution_rad)
+        return PlsResult(reached, tuple(steps), short, trials, time.perf_counter() - t0, raw,
+                         time.perf_counter() - ts)
+
+
+def subgoal_time_limit(p: SubgoalConfig, t95_s: float) -> float:
+    """RRTConnect's budget for a subgoal plan [s]: ``subgoal_time_limit_s``, or with
+    ``subgoal_limit_t95_factor`` > 0 that many times the subgoal's predicted t95, within
+    [``subgoal_limit_min_s``, ``subgoal_time_limit_s``] (beyond the paper: a plan that has run
+    several times its predicted t95 is in the heavy tail, and another subgoal is cheaper)."""
+    if p.subgoal_limit_t95_factor <= 0 or not np.isfinite(t95_s):
+        return p.subgoal_time_limit_s
+    return float(min(p.subgoal_time_limit_s, max(p.subgoal_limit_min_s, p.subgoal_limit_t95_factor * t95_s)))
 
 
 def preference_order(mode: Selection | None, valid: np.ndarray, t95_start: np.ndarray, t95_goal: np.ndarray | None,

@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from .collision import CollisionWorld
 from .config import PlsConfig
-from .planning import plan
+from .planning import path_length, plan, skip_vertices
 from .robot import Robot
 from .scene import Problem
 from .scene_families import make_scene, sample_start_goal
@@ -104,3 +104,41 @@ def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str
     bar.close()
     log.info("%d hard problems from %d attempts", len(out), attempts)
     return out
+
+
+def add_references(problems: list[Problem], cfg: PlsConfig, *, time_limit_s: float = 10.0, runs: int = 3,
+                   progress: bool = True) -> list[Problem]:
+    """Each problem with a stored reference path length in ``meta["reference"]``: the shortest
+    of ``runs`` runs of the reference optimal planner (``planning.reference_planner``, BIT*),
+    each ``time_limit_s`` over the full range, before and after the greedy vertex skipping PLS
+    paths get (:func:`planning.skip_vertices`). ``pls eval`` compares against the stored value,
+    so the length ratio no longer moves with the machine's load between runs. A problem no run
+    solves gets ``path_length_rad: null``."""
+    if not (time_limit_s > 0 and runs >= 1):
+        raise ValueError(f"reference needs time_limit_s > 0 and runs >= 1, got {time_limit_s!r}, {runs!r}")
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    out: list[Problem] = []
+    for prob in tqdm(problems, desc="references", unit="problem", disable=not progress):
+        world = CollisionWorld(robot, prob.scene, cfg.collision)
+        raw, short = [], []
+        for _ in range(runs):
+            res = plan(world, prob.start, prob.goal, cfg.planning, planner=cfg.planning.reference_planner,
+                       time_limit_s=time_limit_s)
+            if res.solved:
+                raw.append(res.path_length_rad)
+                short.append(path_length(skip_vertices(world, res.path, cfg.planning.resolution_rad)))
+        ref = {"planner": cfg.planning.reference_planner, "time_limit_s": time_limit_s, "runs": runs,
+               "solved_runs": len(raw), "path_length_rad": round(min(raw), 4) if raw else None,
+               "shortcut_path_length_rad": round(min(short), 4) if short else None}
+        out.append(replace(prob, meta={**prob.meta, "reference": ref}))
+    return out
+
+
+def stored_reference_length(prob: Problem) -> float | None:
+    """The problem's stored reference length [rad] (see :func:`add_references`): the shortcut
+    one, as PLS paths are compared after their shortcut; None when not stored or not solved."""
+    ref = prob.meta.get("reference") if isinstance(prob.meta, dict) else None
+    if not isinstance(ref, dict):
+        return None
+    v = ref.get("shortcut_path_length_rad")
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 else None

@@ -95,7 +95,7 @@ def test_rollout_reaches_goals_on_hard_problems(robot, model):
         if res.reached_goal:
             reached += 1
             assert np.allclose(res.path[-1], prob.goal)
-            assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
+            assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps) + res.shortcut_time_s)
     assert reached >= 2
 
 
@@ -200,7 +200,119 @@ def test_final_fallback_plans_to_the_goal_when_the_trials_are_spent(robot, model
     res = PlsPlanner(robot, _FoldedModel(model), on).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
     assert res.reached_goal and res.steps[-1].plan.planner.startswith("fallback:")
     np.testing.assert_allclose(res.path[-1], b)
-    assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps))
+    assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps) + res.shortcut_time_s)
     early = replace(on, pls=replace(on.pls, max_trials=8, fallback_after_failures=1))
     res = PlsPlanner(robot, _FoldedModel(model), early).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
     assert res.reached_goal and res.trials == 1  # the first failed step sends it to the fallback
+
+
+def test_shortcut_path_is_shorter_free_and_counted_in_the_path_time(robot, model):
+    """pls.shortcut_path: the reached path keeps its ends, is no longer than the raw one, every
+    edge of it is collision-free, and the shortening's time is part of the path time."""
+    from dataclasses import replace
+
+    base = load_config()
+    cfg = replace(base, pls=replace(base.pls, shortcut_path=True, t_d_s=0.01))
+    problems, _ = load_problems(HARD)
+    prob = problems[0]
+    planner = PlsPlanner(robot, model, cfg)
+    ctx = planner.context(prob.scene)
+    res = planner.solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"), ctx)
+    assert res.reached_goal and res.raw_path is not None
+    np.testing.assert_allclose(res.path[0], prob.start)
+    np.testing.assert_allclose(res.path[-1], prob.goal)
+    assert res.path_length_rad <= res.raw_path_length_rad + 1e-9
+    assert all(ctx.world.motion_valid(a, b, cfg.planning.resolution_rad) for a, b in zip(res.path[:-1], res.path[1:]))
+    assert res.shortcut_time_s > 0
+    assert res.planning_time_s == pytest.approx(sum(s.plan.time_s for s in res.steps) + res.shortcut_time_s)
+    off = PlsPlanner(robot, model, replace(cfg, pls=replace(cfg.pls, shortcut_path=False)))
+    res = off.solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"), ctx)
+    assert res.raw_path is None and res.shortcut_time_s == 0.0
+
+
+class _TwoCandidatesModel:
+    """Proposes only two configurations, both fitting t_d; the first is nearer the goal."""
+
+    def __init__(self, inner, first, second):
+        self.inner, self.cands = inner, np.array([first, second], dtype=float)
+
+    def encode(self, scene):
+        return self.inner.encode(scene)
+
+    def sample(self, emb, start, goal, n, rng):
+        return self.cands[np.arange(n) % 2]
+
+    def t95(self, emb, from_q, to_q, dist="lognormal", confidence=0.95, conformal=True):
+        to_q = np.atleast_2d(to_q)
+        return 0.001 + 0.001 * (np.linalg.norm(to_q - self.cands[1], axis=1) < 1e-9)
+
+
+def test_avoid_failed_subgoals_and_t95_scaled_subgoal_limit(robot, model):
+    """pls.avoid_failed_rad: a subgoal that failed from the current state is not chosen again;
+    pls.subgoal_limit_t95_factor: a subgoal plan's budget follows its predicted t95 within the limits."""
+    from dataclasses import replace
+
+    from pls_planner.pls import subgoal_time_limit
+    from pls_planner.scene import Scene
+
+    base = load_config()
+    cfg = replace(base, pls=replace(base.pls, avoid_failed_rad=0.1, direct_to_goal=False))
+    first = np.array([0.5, -1.2, 1.2, -1.57, -1.57, 0.0])
+    second = np.array([-0.5, -1.2, 1.2, -1.57, -1.57, 0.0])
+    planner = PlsPlanner(robot, _TwoCandidatesModel(model, first, second), cfg)
+    ctx = planner.context(Scene())
+    cur, goal = np.array([0.0, -1.2, 1.2, -1.57, -1.57, 0.0]), np.array([1.0, -1.2, 1.2, -1.57, -1.57, 0.0])
+    rng = np.random.default_rng(0)
+    v = Variant.parse("G-L-S")
+    # goal-oriented picks the one nearer the goal ...
+    np.testing.assert_allclose(planner.step(ctx, cur, goal, rng, v).target, first)
+    # ... unless it failed from here; with avoidance off, it is chosen again
+    np.testing.assert_allclose(planner.step(ctx, cur, goal, rng, v, avoid=[first + 0.01]).target, second)
+    off = PlsPlanner(robot, planner.model, replace(cfg, pls=replace(cfg.pls, avoid_failed_rad=0.0)))
+    np.testing.assert_allclose(off.step(ctx, cur, goal, rng, v, avoid=[first]).target, first)
+    p = replace(base.pls, subgoal_time_limit_s=0.1, subgoal_limit_t95_factor=4.0, subgoal_limit_min_s=0.02)
+    assert subgoal_time_limit(p, 0.001) == pytest.approx(0.02)
+    assert subgoal_time_limit(p, 0.01) == pytest.approx(0.04)
+    assert subgoal_time_limit(p, 0.5) == pytest.approx(0.1)
+    assert subgoal_time_limit(replace(p, subgoal_limit_t95_factor=0.0), 0.01) == pytest.approx(0.1)
+
+
+def test_final_fallback_range_shaped_first(robot, model):
+    """pls.final_fallback_shaped_s: the fallback first plans inside the range-shaped box."""
+    from dataclasses import replace
+
+    from pls_planner.planning import shaped_bounds
+
+    base = load_config()
+    problems, _ = load_problems(HARD)
+    prob = problems[0]
+    cfg = replace(base, pls=replace(base.pls, final_fallback_s=5.0, final_fallback_shaped_s=5.0, max_trials=1))
+    res = PlsPlanner(robot, _FoldedModel(model), cfg).solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert res.reached_goal and res.steps[-1].plan.planner.startswith("fallback:")
+    lo, hi = shaped_bounds(prob.start, prob.goal, base.range_shaping.padding_rad, robot.lower, robot.upper)
+    assert np.all(res.path >= lo - 1e-9) and np.all(res.path <= hi + 1e-9)
+
+
+def test_stored_reference_is_used_by_eval(tmp_path):
+    """pls problems --add-reference stores the best BIT* length (and its shortcut) in each
+    problem; pls eval then reports that stored value instead of planning its own."""
+    src = share_dir() / "data" / "problems" / "example.jsonl"
+    ref_file = tmp_path / "ref.jsonl"
+    assert main(["problems", "--add-reference", str(src), "--reference-time-limit-s", "0.3", "--reference-runs", "2",
+                 "--out", str(ref_file)]) == 0
+    problems, errors = load_problems(ref_file)
+    assert not errors and problems
+    refs = [p.meta["reference"] for p in problems]
+    solved = [r for r in refs if r["path_length_rad"] is not None]
+    assert solved and all(r["shortcut_path_length_rad"] <= r["path_length_rad"] + 1e-6 for r in solved)
+    one = tmp_path / "one.jsonl"
+    first = next(line for line, r in zip(ref_file.read_text().splitlines(), refs) if r["path_length_rad"] is not None)
+    one.write_text(first + "\n")
+    out = tmp_path / "eval"
+    assert main(["eval", str(one), "--quick", "--runs", "1", "--out", str(out), "--variants", "RRTConnect,G-L-S",
+                 "--set", "pls.shortcut_path=true"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reference_path_length_rad"] == pytest.approx(solved[0]["shortcut_path_length_rad"])
+    details = json.loads((out / "details.json").read_text())
+    assert details["reference"]["stored"] == 1 and details["shortcut_path"] is True
+    assert "stored in the problem file" in (out / "tables.md").read_text()
