@@ -60,9 +60,11 @@ class _Acc:
     t2_path_times: list = field(default_factory=list)
     t2_path_checks: list = field(default_factory=list)
     t2_lengths: list = field(default_factory=list)
+    t2_length_ratios: list = field(default_factory=list)  # per rollout: length / its problem's reference
     t2_inference_s: list = field(default_factory=list)
     t2_steps: list = field(default_factory=list)
     t2_raw_lengths: list = field(default_factory=list)
+    t2_fallback: list = field(default_factory=list)
     t2_shortcut_s: list = field(default_factory=list)
 
 
@@ -99,15 +101,16 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         if select_hard and not all(r.solved and r.time_s >= hard_threshold_s for r in base):
             dropped_easy.append(prob.id)
             continue
-        stored = stored_reference_length(prob)
-        if stored is not None:  # the problem file's own (pls problems --add-reference)
-            ref_lengths.append(stored)
+        ref_len: float | None = None
+        if "reference" in prob.meta:  # the problem file's own (pls problems --add-reference); null: not solved
+            ref_len = stored_reference_length(prob)
             n_stored += 1
         else:
             ref = reference_path(world, prob.start, prob.goal, replace(
                 cfg.planning, reference_time_limit_s=reference_time_limit_s or cfg.planning.reference_time_limit_s))
-            if ref.solved:
-                ref_lengths.append(ref.path_length_rad)
+            ref_len = ref.path_length_rad if ref.solved else None
+        if ref_len is not None:
+            ref_lengths.append(ref_len)
         ctx = planner.context(prob.scene, world)
         row = {"id": prob.id, "rrt_mean_s": _mean([r.time_s for r in base]), "variants": {}}
         for var in parsed:
@@ -125,6 +128,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                 a.t2_path_times += [r.time_s for r in runs_v if r.solved]
                 a.t2_path_checks += [r.checks for r in runs_v if r.solved]
                 a.t2_lengths += [r.path_length_rad for r in runs_v if r.solved]
+                if ref_len:
+                    a.t2_length_ratios += [r.path_length_rad / ref_len for r in runs_v if r.solved]
                 continue
             # Table I: one selected subgoal from the start, planned N times
             st = planner.step(ctx, prob.start, prob.goal, rng, var, allow_direct=False)
@@ -144,10 +149,13 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                 a.t2_subgoal_solved += [s.plan.solved for s in res.steps if s.n_valid]
                 a.t2_subgoal_checks += [s.plan.checks for s in res.steps if s.n_valid]
                 a.t2_inference_s += [s.inference_s for s in res.steps]
+                a.t2_fallback.append(any(s.plan.planner.startswith("fallback:") for s in res.steps))
                 if res.reached_goal:
                     a.t2_path_times.append(res.planning_time_s)
                     a.t2_path_checks.append(res.checks)
                     a.t2_lengths.append(res.path_length_rad)
+                    if ref_len:
+                        a.t2_length_ratios.append(res.path_length_rad / ref_len)
                     a.t2_steps.append(len(res.steps))
                     a.t2_raw_lengths.append(res.raw_path_length_rad)
                     a.t2_shortcut_s.append(res.shortcut_time_s)
@@ -157,7 +165,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
     summary = {"problems": n, "runs": runs, "variants": {}, "reference_path_length_rad": _mean(ref_lengths)}
     details = {"invalid": invalid, "dropped_not_hard": dropped_easy, "per_problem": per_problem, "variants": {},
                "baseline_time_limit_s": base_cfg.time_limit_s,
-               "reference": {"stored": n_stored, "computed": n - n_stored,
+               "reference": {"stored": n_stored, "computed": n - n_stored, "solved": len(ref_lengths),
                              "computed_time_limit_s": reference_time_limit_s or cfg.planning.reference_time_limit_s},
                "shortcut_path": cfg.pls.shortcut_path,
                "config": {k: dataclasses.asdict(getattr(cfg, k)) for k in ("pls", "planning", "range_shaping")}}
@@ -173,7 +181,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         details["variants"][var.name] = {
             "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
             "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
-            "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
+            "length_ratio_to_reference": _mean(a.t2_length_ratios), "fallback_rollouts": _mean(a.t2_fallback), "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
             "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times,
             "t1_solved": a.t1_solved, "t2_subgoal_solved": a.t2_subgoal_solved}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -210,21 +218,24 @@ def tables_markdown(summary: dict, details: dict) -> str:
     lines += ["", "**Table II: planning to final goals** (distribution over the subgoal plans, a failed plan counting as a miss; path time = sum of "
               "subgoal planning times" + (" + the PLS path's shortcut (RRTConnect's path is not shortened)" if sc else "")
               + "; length in joint space)", "",
-              "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | "
-              + ("before shortcut [rad] | shortcut [ms] | " if sc else "") + "path checks | inference/step [ms] |",
-              "|---|---|---|---|---|---|---|---|" + ("---|---|" if sc else "") + "---|---|"]
+              "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | length / reference | "
+              + ("before shortcut [rad] | shortcut [ms] | " if sc else "") + "path checks | inference/step [ms] | final fallback [%] |",
+              "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if sc else "") + "---|---|---|"]
     for name, v in summary["variants"].items():
         t, d = v["table2"], details["variants"][name]
         extra = (f"{_num(d.get('raw_path_length_rad'), '{:.2f}')} | {_num(d.get('shortcut_ms'), '{:.1f}')} | "
                  if sc and name not in ("RRTConnect", "RRTConnect-S") else "- | - | " if sc else "")
         lines.append(f"| {name} | {_pct(t['success'])} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
                      f"{_num(t['path_time_s'])} | {_num(t['subgoal_time_s'])} | {_num(t['path_length_rad'], '{:.2f}')} | "
-                     + extra + f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} |")
+                     f"{_num(d.get('length_ratio_to_reference'), '{:.2f}')} | " + extra + f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} | "
+                     f"{_pct(d.get('fallback_rollouts')) if name not in ('RRTConnect', 'RRTConnect-S') else '-'} |")
     ref = details.get("reference") or {}
     how = (f"stored in the problem file for {ref['stored']} problems (best of several long runs, shortcut as PLS paths)"
            + (f", computed here ({ref['computed_time_limit_s']:g} s) for {ref['computed']}" if ref.get("computed") else "")
            if ref.get("stored") else "computed here, one run per problem")
-    lines += ["", f"Reference optimal planner (BIT*) path length: {_num(summary['reference_path_length_rad'], '{:.2f}')} rad, {how}.", ""]
+    lines += ["", f"Reference optimal planner (BIT*) path length: {_num(summary['reference_path_length_rad'], '{:.2f}')} rad "
+              f"over the {ref.get('solved', '?')} problems it solved, {how}. Length / reference: the mean over rollouts of "
+              "those problems of the path's length over its own problem's reference.", ""]
     return "\n".join(lines)
 
 

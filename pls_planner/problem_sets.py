@@ -113,22 +113,24 @@ def add_references(problems: list[Problem], cfg: PlsConfig, *, time_limit_s: flo
     each ``time_limit_s`` over the full range, before and after the greedy vertex skipping PLS
     paths get (:func:`planning.skip_vertices`). ``pls eval`` compares against the stored value,
     so the length ratio no longer moves with the machine's load between runs. A problem no run
-    solves gets ``path_length_rad: null``."""
+    solves gets ``path_length_rad: null``. BIT*'s pruning does not watch the budget: a run can
+    take several times ``time_limit_s`` (``max_run_s`` records the longest)."""
     if not (time_limit_s > 0 and runs >= 1):
         raise ValueError(f"reference needs time_limit_s > 0 and runs >= 1, got {time_limit_s!r}, {runs!r}")
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    pcfg = cfg.planning
     out: list[Problem] = []
     for prob in tqdm(problems, desc="references", unit="problem", disable=not progress):
         world = CollisionWorld(robot, prob.scene, cfg.collision)
-        raw, short = [], []
+        raw, short, times = [], [], []
         for _ in range(runs):
-            res = plan(world, prob.start, prob.goal, cfg.planning, planner=cfg.planning.reference_planner,
-                       time_limit_s=time_limit_s)
+            res = plan(world, prob.start, prob.goal, pcfg, planner=pcfg.reference_planner, time_limit_s=time_limit_s)
+            times.append(res.time_s)
             if res.solved:
                 raw.append(res.path_length_rad)
-                short.append(path_length(skip_vertices(world, res.path, cfg.planning.resolution_rad)))
-        ref = {"planner": cfg.planning.reference_planner, "time_limit_s": time_limit_s, "runs": runs,
-               "solved_runs": len(raw), "path_length_rad": round(min(raw), 4) if raw else None,
+                short.append(path_length(skip_vertices(world, res.path, pcfg.resolution_rad)))
+        ref = {"planner": pcfg.reference_planner, "time_limit_s": time_limit_s, "runs": runs,
+               "solved_runs": len(raw), "max_run_s": round(max(times), 2), "path_length_rad": round(min(raw), 4) if raw else None,
                "shortcut_path_length_rad": round(min(short), 4) if short else None}
         out.append(replace(prob, meta={**prob.meta, "reference": ref}))
     return out
