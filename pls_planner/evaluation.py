@@ -65,6 +65,7 @@ class _Acc:
     t2_steps: list = field(default_factory=list)
     t2_raw_lengths: list = field(default_factory=list)
     t2_fallback: list = field(default_factory=list)
+    t2_breakdown_s: dict = field(default_factory=dict)  # planning time by kind of plan, summed over reached rollouts
     t2_shortcut_s: list = field(default_factory=list)
 
 
@@ -140,7 +141,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                     a.t1_checks.append(r.checks)
                     a.t1_solved.append(r.solved)
             # Table II: N rollouts to the final goal
-            succ = []
+            succ, path_times = [], []
             for _ in range(runs):
                 res = planner.solve(prob, rng, var, ctx)
                 a.t2_success.append(res.reached_goal)
@@ -152,6 +153,9 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                 a.t2_fallback.append(any(s.plan.planner.startswith("fallback:") for s in res.steps))
                 if res.reached_goal:
                     a.t2_path_times.append(res.planning_time_s)
+                    path_times.append(res.planning_time_s)
+                    for kind, t in _breakdown(res).items():
+                        a.t2_breakdown_s[kind] = a.t2_breakdown_s.get(kind, 0.0) + t
                     a.t2_path_checks.append(res.checks)
                     a.t2_lengths.append(res.path_length_rad)
                     if ref_len:
@@ -159,7 +163,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                     a.t2_steps.append(len(res.steps))
                     a.t2_raw_lengths.append(res.raw_path_length_rad)
                     a.t2_shortcut_s.append(res.shortcut_time_s)
-            row["variants"][var.name] = {"success": _mean(succ)}
+            row["variants"][var.name] = {"success": _mean(succ), "path_time_s": _mean(path_times)}
         per_problem.append(row)
     n = len(per_problem)
     summary = {"problems": n, "runs": runs, "variants": {}, "reference_path_length_rad": _mean(ref_lengths)}
@@ -181,6 +185,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         details["variants"][var.name] = {
             "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
             "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
+            "path_time_breakdown_s": {k: v / len(a.t2_path_times) for k, v in sorted(a.t2_breakdown_s.items())},
             "length_ratio_to_reference": _mean(a.t2_length_ratios), "fallback_rollouts": _mean(a.t2_fallback), "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
             "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times,
             "t1_solved": a.t1_solved, "t2_subgoal_solved": a.t2_subgoal_solved}
@@ -190,6 +195,16 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
     plot_cdfs(details, out / "cdf.png")
     plot_histogram(details, out / "histogram.png")
     return summary
+
+
+def _breakdown(res) -> dict:
+    """A rollout's planning time [s] by kind: subgoal or goal plans, solved or failed, the
+    final fallback, and the path's shortcut."""
+    out = {"shortcut": res.shortcut_time_s}
+    for s in res.steps:
+        kind = "fallback" if s.plan.planner.startswith("fallback:") else f"{s.kind}_{'solved' if s.plan.solved else 'failed'}"
+        out[kind] = out.get(kind, 0.0) + s.plan.time_s
+    return out
 
 
 def _pct(x: float) -> str:

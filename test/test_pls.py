@@ -315,4 +315,9 @@ def test_stored_reference_is_used_by_eval(tmp_path):
     assert summary["reference_path_length_rad"] == pytest.approx(solved[0]["shortcut_path_length_rad"])
     details = json.loads((out / "details.json").read_text())
     assert details["reference"]["stored"] == 1 and details["shortcut_path"] is True
+    g = details["variants"]["G-L-S"]
+    assert g["length_ratio_to_reference"] == pytest.approx(
+        summary["variants"]["G-L-S"]["table2"]["path_length_rad"] / summary["reference_path_length_rad"])
+    assert g["raw_path_length_rad"] >= summary["variants"]["G-L-S"]["table2"]["path_length_rad"] - 1e-9
+    assert sum(g["path_time_breakdown_s"].values()) == pytest.approx(summary["variants"]["G-L-S"]["table2"]["path_time_s"])
     assert "stored in the problem file" in (out / "tables.md").read_text()
