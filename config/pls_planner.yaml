@@ -52,7 +52,7 @@ pls_planner:
       shaping_fallback_s: 0.2  # beyond the paper: a shaped plan to the goal continues over the full range after this (0: never)
       final_fallback_s: 1.0    # beyond the paper: trials spent -> full-range RRTConnect to the goal for up to this long (0: off)
       fallback_after_failures: 2  # ... or as soon as this many plans in a row failed (0: only when the trials are spent)
-      final_fallback_shaped_s: 0.2  # beyond the paper: ... range-shaped for this long first, then over the full range (0: full range only)
+      final_fallback_shaped_s: 0.2  # beyond the paper: when the trials are spent, the fallback plans range-shaped for this long first, then over the full range (0: full range only; after failures in a row it is always full range)
       shortcut_path: true      # beyond the paper: a whole planned problem (`pls eval`, PlsPlanner.solve) is shortened by greedy vertex skipping; its time counts in the path time
       subgoal_limit_t95_factor: 0.0  # beyond the paper: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s)
       subgoal_limit_min_s: 0.02

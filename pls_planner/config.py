@@ -123,7 +123,7 @@ class SubgoalConfig:
     shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
     final_fallback_s: float = 0.0  # ours: when the trials are spent, full-range RRTConnect to the goal for this long (0: off, the paper)
     fallback_after_failures: int = 0  # ours: ... or as soon as this many plans in a row failed (0: only when the trials are spent)
-    final_fallback_shaped_s: float = 0.0  # ours: with range shaping, the final fallback plans range-shaped for this long [s] first, then over the full range (0: full range only)
+    final_fallback_shaped_s: float = 0.0  # ours: with range shaping and the trials spent, the final fallback plans range-shaped for this long [s] first, then over the full range (0: full range only; after failures in a row: full range)
     subgoal_limit_t95_factor: float = 0.0  # ours: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s)
     subgoal_limit_min_s: float = 0.02  # ours: the least budget of a subgoal plan under subgoal_limit_t95_factor [s]
     avoid_failed_rad: float = 0.0  # ours: candidates within this joint distance [rad] of a subgoal that failed from the same state are not chosen again (0: off)

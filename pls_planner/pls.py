@@ -240,7 +240,9 @@ class PlsPlanner:
 
         Beyond the paper, with ``pls.final_fallback_s`` > 0: when the trials are spent, or after
         ``pls.fallback_after_failures`` failed plans in a row, full-range RRTConnect plans from
-        where the rollout stands to the goal; its time counts in the path time. With
+        where the rollout stands to the goal; its time counts in the path time. When the trials
+        ran out (not after failures), ``pls.final_fallback_shaped_s`` > 0 plans range-shaped
+        for that long first. With
         ``pls.shortcut_path`` the reached path is shortened (:func:`planning.skip_vertices`),
         and that time counts too."""
         t0 = time.perf_counter()
@@ -259,6 +261,7 @@ class PlsPlanner:
         reached = False
         direct = True  # a failed plan to the goal is not retried from the same state
         failures = 0  # failed plans in a row
+        after_failures = False  # the loop ended on failed plans in a row, not on spent trials
         failed_here: list[np.ndarray] = []  # subgoals that failed from ``cur``
         while trials < p.max_trials:
             st = self.step(ctx, cur, goal, rng, v, allow_direct=direct, avoid=failed_here)
@@ -271,6 +274,7 @@ class PlsPlanner:
                 direct = st.solved
             failures = 0 if st.solved else failures + 1
             if p.final_fallback_s > 0 and p.fallback_after_failures and failures >= p.fallback_after_failures:
+                after_failures = True
                 break  # the shaped boxes around here hold no quick solution: fall back now
             if st.solved:
                 path.extend(st.plan.path[1:])
@@ -281,7 +285,9 @@ class PlsPlanner:
                     reached = True
                     break
         if not reached and p.final_fallback_s > 0:  # beyond the paper: never worse than RRTConnect from here
-            shaped = v.shaping and p.final_fallback_shaped_s > 0
+            # range-shaped first only when the trials ran out: after failed plans in a row the
+            # shaped boxes around here are what failed, so the full range it is
+            shaped = v.shaping and p.final_fallback_shaped_s > 0 and not after_failures
             res = self.plan_to(ctx, cur, goal, shaped, p.final_fallback_s, fallback_full_range=shaped,
                                shaped_for_s=p.final_fallback_shaped_s)
             steps.append(Step("goal", goal, np.nan, np.nan, False, 1, 0, 0.0, replace(res, planner=f"fallback:{res.planner}")))

@@ -291,6 +291,13 @@ def test_final_fallback_range_shaped_first(robot, model):
     assert res.reached_goal and res.steps[-1].plan.planner.startswith("fallback:")
     lo, hi = shaped_bounds(prob.start, prob.goal, base.range_shaping.padding_rad, robot.lower, robot.upper)
     assert np.all(res.path >= lo - 1e-9) and np.all(res.path <= hi + 1e-9)
+    # after failed plans in a row the shaped boxes are what failed: the fallback goes full range
+    planner = PlsPlanner(robot, _FoldedModel(model), replace(cfg, pls=replace(cfg.pls, max_trials=8, fallback_after_failures=2)))
+    calls = []
+    plan_to = planner.plan_to
+    planner.plan_to = lambda ctx, cur, target, shaping, *a, **k: calls.append(shaping) or plan_to(ctx, cur, target, shaping, *a, **k)
+    res = planner.solve(prob, np.random.default_rng(0), Variant.parse("G-L-S"))
+    assert res.reached_goal and res.trials == 2 and calls == [False]
 
 
 def test_stored_reference_is_used_by_eval(tmp_path):
