@@ -54,9 +54,9 @@ pls_planner:
       fallback_after_failures: 2  # ... or as soon as this many plans in a row failed (0: only when the trials are spent)
       final_fallback_shaped_s: 0.2  # beyond the paper: when the trials are spent, the fallback plans range-shaped for this long first, then over the full range (0: full range only; after failures in a row it is always full range)
       shortcut_path: true      # beyond the paper: a whole planned problem (`pls eval`, PlsPlanner.solve) is shortened by greedy vertex skipping; its time counts in the path time
-      subgoal_limit_t95_factor: 0.0  # beyond the paper: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s)
+      subgoal_limit_t95_factor: 0.0  # beyond the paper: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s; 10 gave more failed plans on the hard set in session 4)
       subgoal_limit_min_s: 0.02
-      avoid_failed_rad: 0.0    # beyond the paper: candidates this near [rad] a subgoal that failed from the same state are not chosen again (0: off)
+      avoid_failed_rad: 0.0    # beyond the paper: candidates this near [rad] a subgoal that failed from the same state are not chosen again (0: off; 0.5 made no difference in session 4)
       line_check: false        # beyond the paper (variant suffix -V): straight segments to the goal and the best candidates first
       line_check_candidates: 16
       inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)

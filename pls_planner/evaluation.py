@@ -186,7 +186,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
             "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
             "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
             "path_time_breakdown_s": {k: v / len(a.t2_path_times) for k, v in sorted(a.t2_breakdown_s.items())},
-            "length_ratio_to_reference": _mean(a.t2_length_ratios), "fallback_rollouts": _mean(a.t2_fallback), "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
+            "length_ratio_to_reference": _mean(a.t2_length_ratios), "fallback_rollouts": _mean(a.t2_fallback),
+            "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
             "t1_times_s": a.t1_times, "t2_subgoal_times_s": a.t2_subgoal_times,
             "t1_solved": a.t1_solved, "t2_subgoal_solved": a.t2_subgoal_solved}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -238,12 +239,14 @@ def tables_markdown(summary: dict, details: dict) -> str:
               "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if sc else "") + "---|---|---|"]
     for name, v in summary["variants"].items():
         t, d = v["table2"], details["variants"][name]
-        extra = (f"{_num(d.get('raw_path_length_rad'), '{:.2f}')} | {_num(d.get('shortcut_ms'), '{:.1f}')} | "
-                 if sc and name not in ("RRTConnect", "RRTConnect-S") else "- | - | " if sc else "")
+        pls = name not in ("RRTConnect", "RRTConnect-S")  # the baselines have no shortcut and no fallback
+        shortcut = (f"{_num(d.get('raw_path_length_rad'), '{:.2f}')} | {_num(d.get('shortcut_ms'), '{:.1f}')} | "
+                    if pls else "- | - | ") if sc else ""
         lines.append(f"| {name} | {_pct(t['success'])} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "
                      f"{_num(t['path_time_s'])} | {_num(t['subgoal_time_s'])} | {_num(t['path_length_rad'], '{:.2f}')} | "
-                     f"{_num(d.get('length_ratio_to_reference'), '{:.2f}')} | " + extra + f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} | "
-                     f"{_pct(d.get('fallback_rollouts')) if name not in ('RRTConnect', 'RRTConnect-S') else '-'} |")
+                     f"{_num(d.get('length_ratio_to_reference'), '{:.2f}')} | {shortcut}"
+                     f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} | "
+                     f"{_pct(d.get('fallback_rollouts')) if pls else '-'} |")
     ref = details.get("reference") or {}
     how = (f"stored in the problem file for {ref['stored']} problems (best of several long runs, shortcut as PLS paths)"
            + (f", computed here ({ref['computed_time_limit_s']:g} s) for {ref['computed']}" if ref.get("computed") else "")

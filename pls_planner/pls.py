@@ -242,9 +242,8 @@ class PlsPlanner:
         ``pls.fallback_after_failures`` failed plans in a row, full-range RRTConnect plans from
         where the rollout stands to the goal; its time counts in the path time. When the trials
         ran out (not after failures), ``pls.final_fallback_shaped_s`` > 0 plans range-shaped
-        for that long first. With
-        ``pls.shortcut_path`` the reached path is shortened (:func:`planning.skip_vertices`),
-        and that time counts too."""
+        for that long first. With ``pls.shortcut_path`` the reached path is shortened
+        (:func:`planning.skip_vertices`), and that time counts too."""
         t0 = time.perf_counter()
         ctx = ctx or self.context(problem.scene)
         p = self.cfg.pls
