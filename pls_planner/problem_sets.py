@@ -11,6 +11,7 @@ from tqdm import tqdm
 
 from .collision import CollisionWorld
 from .config import PlsConfig
+from .errors import ConfigError
 from .planning import path_length, plan, skip_vertices
 from .robot import Robot
 from .scene import Problem
@@ -116,7 +117,7 @@ def add_references(problems: list[Problem], cfg: PlsConfig, *, time_limit_s: flo
     solves gets ``path_length_rad: null``. BIT*'s pruning does not watch the budget: a run can
     take several times ``time_limit_s`` (``max_run_s`` records the longest)."""
     if not (time_limit_s > 0 and runs >= 1):
-        raise ValueError(f"reference needs time_limit_s > 0 and runs >= 1, got {time_limit_s!r}, {runs!r}")
+        raise ConfigError(f"a reference needs time_limit_s > 0 and runs >= 1, got {time_limit_s!r} and {runs!r}")
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     pcfg = cfg.planning
     out: list[Problem] = []

@@ -309,6 +309,7 @@ def test_stored_reference_is_used_by_eval(tmp_path):
                  "--out", str(ref_file)]) == 0
     problems, errors = load_problems(ref_file)
     assert not errors and problems
+    assert main(["problems", "--add-reference", str(src), "--reference-runs", "0", "--out", str(tmp_path / "x.jsonl")]) == 2
     refs = [p.meta["reference"] for p in problems]
     solved = [r for r in refs if r["path_length_rad"] is not None]
     assert solved and all(r["shortcut_path_length_rad"] <= r["path_length_rad"] + 1e-6 for r in solved)
