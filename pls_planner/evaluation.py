@@ -150,7 +150,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                 a.t2_subgoal_solved += [s.plan.solved for s in res.steps if s.n_valid]
                 a.t2_subgoal_checks += [s.plan.checks for s in res.steps if s.n_valid]
                 a.t2_inference_s += [s.inference_s for s in res.steps]
-                a.t2_fallback.append(any(s.plan.planner.startswith("fallback:") for s in res.steps))
+                a.t2_fallback.append(any(s.is_fallback for s in res.steps))
                 if res.reached_goal:
                     a.t2_path_times.append(res.planning_time_s)
                     path_times.append(res.planning_time_s)
@@ -203,7 +203,7 @@ def _breakdown(res) -> dict:
     final fallback, and the path's shortcut."""
     out = {"shortcut": res.shortcut_time_s}
     for s in res.steps:
-        kind = "fallback" if s.plan.planner.startswith("fallback:") else f"{s.kind}_{'solved' if s.plan.solved else 'failed'}"
+        kind = "fallback" if s.is_fallback else f"{s.kind}_{'solved' if s.plan.solved else 'failed'}"
         out[kind] = out.get(kind, 0.0) + s.plan.time_s
     return out
 
@@ -239,7 +239,7 @@ def tables_markdown(summary: dict, details: dict) -> str:
               "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if sc else "") + "---|---|---|"]
     for name, v in summary["variants"].items():
         t, d = v["table2"], details["variants"][name]
-        pls = name not in ("RRTConnect", "RRTConnect-S")  # the baselines have no shortcut and no fallback
+        pls = Variant.parse(name).selection is not None  # the RRTConnect baselines have no shortcut and no fallback
         shortcut = (f"{_num(d.get('raw_path_length_rad'), '{:.2f}')} | {_num(d.get('shortcut_ms'), '{:.1f}')} | "
                     if pls else "- | - | ") if sc else ""
         lines.append(f"| {name} | {_pct(t['success'])} | {_pct(t['le_0.05'])} | {_pct(t['le_0.1'])} | {_pct(t['le_0.2'])} | "

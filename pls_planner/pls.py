@@ -26,6 +26,8 @@ from .selection import Choice, Selection, select
 
 log = logging.getLogger(__name__)
 
+FALLBACK_PREFIX = "fallback:"  # the planner name of the final fallback's step starts with this
+
 
 class SubgoalModelLike(Protocol):
     """What the rollout needs of the learned models (``learning.inference.SubgoalModel``)."""
@@ -90,6 +92,11 @@ class Step:
     @property
     def solved(self) -> bool:
         return self.plan.solved
+
+    @property
+    def is_fallback(self) -> bool:
+        """The rollout's final full-range fallback (see :meth:`PlsPlanner.solve`)."""
+        return self.plan.planner.startswith(FALLBACK_PREFIX)
 
 
 @dataclass(frozen=True)
@@ -289,7 +296,7 @@ class PlsPlanner:
             shaped = v.shaping and p.final_fallback_shaped_s > 0 and not after_failures
             res = self.plan_to(ctx, cur, goal, shaped, p.final_fallback_s, fallback_full_range=shaped,
                                shaped_for_s=p.final_fallback_shaped_s)
-            steps.append(Step("goal", goal, np.nan, np.nan, False, 1, 0, 0.0, replace(res, planner=f"fallback:{res.planner}")))
+            steps.append(Step("goal", goal, np.nan, np.nan, False, 1, 0, 0.0, replace(res, planner=FALLBACK_PREFIX + res.planner)))
             if res.solved:
                 path.extend(res.path[1:])
                 reached = True
