@@ -92,7 +92,7 @@ def _cmd_bench(args) -> int:
         print(format_soak(r))
         main_json(r, args.json)
         return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
-    from . import bench
+    from .offline import bench
     from .scene import load_problems
 
     cfg = load_config(args.config)
@@ -112,12 +112,12 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_problems(args) -> int:
-    from .problem_sets import generate_problems
+    from .offline.problem_sets import generate_problems
     from .scene import write_problems
 
     cfg = load_config(args.config)
     if args.add_reference:
-        from .problem_sets import add_references
+        from .offline.problem_sets import add_references
         from .scene import load_problems
 
         problems, errors = load_problems(args.add_reference)
@@ -131,7 +131,7 @@ def _cmd_problems(args) -> int:
         print(f"wrote {len(problems)} problems with references ({solved} solved) to {args.out}")
         return 0
     if args.family == "hard":
-        from .problem_sets import generate_hard_problems
+        from .offline.problem_sets import generate_hard_problems
 
         problems = generate_hard_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
                                           min_time_s=args.min_time_s)
@@ -144,7 +144,7 @@ def _cmd_problems(args) -> int:
 
 
 def _cmd_dataset(args) -> int:
-    from . import dataset
+    from .offline import dataset
 
     if args.action == "generate":
         cfg = load_config(args.config)
@@ -188,7 +188,7 @@ def _set_overrides(items: list[str] | None) -> dict:
 
 def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
-    from .evaluation import DEFAULT_VARIANTS, evaluate
+    from .offline.evaluation import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
     from .learning.inference import SubgoalModel
     from .scene import load_problems
@@ -239,9 +239,9 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    """Train the PLS CVAE and estimators (pls_planner.learning.train) into a model directory."""
+    """Train the PLS CVAE and estimators (pls_planner.learning.training.train) into a model directory."""
     from .learning.config import load_learning_config
-    from .learning.train import format_metrics, train
+    from .learning.training.train import format_metrics, train
     from .robot import Robot
 
     lcfg = load_learning_config(args.learning_config, _set_overrides(args.set))
@@ -256,7 +256,7 @@ def _cmd_train(args) -> int:
 def _cmd_bench_two_arm(args) -> int:
     """``pls bench two-arm``: the node's cycle in closed loop on randomized two-arm scenarios, PLS
     and the RRTConnect fallback (baseline) on the same scenarios (pls_planner/ros/two_arm_bench.py)."""
-    from .ros.two_arm_bench import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
+    from .sim.two_arm_bench import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
 
     cfg = load_config(args.config)
     settings = node_settings(args.config)
@@ -266,7 +266,7 @@ def _cmd_bench_two_arm(args) -> int:
         CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
     model = None
     if "pls" in modes and args.model:
-        from .ros.two_arm_bench import load_model
+        from .sim.two_arm_bench import load_model
 
         model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(_resolve_model_dir(args.model)))))
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
@@ -281,7 +281,7 @@ def _cmd_bench_two_arm(args) -> int:
 
 def _cmd_bench_models(args) -> int:
     """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
-    from .learning.bench import bench_models, format_bench
+    from .learning.training.bench import bench_models, format_bench
 
     model = args.model or str(share_dir() / "models" / "pls_v0")
     r = bench_models(model, n=args.candidates, repeats=args.repeats)
@@ -293,7 +293,7 @@ def _cmd_bench_models(args) -> int:
 
 def _cmd_models(args) -> int:
     """``pls models evaluate``: held-out quality of the generated candidates (model card)."""
-    from .learning.candidates import evaluate_candidates, format_candidates
+    from .learning.training.candidates import evaluate_candidates, format_candidates
     from .learning.inference import SubgoalModel
     from .robot import Robot
 

@@ -27,7 +27,7 @@ if str(ROOT) not in sys.path:
 
 from pls_msgs_py import as_factory, joint_state  # noqa: E402
 from pls_planner.robot import UR_JOINTS  # noqa: E402
-from pls_planner.ros import scenario as sc  # noqa: E402
+from pls_planner.sim import scenario as sc  # noqa: E402
 from pls_planner.ros.bags import open_writer, typestore  # noqa: E402
 
 T0_NS = 1_700_000_000 * 1_000_000_000  # bag clock origin (any fixed time)

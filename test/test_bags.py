@@ -16,7 +16,7 @@ import yaml
 import pls_msgs_py as pm
 from pls_planner.config import load_config
 from pls_planner.robot import UR_JOINTS
-from pls_planner.ros import scenario as sc
+from pls_planner.sim import scenario as sc
 
 ROOT = Path(__file__).resolve().parent.parent
 TWO_ARM = ROOT / "test" / "bags" / "two_arm"
@@ -108,7 +108,7 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     from rclpy.parameter import Parameter
 
     from pls_planner.ros.bags import read_bag, replay_into_node
-    from pls_planner.ros.closed_loop import check_segments_against, collisions_over_time
+    from pls_planner.sim.closed_loop import check_segments_against, collisions_over_time
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.ros.sim import SimDriver
     from pls_planner.ros.testing import Collector

@@ -17,10 +17,10 @@ import pytest
 
 from pls_msgs_py import as_factory, joint_state
 from pls_planner.config import load_config
-from pls_planner.ros import scenario as sc
-from pls_planner.ros.closed_loop import SimClock, check_segments_against, collisions_over_time
-from pls_planner.ros.core import WARN, PlannerCore
-from pls_planner.ros.params import NODE_PARAMS, NodeSettings
+from pls_planner.sim import scenario as sc
+from pls_planner.sim.closed_loop import SimClock, check_segments_against, collisions_over_time
+from pls_planner.replan.cycle import WARN, PlannerCore
+from pls_planner.replan.settings import NODE_PARAMS, NodeSettings
 
 SCRIPT = sc.OtherArmScript(t0_s=0.0, duration_s=4.0)
 Q_REST = sc.G_START.copy()
@@ -125,7 +125,7 @@ def test_closed_loop_escapes_from_the_goal_and_returns(robot, cfg, seed):
     other arm's sweep then runs through it. Resting at the goal is checked like a hold: the core
     escapes, lets it pass, and returns to the goal without contact. With the escape off, the arm
     stays at its goal and is hit."""
-    from pls_planner.ros.closed_loop import run_closed_loop_simulated
+    from pls_planner.sim.closed_loop import run_closed_loop_simulated
 
     script = sc.OtherArmScript(t0_s=0.5 + 0.1 * seed, duration_s=4.0)
     goal = Q_REST.copy()

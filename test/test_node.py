@@ -20,12 +20,12 @@ from pls_planner.config import load_config
 from pls_planner.robot import UR_JOINTS
 from pls_planner.scene import Scene
 from pls_planner.trajectory import time_parameterize
-from pls_planner.ros import scenario as sc
-from pls_planner.ros.core import PlannerCore
-from pls_planner.ros.follower import TrajectoryFollower
-from pls_planner.ros.goals import joint_goal, pose_goal
-from pls_planner.ros.motion import ArmStateEstimator, Prediction, check_segment
-from pls_planner.ros.params import NODE_PARAMS, NodeSettings, all_specs, settings_from, validate
+from pls_planner.sim import scenario as sc
+from pls_planner.replan.cycle import PlannerCore
+from pls_planner.sim.follower import TrajectoryFollower
+from pls_planner.replan.goals import joint_goal, pose_goal
+from pls_planner.replan.motion_check import ArmStateEstimator, Prediction, check_segment
+from pls_planner.replan.settings import NODE_PARAMS, NodeSettings, all_specs, settings_from, validate
 
 ROOT = Path(__file__).resolve().parent.parent
 F = pm.as_factory(None)
@@ -147,7 +147,7 @@ def test_capsule_check_matches_the_collision_world(robot):
     """The numpy capsule distances used for the extrapolated check equal coal's distances."""
     from pls_planner.config import CollisionConfig
     from pls_planner.scene import OtherArm
-    from pls_planner.ros.motion import arm_capsule_kinematics, capsule_distances
+    from pls_planner.replan.motion_check import arm_capsule_kinematics, capsule_distances
 
     near = (0.8, 0.1, 0.0, 0.0, 0.0, 1.0, 0.0)  # closer than the scenario's, so that some samples touch
     world = CollisionWorld(robot, Scene((), (OtherArm(near, tuple(sc.P_RIGHT)),)), CollisionConfig(padding_m=0.0))
@@ -263,7 +263,7 @@ def test_parameter_validation():
     assert {p.name for p in NODE_PARAMS} >= {"node.cycle_period_s", "node.fallback_rrtconnect", "node.joint_states_topic"}
     # static obstacles: the JSON list parameter, or the scene of a problem file
     from pls_planner.errors import ConfigError
-    from pls_planner.ros.params import obstacles_from
+    from pls_planner.replan.settings import obstacles_from
     from pls_planner.scene import load_problems
 
     assert obstacles_from(NodeSettings()) == (sc.TABLE,)
@@ -290,7 +290,7 @@ class FakeModel:
 
 def test_closed_loop_pls_mode_without_ros(robot, cfg):
     """The cycle with a model, against a simulated arm (no other arm): subgoal, then goal."""
-    from pls_planner.ros.closed_loop import run_closed_loop
+    from pls_planner.sim.closed_loop import run_closed_loop
 
     settings = NodeSettings(other_arm_enabled=False, seed=1)
     core = PlannerCore(robot, cfg, settings, (sc.TABLE,), model=FakeModel(), clock=time.monotonic)
@@ -303,7 +303,7 @@ def test_closed_loop_pls_mode_without_ros(robot, cfg):
 
 def test_closed_loop_against_the_moving_arm_without_ros(robot, cfg):
     """Fallback RRTConnect with the other arm crossing: reached, no collision (recorded motion)."""
-    from pls_planner.ros.closed_loop import check_segments_against, collisions_over_time, run_closed_loop
+    from pls_planner.sim.closed_loop import check_segments_against, collisions_over_time, run_closed_loop
 
     core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True), (sc.TABLE,), clock=time.monotonic)
     script = sc.OtherArmScript(t0_s=0.5, duration_s=6.0)
@@ -481,7 +481,7 @@ def _segment_time_of(msg, q):
 
 def _assert_no_contact(s, robot, t_from):
     """Our (simulated) arm's measured states never touched the other arm's (no padding)."""
-    from pls_planner.ros.closed_loop import collisions_over_time
+    from pls_planner.sim.closed_loop import collisions_over_time
 
     own = [(pm.stamp_to_s(m.header.stamp), pm.joint_state_to_q(m, UR_JOINTS)) for t, m in s.states.since(t_from)]
     ot = np.array([t for t, _q in s.other_log])
@@ -494,7 +494,7 @@ def _assert_no_contact(s, robot, t_from):
 
 
 def _assert_segments_avoid_other(s, robot, cfg, t_from, skip=1):
-    from pls_planner.ros.closed_loop import check_segments_against
+    from pls_planner.sim.closed_loop import check_segments_against
 
     segs = [(t, *pm.trajectory_points(m, UR_JOINTS)[:2]) for t, m in s.traj.since(t_from)]
     ot = np.array([t for t, _q in s.other_log])

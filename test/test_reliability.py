@@ -28,10 +28,10 @@ from pls_planner.collision import CollisionWorld
 from pls_planner.config import load_config
 from pls_planner.errors import ModelFileError
 from pls_planner.robot import UR_JOINTS
-from pls_planner.ros import scenario as sc
-from pls_planner.ros.core import ERROR, OK, STALE, WARN, PlannerCore
-from pls_planner.ros.follower import TrajectoryFollower
-from pls_planner.ros.params import NodeSettings
+from pls_planner.sim import scenario as sc
+from pls_planner.replan.cycle import ERROR, OK, STALE, WARN, PlannerCore
+from pls_planner.sim.follower import TrajectoryFollower
+from pls_planner.replan.settings import NodeSettings
 from pls_planner.scene import OtherArm, Scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -210,7 +210,7 @@ class CoreRig:
         self.next_cycle = self.clock.t
 
     def _on_command(self, cmd):
-        from pls_planner.ros.core import Command  # noqa: F401 - the sink gets core Commands
+        from pls_planner.replan.cycle import Command  # noqa: F401 - the sink gets core Commands
 
         names = self.robot.joint_names
         if cmd.kind == "hold":
@@ -885,7 +885,7 @@ def test_node_rejects_every_invalid_parameter_and_keeps_the_old_value(stack):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    from pls_planner.ros.params import NODE_PARAMS
+    from pls_planner.replan.settings import NODE_PARAMS
 
     s = stack()
     client = AsyncParameterClient(s.probe, "pls_planner")

@@ -16,12 +16,12 @@ from pls_planner.collision import CollisionWorld
 from pls_planner.config import CollisionConfig, load_config
 from pls_planner.robot import pose_to_se3
 from pls_planner.trajectory import time_parameterize
-from pls_planner.ros import core as core_mod
-from pls_planner.ros import scenario as sc
-from pls_planner.ros.closed_loop import SimClock
-from pls_planner.ros.core import PlannerCore
-from pls_planner.ros.motion import CapsuleKinematics, Prediction, positions_at
-from pls_planner.ros.params import NodeSettings
+from pls_planner.replan import cycle as core_mod
+from pls_planner.sim import scenario as sc
+from pls_planner.sim.closed_loop import SimClock
+from pls_planner.replan.cycle import PlannerCore
+from pls_planner.replan.motion_check import CapsuleKinematics, Prediction, positions_at
+from pls_planner.replan.settings import NodeSettings
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,10 @@ Modules, one concern each:
 - :mod:`.distributions`: normal / log-normal NLL (right-censored), empirical parameters, t95;
 - :mod:`.models`: the CVAE (encoder q(z|x,c), decoder f(z,c)) and the time/check estimators;
 - :mod:`.calibration`: coverage of t95 and the split-conformal correction;
-- :mod:`.data`: the Parquet dataset as training tensors (voxels cached per request);
-- :mod:`.train`: ``train(cfg, data_dir, out_dir)``, the one path to a shipped model;
 - :mod:`.model_file`: ``models/NAME/`` (``weights.pt`` + ``model.json``) save / load;
 - :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class;
-- :mod:`.bench`: timing of the scene encoding and of a 64-candidate batch.
+- :mod:`.training`: the training code, never loaded by the node (the dataset as tensors,
+  ``train(cfg, data_dir, out_dir)``, held-out metrics, candidate evaluation, the model bench).
 
 Importing this package imports nothing heavy; torch is imported by the modules that need it.
 """

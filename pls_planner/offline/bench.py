@@ -16,11 +16,11 @@ from typing import Iterable
 
 import numpy as np
 
-from .collision import CollisionWorld, validate_problem
-from .config import PlsConfig
-from .planning import plan
-from .robot import Robot
-from .scene import OtherArm, Problem, Scene
+from ..collision import CollisionWorld, validate_problem
+from ..config import PlsConfig
+from ..planning import plan
+from ..robot import Robot
+from ..scene import OtherArm, Problem, Scene
 from .scene_families import TABLE, clutter, sample_start_goal
 
 log = logging.getLogger(__name__)

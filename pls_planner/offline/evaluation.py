@@ -20,14 +20,14 @@ from typing import Sequence
 import numpy as np
 from tqdm import tqdm
 
-from .collision import CollisionWorld, validate_problem
-from .config import PlsConfig
-from .errors import ConfigError
-from .planning import plan, reference_path
+from ..collision import CollisionWorld, validate_problem
+from ..config import PlsConfig
+from ..errors import ConfigError
+from ..planning import plan, reference_path
 from .problem_sets import stored_reference_length
-from .pls import PlsPlanner, SubgoalModelLike, Variant
-from .robot import Robot
-from .scene import Problem
+from ..pls import PlsPlanner, SubgoalModelLike, Variant
+from ..robot import Robot
+from ..scene import Problem
 
 log = logging.getLogger(__name__)
 

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .collision import CollisionWorld
-from .config import IkConfig
-from .robot import Robot
-from .scene import Obstacle, OtherArm, Scene
+from ..collision import CollisionWorld
+from ..config import IkConfig
+from ..robot import Robot
+from ..scene import Obstacle, OtherArm, Scene
 
 FAMILIES = ("tabletop", "shelf", "two_arm", "cage", "mixed")
 REACH_FAMILY = "shelf_reach"  # two shelves; start and goal reach into compartments (see reach_scene)
@@ -219,7 +219,7 @@ def reach_into(world: CollisionWorld, slots: list[Slot], rng: np.random.Generato
                near: np.ndarray | None, tries: int = 6) -> np.ndarray | None:
     """A collision-free configuration with the tool in one of ``slots`` (tried in random order,
     with a random roll), in the same lift/elbow piece as ``near`` when given; None if none."""
-    from .ik import solve_ik
+    from ..ik import solve_ik
 
     for k in rng.permutation(len(slots))[:tries]:
         ik = solve_ik(world.robot, slot_pose(slots[int(k)], rng.uniform(-0.6, 0.6)), rng.uniform(-np.pi, np.pi, 6),

@@ -46,9 +46,9 @@ from ..robot import Robot, pose_to_se3
 from ..scene import Obstacle, OtherArm, Scene
 from ..trajectory import Trajectory, time_parameterize
 from .goals import GoalDecision, joint_goal, pose_goal
-from .motion import (ArmStateEstimator, MotionCheck, Prediction, arm_capsule_kinematics, capsule_distances,
+from .motion_check import (ArmStateEstimator, MotionCheck, Prediction, arm_capsule_kinematics, capsule_distances,
                      check_segment, hold_trajectory)
-from .params import NodeSettings
+from .settings import NodeSettings
 
 __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "InputFault", "OK", "WARN",
            "ERROR", "STALE", "worse"]

@@ -1,11 +1,7 @@
-"""The ROS 2 side of pls_planner.
+"""The ROS 2 side of pls_planner: every module here imports rclpy.
 
-Modules that import rclpy: :mod:`.node` (the ``pls_planner`` node), :mod:`.sim` (simulated UR10e
-driver and second arm), :mod:`.bags` (record / replay), :mod:`.demo`. The logic they run lives in
-modules that do not import rclpy and are tested without DDS: :mod:`.motion` (extrapolation and
-segment checks over time), :mod:`.goals`, :mod:`.params`, :mod:`.core` (the replanning cycle),
-:mod:`.follower` (trajectory following like joint_trajectory_controller), :mod:`.scenario`
-(the two-arm scene of the paper's Fig. 3).
-
-Nothing is imported here, so ``import pls_planner.ros.motion`` stays free of rclpy.
+:mod:`.node` (the ``pls_planner`` node), :mod:`.spin` (its executor), :mod:`.sim` (simulated
+UR10e driver and second arm), :mod:`.bags` (record / replay), :mod:`.soak`, :mod:`.demo` and
+:mod:`.testing` (the DDS test harness). The logic they run lives in :mod:`pls_planner.replan`
+and :mod:`pls_planner.sim`, which do not import rclpy and are tested without DDS.
 """

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..config import PACKAGE_ROOT, default_config_path
 from ..robot import UR_JOINTS, Robot, pose_to_se3
-from . import scenario as sc
+from ..sim import scenario as sc
 
 log = logging.getLogger("pls_planner.demo")
 TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
@@ -147,7 +147,7 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
 
     from ..config import load_config
     from .bags import read_bag
-    from .closed_loop import collisions_over_time
+    from ..sim.closed_loop import collisions_over_time
 
     cfg = load_config()
     robot = Robot()

@@ -3,7 +3,7 @@
 Run: ``pls_planner --ros-args --params-file config/pls_planner.yaml`` (console script) or
 ``python -m pls_planner.ros.node``.
 
-Topics (names are parameters, see :mod:`pls_planner.ros.params`):
+Topics (names are parameters, see :mod:`pls_planner.replan.settings`):
 
 - in: ``/joint_states`` (sensor_msgs/JointState; other joints in it are ignored), the other arm's
   ``/other_arm/joint_states`` (names with ``node.other_arm.tf_prefix``), ``~/goal_pose``
@@ -17,7 +17,7 @@ Bad or stale input (NaN, missing or misnamed joints, no states, a stale other ar
 goals, a missing model) never crashes the node: it holds, publishes nothing unchecked and says
 why on ``/diagnostics`` (ERROR, or STALE for stale states); see README, *Reliability*.
 
-The cycle itself is :class:`pls_planner.ros.core.PlannerCore` (no ROS in it); this module only
+The cycle itself is :class:`pls_planner.replan.cycle.PlannerCore` (no ROS in it); this module only
 wires it: parameters with descriptors and a validating ``add_on_set_parameters_callback``,
 subscriptions in one callback group, the timer in another, on a MultiThreadedExecutor.
 """
@@ -48,9 +48,9 @@ import pls_msgs_py as pm
 from ..config import share_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
-from .core import Command, CycleOutput, PlannerCore
+from ..replan.cycle import Command, CycleOutput, PlannerCore
 from .spin import spin_node
-from .params import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
+from ..replan.settings import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
 
 NODE_NAME = "pls_planner"
 

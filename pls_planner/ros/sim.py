@@ -6,7 +6,7 @@
   points) and publishes ``/joint_states`` (positions and velocities) at ``rate_hz`` (default 150,
   at least 125).
 - ``other_arm``: the second UR10e following a fixed trajectory from right to left across the
-  table (:class:`pls_planner.ros.scenario.OtherArmScript`), published on
+  table (:class:`pls_planner.sim.scenario.OtherArmScript`), published on
   ``/other_arm/joint_states`` with joint names prefixed ``other_``. It starts ``start_delay_s``
   after start-up, or, with ``autostart`` false, when a message arrives on ``~/start``
   (std_msgs/Empty).
@@ -31,9 +31,9 @@ from trajectory_msgs.msg import JointTrajectory
 import pls_msgs_py as pm
 
 from ..robot import UR_JOINTS
-from .follower import TrajectoryFollower
+from ..sim.follower import TrajectoryFollower
 from .spin import spin_node
-from .scenario import G_START, OTHER_PREFIX, OTHER_TOPIC, P_LEFT, P_RIGHT, OtherArmScript
+from ..sim.scenario import G_START, OTHER_PREFIX, OTHER_TOPIC, P_LEFT, P_RIGHT, OtherArmScript
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                       history=HistoryPolicy.KEEP_LAST, depth=10)

@@ -52,9 +52,9 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
     from ..collision import CollisionWorld
     from ..config import CollisionConfig, read_parameters
     from ..robot import UR_JOINTS, Robot
-    from . import scenario as sc
+    from ..sim import scenario as sc
     from .node import PlsPlannerNode
-    from .params import flatten
+    from ..replan.settings import flatten
     from .sim import OtherArmSim, SimDriver
     from .testing import RosHarness
 

@@ -33,7 +33,7 @@ from ..config import CollisionConfig, PlsConfig
 from ..robot import Robot
 from ..scene import Obstacle, OtherArm, Scene
 from ..trajectory import Trajectory
-from .core import PlannerCore
+from ..replan.cycle import PlannerCore
 from .follower import TrajectoryFollower
 from .scenario import OTHER_BASE_POSE, OTHER_JOINTS, OtherArmScript
 

@@ -31,8 +31,8 @@ import numpy as np
 from ..config import PlsConfig, read_parameters, share_dir
 from ..robot import Robot
 from .closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
-from .core import PlannerCore
-from .params import NodeSettings, flatten, settings_from
+from ..replan.cycle import PlannerCore
+from ..replan.settings import NodeSettings, flatten, settings_from
 from . import scenario as sc
 
 __all__ = ["MODES", "bench_two_arm", "run_scenario", "format_two_arm", "node_settings", "load_model"]

@@ -24,12 +24,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..collision import CollisionWorld
-from ..config import PlsConfig
-from ..dataset import read_dataset, scene_of
-from ..errors import ConfigError
-from ..planning import plan, shaped_bounds
-from ..selection import Selection, select
+from ...collision import CollisionWorld
+from ...config import PlsConfig
+from ...offline.dataset import read_dataset, scene_of
+from ...errors import ConfigError
+from ...planning import plan, shaped_bounds
+from ...selection import Selection, select
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""The Parquet dataset (:mod:`pls_planner.dataset`) as training tensors.
+"""The Parquet dataset (:mod:`pls_planner.offline.dataset`) as training tensors.
 
 Per split: the requests' voxel grids (computed once per request and kept in memory as uint8),
 starts and goals; the CVAE targets (waypoints that pass the subgoal time filter, paper III-B),
@@ -21,10 +21,10 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ..dataset import read_manifest, scene_of
-from ..errors import ConfigError
-from .config import LearningConfig
-from .encoding import VoxelEncoder
+from ...offline.dataset import read_manifest, scene_of
+from ...errors import ConfigError
+from ..config import LearningConfig
+from ..encoding import VoxelEncoder
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +99,7 @@ def subgoal_mask(times: np.ndarray, success: np.ndarray, mask: np.ndarray, max_t
 def read_verified(data_dir: str | Path, max_shards: int | None = None):
     """(requests, labels) tables of every shard of the manifest whose files match their sha256.
 
-    Like :func:`pls_planner.dataset.read_dataset`, except that a shard whose checksum differs
+    Like :func:`pls_planner.offline.dataset.read_dataset`, except that a shard whose checksum differs
     (a shard rewritten after the manifest named it, e.g. by a second generator on the same
     directory) is skipped with a warning instead of failing the whole read. Schema versions are
     checked as there. ``max_shards``: only the first N shards of the manifest (a fixed snapshot
@@ -108,7 +108,7 @@ def read_verified(data_dir: str | Path, max_shards: int | None = None):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .. import dataset as ds
+    from ...offline import dataset as ds
 
     d = Path(data_dir)
     manifest = read_manifest(d)

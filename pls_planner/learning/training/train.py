@@ -38,15 +38,15 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from ..dataset import read_manifest
-from ..errors import ConfigError
-from .calibration import ConformalCorrection
-from .config import LearningConfig
+from ...offline.dataset import read_manifest
+from ...errors import ConfigError
+from ..calibration import ConformalCorrection
+from ..config import LearningConfig
 from .data import SplitData, data_dirs, label_time_limit, load_splits, shard_limits
-from .encoding import VoxelEncoder
+from ..encoding import VoxelEncoder
 from .evaluate import cvae_metrics, embeddings, head_metrics, predict, scores, targets
-from .model_file import save_model
-from .models import PLSNet
+from ..model_file import save_model
+from ..models import PLSNet
 
 log = logging.getLogger(__name__)
 
@@ -280,7 +280,7 @@ def train(cfg: LearningConfig, data_dir: str | Path | Sequence[str | Path], out_
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if robot is None:
-        from ..robot import Robot
+        from ...robot import Robot
 
         robot = Robot()
     t_start = time.perf_counter()
