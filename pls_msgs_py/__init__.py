@@ -5,7 +5,8 @@ rosbags message objects alike, and never import rclpy.
   frame, goal joints, trajectories);
 - :mod:`.build`: numpy / core types -> messages through a factory (JointTrajectory segments and
   holds, MarkerArray, DiagnosticArray, JointState, PoseStamped);
-- :mod:`.factory`: the factories (rosidl-generated classes or a rosbags typestore).
+- :mod:`.factory`: the factories (rosidl-generated classes or a rosbags typestore);
+- :mod:`.to_core`: messages -> the replanning core's inputs (joint states, goal requests).
 """
 
 from .build import (ERROR, OK, STALE, WARN, diagnostic_array, diagnostic_status, diagnostic_values,
@@ -16,6 +17,7 @@ from .convert import (JointSample, misnamed_arm_joints, joint_goal_to_q, joint_s
                       trajectory_points)
 from .errors import FrameError, MessageError
 from .factory import GeneratedFactory, RosbagsFactory, as_factory, byte_value, msgtype_of
+from .to_core import deliver_joint_state, goal_request
 
 __all__ = [
     "OK", "WARN", "ERROR", "STALE", "diagnostic_array", "diagnostic_status", "diagnostic_values",
@@ -23,4 +25,5 @@ __all__ = [
     "JointSample", "misnamed_arm_joints", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
     "pose_stamped_to_se3", "pose_to_matrix", "prefixed", "stamp_to_s", "trajectory_points",
     "FrameError", "MessageError", "GeneratedFactory", "RosbagsFactory", "as_factory", "byte_value", "msgtype_of",
+    "deliver_joint_state", "goal_request",
 ]

@@ -12,6 +12,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from pls_planner.replan.report import Level
+
 from .errors import MessageError, NonFiniteError, ShapeError
 from .factory import as_factory
 
@@ -19,7 +21,7 @@ __all__ = ["OK", "WARN", "ERROR", "STALE", "time_msg", "duration_msg", "header",
            "joint_trajectory", "hold_trajectory", "pose_stamped", "markers", "diagnostic_status",
            "diagnostic_array", "planner_diagnostics", "diagnostic_values", "COLORS"]
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
+OK, WARN, ERROR, STALE = Level.OK, Level.WARN, Level.ERROR, Level.STALE  # diagnostic_msgs/DiagnosticStatus levels
 
 COLORS = {  # (r, g, b, a), as in the paper's Fig. 3
     "candidate": (0.3, 0.5, 1.0, 0.6),

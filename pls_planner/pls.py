@@ -177,13 +177,14 @@ class PlsPlanner:
 
     def step(self, ctx: Context, current: Sequence[float], goal: Sequence[float], rng: np.random.Generator,
              variant: Variant | None = None, pcfg: SubgoalConfig | None = None, allow_direct: bool = True,
-             avoid: Sequence[np.ndarray] = ()) -> Step:
+             avoid: Sequence[np.ndarray] = (), time_limit_s: float | None = None) -> Step:
         """One cycle from ``current`` towards ``goal`` (6,) [rad]: plan to the goal when its
         predicted t95 fits t_d, else generate a batch, select a subgoal and plan to it.
         ``avoid``: subgoals that failed from ``current``; with ``pls.avoid_failed_rad`` > 0,
         candidates that near them are not chosen (beyond the paper). With
         ``pls.subgoal_limit_t95_factor`` > 0 a subgoal plan gets that many times its
-        predicted t95 (see :func:`subgoal_time_limit`).
+        predicted t95 (see :func:`subgoal_time_limit`). ``time_limit_s``: RRTConnect's budget
+        for this step [s] instead of ``pls.subgoal_time_limit_s`` (the node's cycle budget).
 
         With the variant's ``line_check`` (beyond the paper), the straight segment to the goal
         and then to up to ``pls.line_check_candidates`` collision-free candidates, in the
@@ -191,6 +192,7 @@ class PlsPlanner:
         path. Those checks are planning work: their time and checks count in the step's plan,
         also when none is free and RRTConnect plans to the selected candidate."""
         p = pcfg or self.cfg.pls
+        limit_s = p.subgoal_time_limit_s if time_limit_s is None else float(time_limit_s)
         v = variant or self.config_variant(p)
         cur = np.asarray(current, dtype=float)
         g = np.asarray(goal, dtype=float)
@@ -198,7 +200,7 @@ class PlsPlanner:
         t_goal = float(self.model.t95(ctx.embedding, cur[None], g[None], v.distribution, p.confidence, p.conformal)[0])
         if allow_direct and p.direct_to_goal and t_goal <= p.t_d_s:
             inf = time.perf_counter() - t0
-            res = self.plan_to(ctx, cur, g, v.shaping, p.subgoal_time_limit_s, fallback_full_range=True)
+            res = self.plan_to(ctx, cur, g, v.shaping, limit_s, fallback_full_range=True)
             return Step("goal", g, t_goal, 0.0, True, 1, 1, inf, res)
         lines = _LineChecks(ctx.world, self.cfg.planning.resolution_rad)
         if v.line_check and allow_direct and lines.free(cur, g):
@@ -229,7 +231,7 @@ class PlsPlanner:
             return Step("subgoal", cur, np.nan, np.nan, False, 0, 0, inf, res, cands)
         k = choice.index
         target = cands[k]
-        res = lines.added(self.plan_to(ctx, cur, target, v.shaping, subgoal_time_limit(p, float(ts[k]))))
+        res = lines.added(self.plan_to(ctx, cur, target, v.shaping, subgoal_time_limit(p, float(ts[k]), limit_s)))
         return Step("subgoal", target, float(ts[k]), float(tg[k]) if tg is not None else np.nan, choice.fits,
                     choice.n_valid, choice.n_fitting, inf, res, cands)
 
@@ -309,14 +311,15 @@ class PlsPlanner:
                          time.perf_counter() - ts)
 
 
-def subgoal_time_limit(p: SubgoalConfig, t95_s: float) -> float:
-    """RRTConnect's budget for a subgoal plan [s]: ``subgoal_time_limit_s``, or with
-    ``subgoal_limit_t95_factor`` > 0 that many times the subgoal's predicted t95, within
-    [``subgoal_limit_min_s``, ``subgoal_time_limit_s``] (beyond the paper: a plan that has run
-    several times its predicted t95 is in the heavy tail, and another subgoal is cheaper)."""
+def subgoal_time_limit(p: SubgoalConfig, t95_s: float, limit_s: float | None = None) -> float:
+    """RRTConnect's budget for a subgoal plan [s]: ``limit_s`` (None: ``subgoal_time_limit_s``),
+    or with ``subgoal_limit_t95_factor`` > 0 that many times the subgoal's predicted t95, within
+    [``subgoal_limit_min_s``, that limit] (beyond the paper: a plan that has run several times
+    its predicted t95 is in the heavy tail, and another subgoal is cheaper)."""
+    cap = p.subgoal_time_limit_s if limit_s is None else limit_s
     if p.subgoal_limit_t95_factor <= 0 or not np.isfinite(t95_s):
-        return p.subgoal_time_limit_s
-    return float(min(p.subgoal_time_limit_s, max(p.subgoal_limit_min_s, p.subgoal_limit_t95_factor * t95_s)))
+        return cap
+    return float(min(cap, max(p.subgoal_limit_min_s, p.subgoal_limit_t95_factor * t95_s)))
 
 
 def preference_order(mode: Selection | None, valid: np.ndarray, t95_start: np.ndarray, t95_goal: np.ndarray | None,

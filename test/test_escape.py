@@ -15,11 +15,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pls_msgs_py import as_factory, joint_state
+from pls_msgs_py import as_factory, deliver_joint_state, joint_state
 from pls_planner.config import load_config
 from pls_planner.sim import scenario as sc
 from pls_planner.sim.closed_loop import SimClock, check_segments_against, collisions_over_time
 from pls_planner.replan.cycle import WARN, PlannerCore
+from pls_planner.replan.inputs import Arm
 from pls_planner.replan.settings import NODE_PARAMS, NodeSettings
 
 SCRIPT = sc.OtherArmScript(t0_s=0.0, duration_s=4.0)
@@ -40,9 +41,9 @@ def _core(robot, cfg, **kw) -> PlannerCore:
                        clock=SimClock(T))
     f = as_factory(None)
     for t in np.arange(T - 0.2, T + 1e-9, 0.008):
-        core.on_joint_state(joint_state(f, robot.joint_names, Q_REST, np.zeros(6), stamp_s=t), recv_s=t)
+        deliver_joint_state(core, Arm.OWN, joint_state(f, robot.joint_names, Q_REST, np.zeros(6), stamp_s=t), t)
         qo, vo = SCRIPT.at(t)
-        core.on_other_joint_state(joint_state(f, sc.OTHER_JOINTS, qo, vo, stamp_s=t), recv_s=t)
+        deliver_joint_state(core, Arm.OTHER, joint_state(f, sc.OTHER_JOINTS, qo, vo, stamp_s=t), t)
     goal = Q_REST.copy()
     goal[5] += 0.1
     assert core.set_goal_q(goal).accepted

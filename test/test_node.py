@@ -24,7 +24,8 @@ from pls_planner.sim import scenario as sc
 from pls_planner.replan.cycle import PlannerCore
 from pls_planner.sim.follower import TrajectoryFollower
 from pls_planner.replan.goals import joint_goal, pose_goal
-from pls_planner.replan.motion_check import ArmStateEstimator, Prediction, check_segment
+from pls_planner.replan.motion_check import check_segment
+from pls_planner.replan.prediction import ArmStateEstimator, Prediction
 from pls_planner.replan.settings import NODE_PARAMS, NodeSettings, all_specs, settings_from, validate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -57,9 +58,10 @@ def p_at(pan):
 
 # -- ROS-free logic ----------------------------------------------------------------------------------
 def test_helper_modules_do_not_import_rclpy():
-    mods = ["motion", "goals", "params", "core", "follower", "scenario", "closed_loop"]
+    mods = ["replan.motion_check", "replan.prediction", "replan.goals", "replan.settings", "replan.cycle",
+            "sim.follower", "sim.scenario", "sim.closed_loop"]
     code = ("import sys, importlib\n"
-            f"for m in {mods!r}: importlib.import_module('pls_planner.ros.' + m)\n"
+            f"for m in {mods!r}: importlib.import_module('pls_planner.' + m)\n"
             "print('RCLPY', sorted(k for k in sys.modules if k == 'rclpy' or k.startswith('rclpy.')))\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -219,31 +221,31 @@ def test_scenario_crosses_between_the_arms(robot, cfg):
 
 def test_goal_validation(robot, cfg):
     static = CollisionWorld(robot, Scene((sc.TABLE,)), cfg.collision)
-    ok = joint_goal(pm.joint_state(F, UR_JOINTS, sc.G_GOAL), robot, static)
+    ok = joint_goal(pm.goal_request("joints", pm.joint_state(F, UR_JOINTS, sc.G_GOAL), robot), robot, static)
     assert ok.accepted and np.allclose(ok.q, sc.G_GOAL)
     for q, why in ((OUT_OF_LIMITS, "outside"), (IN_TABLE, "in collision")):
-        d = joint_goal(pm.joint_state(F, UR_JOINTS, q), robot, static)
+        d = joint_goal(pm.goal_request("joints", pm.joint_state(F, UR_JOINTS, q), robot), robot, static)
         assert not d.accepted and why in d.reason
-    d = joint_goal(pm.joint_state(F, UR_JOINTS[:5], np.zeros(5)), robot, static)
+    d = joint_goal(pm.goal_request("joints", pm.joint_state(F, UR_JOINTS[:5], np.zeros(5)), robot), robot, static)
     assert not d.accepted and "missing" in d.reason
     nan = sc.G_GOAL.copy()
     nan[2] = math.nan
     from sensor_msgs.msg import JointState
 
     raw = JointState(name=list(UR_JOINTS), position=[float(v) for v in nan])  # the builder refuses NaN
-    assert "finite" in joint_goal(raw, robot, static).reason
+    assert "finite" in joint_goal(pm.goal_request("joints", raw, robot), robot, static).reason
     # pose goals: IK in the base frame, nearest solution; other frames rejected
     T = robot.fk(sc.G_GOAL)
     import pinocchio as pin
 
     quat = pin.Quaternion(T[:3, :3])
     msg = pm.pose_stamped(F, "base_link", T[:3, 3], [quat.x, quat.y, quat.z, quat.w])
-    d = pose_goal(msg, robot, static, sc.G_START, cfg.ik)
+    d = pose_goal(pm.goal_request("pose", msg, robot), robot, static, sc.G_START, cfg.ik)
     assert d.accepted and np.allclose(robot.fk(d.q), T, atol=1e-3)
     wrong = pm.pose_stamped(F, "world", T[:3, 3], [quat.x, quat.y, quat.z, quat.w])
-    assert "frame" in pose_goal(wrong, robot, static, sc.G_START, cfg.ik).reason
+    assert "frame" in pose_goal(pm.goal_request("pose", wrong, robot), robot, static, sc.G_START, cfg.ik).reason
     far = pm.pose_stamped(F, "base_link", [3.0, 0, 0.5], [0, 0, 0, 1])
-    assert "IK" in pose_goal(far, robot, static, sc.G_START, cfg.ik).reason
+    assert "IK" in pose_goal(pm.goal_request("pose", far, robot), robot, static, sc.G_START, cfg.ik).reason
 
 
 def test_parameter_validation():

@@ -30,6 +30,7 @@ from pls_planner.errors import ModelFileError
 from pls_planner.robot import UR_JOINTS
 from pls_planner.sim import scenario as sc
 from pls_planner.replan.cycle import ERROR, OK, STALE, WARN, PlannerCore
+from pls_planner.replan.inputs import Arm
 from pls_planner.sim.follower import TrajectoryFollower
 from pls_planner.replan.settings import NodeSettings
 from pls_planner.scene import OtherArm, Scene
@@ -181,6 +182,20 @@ EVENT = st.one_of(  # time passes most often (the cycle runs at 10 Hz within it)
 )
 
 
+class NodeSide:
+    """The core as the node drives it: goal messages are converted (:mod:`pls_msgs_py.to_core`)
+    before the core gets them; everything else is the core's own."""
+
+    def __init__(self, core, robot):
+        self._core, self._robot = core, robot
+
+    def submit_goal(self, kind, msg):
+        self._core.submit_goal(pm.goal_request(kind, msg, self._robot))
+
+    def __getattr__(self, name):
+        return getattr(self._core, name)
+
+
 class CoreRig:
     """PlannerCore on a fake clock, a simulated arm following what it publishes (through the
     real message builders), states fed as the driver would, and the contract checked."""
@@ -191,8 +206,7 @@ class CoreRig:
         # no simulated time and keeps the plans (and this rig) independent of machine load
         kw = dict(fallback_rrtconnect=True, fallback_time_limit_s=0.2, plan_budget_s=0.2, max_plan_attempts=2, seed=1)
         kw.update(settings)
-        self.core = PlannerCore(robot, cfg, NodeSettings(**kw), (sc.TABLE,), clock=self.clock)
-        self.core.command_sink = self._on_command
+        self.core = NodeSide(PlannerCore(robot, cfg, NodeSettings(**kw), (sc.TABLE,), clock=self.clock), robot)
         self.robot = robot
         self.arm = TrajectoryFollower(robot.joint_names, sc.G_START)
         self.checker = Checker(robot, cfg)
@@ -229,7 +243,7 @@ class CoreRig:
         msg = arm_state(kind, self.robot.joint_names, q, v, self.clock.t, j)
         self.messages += 1
         try:
-            self.core.on_joint_state(msg)
+            pm.deliver_joint_state(self.core, Arm.OWN, msg)
         except Exception as exc:  # noqa: BLE001 - only the typed errors may come out
             from pls_planner.errors import PlsError
 
@@ -244,7 +258,7 @@ class CoreRig:
         msg = arm_state(kind, sc.OTHER_JOINTS, q, None, self.clock.t, j)
         self.messages += 1
         try:
-            self.core.on_other_joint_state(msg)
+            pm.deliver_joint_state(self.core, Arm.OTHER, msg)
         except Exception as exc:  # noqa: BLE001
             from pls_planner.errors import PlsError
 
@@ -271,7 +285,7 @@ class CoreRig:
     def cycle(self):
         self.cycles += 1
         n = len(self.published)
-        out = self.core.cycle()
+        out = self.core.cycle(self._on_command)
         assert out.level in (OK, WARN, ERROR, STALE) and out.message
         new = self.published[n:]
         if self.core.recent_fault("own") is not None:

@@ -16,11 +16,13 @@ from pls_planner.collision import CollisionWorld
 from pls_planner.config import CollisionConfig, load_config
 from pls_planner.robot import pose_to_se3
 from pls_planner.trajectory import time_parameterize
-from pls_planner.replan import cycle as core_mod
+from pls_planner.replan import attempt as core_mod
+from pls_planner.replan.inputs import Arm
 from pls_planner.sim import scenario as sc
 from pls_planner.sim.closed_loop import SimClock
 from pls_planner.replan.cycle import PlannerCore
-from pls_planner.replan.motion_check import CapsuleKinematics, Prediction, positions_at
+from pls_planner.replan.motion_check import CapsuleKinematics, positions_at
+from pls_planner.replan.prediction import Prediction
 from pls_planner.replan.settings import NodeSettings
 
 
@@ -105,9 +107,9 @@ def test_plan_attempts_share_the_cycle_budget(robot, cfg, monkeypatch, fallback)
                             max_plan_attempts=5, threat_horizon_s=0.0)
     clock = SimClock()
     core = PlannerCore(robot, cfg, settings, (sc.TABLE,), model=None if fallback else Model(), clock=clock)
-    from pls_msgs_py import as_factory, joint_state
+    from pls_msgs_py import as_factory, deliver_joint_state, joint_state
 
-    core.on_joint_state(joint_state(as_factory(None), robot.joint_names, sc.G_START, np.zeros(6), stamp_s=0.0), recv_s=0.0)
+    deliver_joint_state(core, Arm.OWN, joint_state(as_factory(None), robot.joint_names, sc.G_START, np.zeros(6), stamp_s=0.0), 0.0)
     core.set_goal_q(sc.G_GOAL)
     out = core.cycle()
     assert limits and limits[0] == pytest.approx(0.03) and sum(0.6 * x for x in limits) <= 0.03 + 1e-12

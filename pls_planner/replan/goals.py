@@ -1,5 +1,6 @@
-"""Goal handling without ROS: a goal message (JointState or PoseStamped, either message flavour)
--> a validated goal configuration, or a rejection with its reason.
+"""Goals and IK without ROS: a goal request (a joint configuration, or a tool pose in the robot
+base frame, converted from its message by the node) -> a validated goal configuration, or a
+rejection with its reason; and the goal the cycle pursues.
 
 A goal is rejected when a joint is missing, a value is not finite, a joint lies outside its
 limits, the pose is in another frame than the robot base, IK finds no solution, or the goal
@@ -9,20 +10,41 @@ at its present state is accepted (the other arm moves), with a note.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
-
-from pls_msgs_py import joint_goal_to_q, pose_stamped_to_matrix
 
 from ..collision import CollisionWorld
 from ..config import IkConfig
 from ..errors import PlsError
 from ..ik import solve_ik
 from ..robot import Robot
+from .report import Level
 
-__all__ = ["GoalDecision", "joint_goal", "pose_goal", "validate_goal_q"]
+__all__ = ["GoalKind", "GoalRequest", "GoalDecision", "GoalInbox", "GoalState", "decide_goal", "joint_goal",
+           "pose_goal", "validate_goal_q"]
+
+
+class GoalKind(StrEnum):
+    """``joints``: a joint configuration (``~/goal_joints``); ``pose``: a tool pose (``~/goal_pose``)."""
+
+    JOINTS = "joints"
+    POSE = "pose"
+
+
+@dataclass(frozen=True)
+class GoalRequest:
+    """A goal as the node converted it: ``q`` (6,) [rad] for a joints goal, ``pose`` (4, 4) of
+    the tool in the robot base frame for a pose goal; ``error``: why its message could not be
+    converted (the goal is then rejected with that reason)."""
+
+    kind: GoalKind
+    q: np.ndarray | None = None
+    pose: np.ndarray | None = None
+    error: str = ""
 
 
 @dataclass(frozen=True)
@@ -55,24 +77,21 @@ def validate_goal_q(robot: Robot, static_world: CollisionWorld, q: Any, source: 
     return GoalDecision(True, qq, "", source, note)
 
 
-def joint_goal(msg: Any, robot: Robot, static_world: CollisionWorld, world: CollisionWorld | None = None) -> GoalDecision:
-    """sensor_msgs/JointState goal (names with the robot's tf_prefix, any order, other joints
-    ignored)."""
-    try:
-        q = joint_goal_to_q(msg, robot.joint_names)
-    except PlsError as exc:
-        return GoalDecision(False, None, str(exc), "joints")
-    return validate_goal_q(robot, static_world, q, "joints", world)
+def joint_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld,
+               world: CollisionWorld | None = None) -> GoalDecision:
+    """A joints goal request (converted from sensor_msgs/JointState)."""
+    if req.error:
+        return GoalDecision(False, None, req.error, "joints")
+    return validate_goal_q(robot, static_world, req.q, "joints", world)
 
 
-def pose_goal(msg: Any, robot: Robot, static_world: CollisionWorld, current: np.ndarray | None, ik_cfg: IkConfig,
+def pose_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, current: np.ndarray | None, ik_cfg: IkConfig,
               tool_frame: str = "tool0", world: CollisionWorld | None = None, seed: int = 0) -> GoalDecision:
-    """geometry_msgs/PoseStamped goal of ``tool_frame`` in the robot base frame -> the
-    collision-free IK solution nearest ``current``."""
-    try:
-        target = pose_stamped_to_matrix(msg, robot.base_frame, accept=("base_link",) if not robot.tf_prefix else ())
-    except PlsError as exc:
-        return GoalDecision(False, None, str(exc), "pose")
+    """A pose goal request of ``tool_frame`` in the robot base frame (converted from
+    geometry_msgs/PoseStamped) -> the collision-free IK solution nearest ``current``."""
+    if req.error:
+        return GoalDecision(False, None, req.error, "pose")
+    target = req.pose
     if current is None:
         return GoalDecision(False, None, "no joint state received yet: a pose goal needs the current state", "pose")
     try:
@@ -85,3 +104,59 @@ def pose_goal(msg: Any, robot: Robot, static_world: CollisionWorld, current: np.
     if d.accepted:
         return GoalDecision(True, d.q, "", "pose", "; ".join(x for x in (f"IK: {len(res.solutions)} solution(s), nearest taken", d.note) if x))
     return d
+
+
+def decide_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, world: CollisionWorld,
+                current: np.ndarray | None, ik_cfg: IkConfig, tool_frame: str, seed: int = 0) -> GoalDecision:
+    """Accept or reject a goal request (:func:`joint_goal`, :func:`pose_goal`)."""
+    if req.kind == GoalKind.JOINTS:
+        return joint_goal(req, robot, static_world, world)
+    return pose_goal(req, robot, static_world, current, ik_cfg, tool_frame, world, seed=seed)
+
+
+class GoalInbox:
+    """Goal requests waiting for the next cycle (thread-safe: the subscriptions put, the cycle takes)."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[GoalRequest, float]] = []
+        self._lock = threading.Lock()
+
+    def put(self, req: GoalRequest, t_s: float) -> None:
+        if not isinstance(req, GoalRequest):
+            raise TypeError(f"a goal must be a GoalRequest, got {type(req).__name__}")
+        with self._lock:
+            self._pending.append((req, t_s))
+
+    def take(self) -> list[tuple[GoalRequest, float]]:
+        with self._lock:
+            pending, self._pending = self._pending, []
+        return pending
+
+
+class GoalState:
+    """The goal the cycle pursues: ``q`` (None: no goal), where it came from, whether it is
+    reached, how many goals arrived, and the status line of the latest one."""
+
+    def __init__(self) -> None:
+        self.q: np.ndarray | None = None
+        self.source = ""
+        self.reached = False
+        self.seq = 0
+        self.status: tuple[Level, str] = (Level.OK, "no goal")
+
+    def apply(self, d: GoalDecision) -> bool:
+        """Take a decision: an accepted goal replaces the current one; a rejected one is only
+        reported. True when the goal changed."""
+        self.seq += 1
+        if d.accepted:
+            self.q = d.q.copy()
+            self.source = d.source
+            self.reached = False
+            self.status = (Level.OK, f"goal {self.seq} accepted ({d.source})" + (f": {d.note}" if d.note else ""))
+            return True
+        self.status = (Level.ERROR, f"goal {self.seq} rejected: {d.reason}")
+        return False
+
+    def drop(self) -> None:
+        self.q = None
+        self.source = ""

@@ -48,7 +48,10 @@ import pls_msgs_py as pm
 from ..config import share_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
-from ..replan.cycle import Command, CycleOutput, PlannerCore
+from ..replan.cycle import PlannerCore
+from ..replan.inputs import Arm
+from ..replan.report import CycleOutput, Level
+from ..replan.segments import Command, CommandKind
 from .spin import spin_node
 from ..replan.settings import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
 
@@ -141,7 +144,6 @@ class PlsPlannerNode(Node):
             self.get_logger().warning("node.fallback_rrtconnect: planning straight to the goal with range-shaped "
                                       "RRTConnect, no PLS")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
-        self.core.command_sink = self._send_command
         self.robot = robot
         self._flat = flat
         self._dirty = False
@@ -198,31 +200,32 @@ class PlsPlannerNode(Node):
             self.get_logger().error(f"ignoring {what}: {exc}")
 
     # -- callbacks ------------------------------------------------------------------------------
+    # messages are converted here (pls_msgs_py.to_core); the core gets arrays and core types
     def _on_joint_state(self, msg: JointState) -> None:
         try:
-            self.core.on_joint_state(msg, self.now_s())
+            pm.deliver_joint_state(self.core, Arm.OWN, msg, self.now_s())
         except PlsError as exc:
             self._bad_input(self.core.settings.joint_states_topic, exc)
 
     def _on_other(self, msg: JointState) -> None:
         try:
-            self.core.on_other_joint_state(msg, self.now_s())
+            pm.deliver_joint_state(self.core, Arm.OTHER, msg, self.now_s())
         except PlsError as exc:
             self._bad_input(self.core.settings.other_arm_joint_states_topic, exc)
 
     def _on_both(self, msg: JointState) -> None:
         t = self.now_s()
-        for fn, what in ((self.core.on_joint_state, "own"), (self.core.on_other_joint_state, "other")):
+        for arm in (Arm.OWN, Arm.OTHER):
             try:
-                fn(msg, t)
+                pm.deliver_joint_state(self.core, arm, msg, t)
             except PlsError as exc:
-                self._bad_input(f"joint_states ({what} arm)", exc)
+                self._bad_input(f"joint_states ({arm} arm)", exc)
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
-        self.core.submit_goal("pose", msg)
+        self.core.submit_goal(pm.goal_request("pose", msg, self.robot))
 
     def _on_goal_joints(self, msg: JointState) -> None:
-        self.core.submit_goal("joints", msg)
+        self.core.submit_goal(pm.goal_request("joints", msg, self.robot))
 
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         changes = {}
@@ -256,15 +259,16 @@ class PlsPlannerNode(Node):
         try:
             if self._dirty:
                 self._apply_parameters()
-            out = self.core.cycle()
+            out = self.core.cycle(self._send_command)
         except Exception as exc:  # noqa: BLE001 - a bug must not leave the arm moving unsupervised
             self.cycle_errors += 1
             self.get_logger().error(f"planning cycle crashed: {exc}\n{traceback.format_exc()}")
-            out = CycleOutput(level=2, message=f"planning cycle crashed: {exc}")
+            out = CycleOutput(level=Level.ERROR, message=f"planning cycle crashed: {exc}")
             st = self.core.own_state()
             if st is not None:
-                out.commands.append(Command("hold", st[0], None, "cycle crashed"))
-                self._send_command(out.commands[-1])
+                hold = Command(CommandKind.HOLD, st[0], None, "cycle crashed")
+                self._send_command(hold)
+                out.commands.append(hold)
         self._publish(out)
 
     # -- output ---------------------------------------------------------------------------------
@@ -292,7 +296,7 @@ class PlsPlannerNode(Node):
 
     def _command_msg(self, cmd: Command) -> JointTrajectory:
         f = self._factory
-        if cmd.kind == "hold":
+        if cmd.kind == CommandKind.HOLD:
             return pm.hold_trajectory(f, cmd.q, self.controller_joint_names, self.core.settings.hold_time_s,
                                       frame_id=self.robot.base_frame)
         return pm.joint_trajectory(f, cmd.trajectory, self.controller_joint_names, current=cmd.q,

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from pls_msgs_py import as_factory, joint_state
+from pls_msgs_py import as_factory, deliver_joint_state, joint_state
 
 from ..collision import CollisionWorld
 from ..config import CollisionConfig, PlsConfig
@@ -34,6 +34,7 @@ from ..robot import Robot
 from ..scene import Obstacle, OtherArm, Scene
 from ..trajectory import Trajectory
 from ..replan.cycle import PlannerCore
+from ..replan.inputs import Arm
 from .follower import TrajectoryFollower
 from .scenario import OTHER_BASE_POSE, OTHER_JOINTS, OtherArmScript
 
@@ -98,7 +99,6 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
     def apply(cmd) -> None:
         _apply_command(follower, names, core, log, cmd, core.clock(), t0)
 
-    core.command_sink = execute
     while True:
         deliver()
         now = core.clock()
@@ -108,17 +108,17 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
         t = t_fed + dt_state
         while t <= now:
             q, v = follower.state(t)
-            core.on_joint_state(joint_state(f, names, q, v, stamp_s=t), recv_s=t)
+            deliver_joint_state(core, Arm.OWN, joint_state(f, names, q, v, stamp_s=t), t)
             if script is not None:
                 qo, vo = script.at(t - t0)
-                core.on_other_joint_state(joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), recv_s=t)
+                deliver_joint_state(core, Arm.OTHER, joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), t)
             t_fed = t
             t += dt_state
         if not goal_given and now - t0 >= goal_at_s:
             core.set_goal_q(goal)
             goal_given = True
         if now >= next_cycle:
-            out = core.cycle()
+            out = core.cycle(execute)
             log.cycle_s.append(out.cycle_s)
             log.cycle_planned.append(not math.isnan(out.planning_time_s))
             if out.message and (not log.messages or log.messages[-1] != out.message):
@@ -196,7 +196,6 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
     def apply(cmd) -> None:
         _apply_command(follower, names, core, log, cmd, clock(), t0)
 
-    core.command_sink = apply
     while True:
         now = clock()
         # the world up to now: recorded motion, and states at the state rate
@@ -210,10 +209,10 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
         t = t_fed + dt_state
         while t <= now + 1e-12:
             q, v = follower.state(t)
-            core.on_joint_state(joint_state(f, names, q, v, stamp_s=t), recv_s=t)
+            deliver_joint_state(core, Arm.OWN, joint_state(f, names, q, v, stamp_s=t), t)
             if script is not None:
                 qo, vo = script.at(t - t0)
-                core.on_other_joint_state(joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), recv_s=t)
+                deliver_joint_state(core, Arm.OTHER, joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), t)
             t_fed = t
             t += dt_state
         if now - t0 > duration_s or now >= stop_at:
@@ -223,7 +222,7 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
             goal_given = True
         if now >= next_cycle:
             with clock.running():
-                out = core.cycle()
+                out = core.cycle(apply)
             log.cycle_s.append(out.cycle_s)
             log.cycle_planned.append(not math.isnan(out.planning_time_s))
             if out.message and (not log.messages or log.messages[-1].split(" ", 1)[-1].strip() != out.message):
