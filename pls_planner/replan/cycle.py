@@ -40,13 +40,13 @@ from ..pls import PlsPlanner, Step
 from ..robot import Robot
 from ..scene import Obstacle
 from .attempt import Attempts, plan_segment
-from .gate import start_deviation, unsafe_reason
+from .gate import start_state, unsafe_reason
 from .goals import GoalDecision, GoalInbox, GoalRequest, GoalState, decide_goal, validate_goal_q
 from .inputs import Arm, InputFault, InputFaults, age_s, assess_other, assess_own
 from .motion_check import CheckParams, hold_trajectory
 from .prediction import ArmStateEstimator, Prediction
 from .recovery import Planned, Recovery, retreat
-from .report import CycleOutput, Level, MarkerData, markers, worse
+from .report import CycleOutput, Level, MarkerData, cycle_values, markers, worse
 from .segments import ActiveSegment, Command, CommandKind, SegmentKind
 from .settings import NodeSettings
 from .worlds import Worlds
@@ -175,19 +175,6 @@ class PlannerCore:
         return self.other.prediction(self.robot.lower, self.robot.upper, s.other_arm_horizon_s, stationary,
                                      s.other_arm_max_acceleration_rad_s2, self.robot.velocity_limits)
 
-    def start_deviation(self, q: np.ndarray, now: float) -> float:
-        """How far [rad] the arm is from ``q`` (see :func:`.gate.start_deviation`)."""
-        return start_deviation(self.own, q, now)
-
-    def unsafe_reason(self, traj, q_start: np.ndarray) -> str:
-        """Why ``traj`` must not be published now ('' when it may); see :func:`.gate.unsafe_reason`."""
-        s, now = self.settings, self.clock()
-        return unsafe_reason(traj, q_start, lower=self.robot.lower, upper=self.robot.upper,
-                             velocity_limits=self.robot.velocity_limits, own=self.own, now_s=now,
-                             state_timeout_s=s.joint_state_timeout_s,
-                             bad_input_recent=self.recent_fault(Arm.OWN, now) is not None,
-                             start_tolerance_rad=s.start_tolerance_rad)
-
     def _apply_goal(self, d: GoalDecision) -> None:
         if self.goals.apply(d):
             self._allow_direct = True
@@ -234,8 +221,11 @@ class PlannerCore:
 
     def _accept(self, q_start: np.ndarray, p: Planned) -> None:
         """The publish gate, then the segment is sent and becomes the running one."""
-        out = self._out
-        why = self.unsafe_reason(p.traj, q_start)
+        out, s, now = self._out, self.settings, self.clock()
+        why = unsafe_reason(p.traj, q_start, lower=self.robot.lower, upper=self.robot.upper,
+                            velocity_limits=self.robot.velocity_limits, own=self.own, now_s=now,
+                            state_timeout_s=s.joint_state_timeout_s, start_tolerance_rad=s.start_tolerance_rad,
+                            bad_input_recent=self.recent_fault(Arm.OWN, now) is not None)
         if why:  # never published: hold where the arm is, plan again next cycle
             self.stats["unsafe_segments"] += 1
             self.log.warning(f"{p.kind} segment not published: {why}")
@@ -293,23 +283,9 @@ class PlannerCore:
                 out.message = f"{text}; {out.message}" if out.message else text
             out.level = worse(out.level, level)
         out.cycle_s = time.perf_counter() - t_cycle
-        self._report(out)
+        faults = {a: f for a in Arm if (f := self.recent_fault(a)) is not None}
+        out.values.update(cycle_values(self.stats, faults, self.goals, "pls" if self.pls is not None else "rrtconnect"))
         return out
-
-    def _report(self, out: CycleOutput) -> None:
-        for a in Arm:
-            f = self.recent_fault(a)
-            if f is not None:
-                out.values[f"{a}_input_fault"] = f"{f.topic}: {f.reason}"
-        out.values.update({
-            "bad_inputs": self.stats["bad_inputs"],
-            "goal_status": self.goal_status[1],
-            "goal": self.goal if self.goal is not None else "none",
-            "goal_reached": self.goal_reached,
-            "segments": self.stats["segments"], "holds": self.stats["holds"],
-            "rejected_segments": self.stats["rejected_segments"],
-            "mode": "pls" if self.pls is not None else "rrtconnect",
-        })
 
     def _take_goals(self, out: CycleOutput, own: tuple[np.ndarray, np.ndarray] | None, now: float) -> bool:
         """Decide the pending goal requests; True when one was accepted (it preempts)."""
@@ -445,29 +421,19 @@ class PlannerCore:
         return True
 
     def _start_state(self, out: CycleOutput, q_now: np.ndarray) -> np.ndarray | None:
-        """Where the next segment starts: at rest at the current state (just held) or at the end
-        of the last segment; None while the arm still settles into a hold."""
-        s = self.settings
-        if self.segment is None or not self.segment.is_hold:
+        """Where the next segment starts (:func:`.gate.start_state`); None while the arm still
+        settles into a hold (or, when it does not, after a new hold at the measured state)."""
+        seg, s = self.segment, self.settings
+        if seg is None or not seg.is_hold:
             return q_now
-        q_start = self.segment.target
-        t = self.clock()
-        dev = self.start_deviation(q_start, t)
-        if dev <= s.start_tolerance_rad:
-            return q_start
-        # still braking into the hold: a segment from the hold would be refused (it must start at
-        # the measured state), and a new hold would only move the target; an arm that has not got
-        # there in hold_settle_timeout_s is held where it is instead
-        held_s = t - self.segment.start_s
-        if held_s > s.hold_settle_timeout_s:
-            why = (f"the arm did not settle into the hold in {held_s:.2f} s ({dev:.3f} rad off): "
-                   "holding at the measured state")
-            self._hold(q_now, why)
-            out.level, out.message = WARN, why
-            return None
-        out.add_message(f"settling into the hold ({dev:.3f} rad off), planning when at rest")
-        out.values["settling_rad"] = dev
-        return None
+        st = start_state(self.own, seg.target, seg.start_s, self.clock(), s.start_tolerance_rad, s.hold_settle_timeout_s)
+        if st.hold_why:
+            self._hold(q_now, st.hold_why)
+            out.level, out.message = WARN, st.hold_why
+        elif st.q is None:
+            out.add_message(f"settling into the hold ({st.deviation_rad:.3f} rad off), planning when at rest")
+            out.values["settling_rad"] = st.deviation_rad
+        return st.q
 
     def _plan(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None) -> None:
         s = self.settings

@@ -7,13 +7,14 @@ at the arm's present measured state, and that state is fresh and good.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..trajectory import Trajectory
 from .prediction import ArmStateEstimator
 
-__all__ = ["unsafe_reason", "start_deviation"]
+__all__ = ["unsafe_reason", "start_deviation", "StartState", "start_state"]
 
 
 def start_deviation(own: ArmStateEstimator, q: np.ndarray, now_s: float) -> float:
@@ -50,3 +51,29 @@ def unsafe_reason(traj: Trajectory, q_start: np.ndarray, *, lower: np.ndarray, u
     if dev > start_tolerance_rad or float(np.max(np.abs(pos[0] - q_start))) > 1e-9:
         return f"segment does not start at the measured state ({dev:.3f} rad off)"
     return ""
+
+
+@dataclass(frozen=True)
+class StartState:
+    """Where a segment after a hold starts: ``q`` (None: not yet); ``deviation_rad`` from the
+    hold; ``hold_why``: the arm did not settle in time, hold it at its measured state."""
+
+    q: np.ndarray | None
+    deviation_rad: float
+    hold_why: str = ""
+
+
+def start_state(own: ArmStateEstimator, q_hold: np.ndarray, held_since_s: float, now_s: float,
+                tolerance_rad: float, settle_timeout_s: float) -> StartState:
+    """A segment after a hold starts at rest at the hold ``q_hold`` once the arm is within
+    ``tolerance_rad`` of it. Before that a segment from the hold would be refused (it must start
+    at the measured state), and a new hold would only move the target: wait, unless the arm has
+    not got there ``settle_timeout_s`` after the hold (held since ``held_since_s``)."""
+    dev = start_deviation(own, q_hold, now_s)
+    if dev <= tolerance_rad:
+        return StartState(q_hold, dev)
+    held_s = now_s - held_since_s
+    if held_s > settle_timeout_s:
+        return StartState(None, dev, f"the arm did not settle into the hold in {held_s:.2f} s ({dev:.3f} rad off): "
+                                     "holding at the measured state")
+    return StartState(None, dev)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Level", "worse", "MarkerData", "CycleOutput", "markers"]
+__all__ = ["Level", "worse", "MarkerData", "CycleOutput", "markers", "cycle_values"]
 
 
 class Level(IntEnum):
@@ -95,3 +95,19 @@ def markers(robot: Any, tool_frame: str, step: Any, traj: Any, goal: np.ndarray 
             sub_tool = tool(traj.positions[-1])
     goal_tool = tool(goal) if goal is not None else None
     return MarkerData(cands, sub_seg, sub_tool, path, goal_tool)
+
+
+def cycle_values(stats: dict[str, int], faults: dict[str, Any], goals: Any, mode: str) -> dict[str, Any]:
+    """The diagnostic values every cycle reports: the recent input faults of each arm (by arm
+    name), the counters in ``stats``, the goal (a :class:`~.goals.GoalState`) and the mode."""
+    values: dict[str, Any] = {f"{a}_input_fault": f"{f.topic}: {f.reason}" for a, f in faults.items()}
+    values.update({
+        "bad_inputs": stats["bad_inputs"],
+        "goal_status": goals.status[1],
+        "goal": goals.q if goals.q is not None else "none",
+        "goal_reached": goals.reached,
+        "segments": stats["segments"], "holds": stats["holds"],
+        "rejected_segments": stats["rejected_segments"],
+        "mode": mode,
+    })
+    return values

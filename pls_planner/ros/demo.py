@@ -34,6 +34,7 @@ import numpy as np
 from ..config import PACKAGE_ROOT, default_config_path
 from ..robot import UR_JOINTS, Robot, pose_to_se3
 from ..sim import scenario as sc
+from .testing import Collector, RosHarness, isolated_ros_env
 
 log = logging.getLogger("pls_planner.demo")
 TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
@@ -68,8 +69,6 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Empty
-
-    from .testing import Collector, RosHarness, isolated_ros_env
 
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"

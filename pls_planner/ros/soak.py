@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rclpy.parameter import Parameter
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +44,6 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
              goal_timeout_s: float = 20.0, other_duration_s: float = 6.0, minute_s: float = 60.0) -> dict[str, Any]:
     """Run the soak for ``duration_s``; returns the figures (see the module docstring)."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
