@@ -312,6 +312,14 @@ def _cmd_models(args) -> int:
     return 0
 
 
+def _cmd_params(args: argparse.Namespace) -> int:
+    """The parameter reference or the default parameter file, from the parameter declarations."""
+    from .replan import parameter_docs
+
+    sys.stdout.write(parameter_docs.markdown() + "\n" if args.format == "markdown" else parameter_docs.yaml_text())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pls", description="PLS planner tools for the UR10e")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -430,6 +438,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
     _add_config(p)
     p.set_defaults(fn=_cmd_demo)
+
+    p = sub.add_parser("params", help="print the parameter reference (docs/parameters.md) or the default "
+                                      "parameter file (config/pls_planner.yaml), generated from the source")
+    p.add_argument("format", choices=["markdown", "yaml"])
+    p.set_defaults(fn=_cmd_params)
     return ap
 
 

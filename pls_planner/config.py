@@ -1,5 +1,7 @@
 """Configuration: frozen dataclasses loaded from ``config/*.yaml``.
 
+Each field is declared once with :func:`param`: its default, a sentence, its unit and its range.
+
 One file serves the node and the CLIs: ``config/pls_planner.yaml`` is a ROS 2 parameter file
 (``pls_planner: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
 block, so ``ros2 run ... --params-file`` and ``pls plan --config`` see the same values. A plain
@@ -12,7 +14,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import yaml
 
@@ -39,98 +41,151 @@ def default_config_path() -> Path:
     return share_dir() / "config" / "pls_planner.yaml"
 
 
+def param(default: Any, doc: str, *, unit: str = "", low: float | None = None, high: float | None = None,
+          choices: tuple[str, ...] = (), read_only: bool = False, check: Any = None) -> Any:
+    """A configuration field: its one default, a sentence saying what it does, its unit and its
+    range (``low``/``high`` inclusive, None: open; ``choices``: the allowed strings);
+    ``read_only``: a node parameter fixed after start-up; ``check``: a function of the value that
+    returns why it is refused (None: accepted). The node's parameter descriptors,
+    ``docs/parameters.md`` and ``config/pls_planner.yaml`` are generated from these."""
+    return field(default=default, metadata={"doc": doc, "unit": unit, "low": low, "high": high,
+                                            "choices": tuple(choices), "read_only": read_only, "check": check})
+
+
 @dataclass(frozen=True)
 class RobotConfig:
-    """The planned arm. ``urdf_path`` empty: the shipped ``urdf/ur10e.urdf``."""
+    """The planned arm."""
 
-    urdf_path: str = ""
-    tf_prefix: str = ""
-    tool_frame: str = "tool0"
+    urdf_path: str = param("", "URDF of the planned arm; empty: the shipped urdf/ur10e.urdf.", read_only=True)
+    tf_prefix: str = param("", "Prefix of the planned arm's joint and link names (as in the UR driver's tf_prefix).",
+                           read_only=True)
+    tool_frame: str = param("tool0", "The frame that pose goals and the tool markers refer to.", read_only=True)
 
 
 @dataclass(frozen=True)
 class CollisionConfig:
-    """Collision world (paper III-A). Distances [m]."""
+    """Collision world (paper III-A)."""
 
-    padding_m: float = 0.01  # safety margin robot vs obstacles and other arms
-    self_padding_m: float = 0.0  # margin between the robot's own links
-    use_capsules: bool = True  # check URDF cylinders as capsules over the same segment
-    base_vs_obstacles: bool = False  # the mounted base never moves: skip base-vs-static pairs
-    always_in_contact_samples: int = 2000  # random configs used to find always-touching pairs
+    padding_m: float = param(0.01, "Safety margin between the robot and the obstacles or the other arm.", unit="m",
+                             low=0.0, high=1.0)
+    self_padding_m: float = param(0.0, "Safety margin between the robot's own links.", unit="m", low=0.0, high=1.0)
+    use_capsules: bool = param(True, "Check the URDF's cylinders as capsules over the same segment (faster, "
+                                     "slightly larger).")
+    base_vs_obstacles: bool = param(False, "Check the mounted base and shoulder column against the static "
+                                           "obstacles (they never move, so off by default).")
+    always_in_contact_samples: int = param(2000, "Random configurations used at start-up to find link pairs that "
+                                                 "always touch (those pairs are not checked).", low=1, high=1000000)
 
 
 @dataclass(frozen=True)
 class RangeShapingConfig:
-    """Planning range shaping (paper III-E): per-joint paddings [rad] around (current, target);
-    larger for the joints near the base."""
+    """Planning range shaping (paper III-E): the joint-space bounds around (current, target)
+    padded per joint, more for the joints near the base."""
 
-    enabled: bool = True
-    padding_rad: tuple[float, ...] = (1.6, 1.6, 1.3, 1.0, 1.0, 1.0)
+    enabled: bool = param(True, "Plan within the shaped bounds around the start and the target (paper III-E).")
+    padding_rad: tuple[float, ...] = param((1.6, 1.6, 1.3, 1.0, 1.0, 1.0),
+                                           "Padding of the shaped bounds, one value per joint.", unit="rad",
+                                           low=0.0, high=6.3)
 
 
 @dataclass(frozen=True)
 class PlanningConfig:
     """Sampling-based planning with OMPL."""
 
-    planner: str = "rrtconnect"  # rrtconnect | bitstar
-    time_limit_s: float = 1.0
-    resolution_rad: float = 0.05  # max joint-space L2 step between checked states on an edge
-    range_rad: float = 0.0  # RRTConnect extension step; 0 lets OMPL choose
-    straight_line_first: bool = True
-    reference_planner: str = "bitstar"
-    reference_time_limit_s: float = 2.0
-    shortcut: bool = False  # OMPL path simplification after solving
-    shortcut_time_s: float = 0.1  # at most this long (within the plan's budget), counted in the plan's time
-    skip_vertices: bool = False  # ours: greedy vertex skipping over free straight edges (cheap), counted in the plan's time
-    seed: int = 0  # 0: OMPL's own seed
+    planner: str = param("rrtconnect", "The planner of plain plans (pls plan, pls bench plan).",
+                         choices=("rrtconnect", "bitstar"))
+    time_limit_s: float = param(1.0, "Budget of one plain plan.", unit="s", low=1e-6, high=3600.0)
+    resolution_rad: float = param(0.05, "Largest joint-space step (L2) between two checked states on an edge.",
+                                  unit="rad", low=1e-6, high=1.0)
+    range_rad: float = param(0.0, "RRTConnect's extension step; 0 lets OMPL choose (20% of the space's extent).",
+                             unit="rad", low=0.0, high=10.0)
+    straight_line_first: bool = param(True, "Check the straight segment first and return it when it is free.")
+    reference_planner: str = param("bitstar", "The planner of the reference paths (dataset, evaluation).",
+                                   choices=("rrtconnect", "bitstar"))
+    reference_time_limit_s: float = param(2.0, "Budget of one reference plan.", unit="s", low=1e-6, high=3600.0)
+    shortcut: bool = param(False, "Simplify every path with OMPL's path simplifier after solving.")
+    shortcut_time_s: float = param(0.1, "Most time the path simplifier may take, within the plan's budget and "
+                                        "counted in its time.", unit="s", low=0.0, high=60.0)
+    skip_vertices: bool = param(False, "Shorten every path by greedy vertex skipping over free straight edges "
+                                       "(beyond the paper), counted in the plan's time.")
+    seed: int = param(0, "OMPL's random seed; 0: OMPL seeds itself.", low=0, high=2**31 - 1)
 
 
 @dataclass(frozen=True)
 class TrajectoryConfig:
     """Time parameterization (ruckig)."""
 
-    acceleration_limit_rad_s2: float = 5.0
-    jerk_limit_rad_s3: float = 50.0
-    velocity_scale: float = 1.0  # fraction of the URDF velocity limits
-    sample_period_s: float = 0.02
+    acceleration_limit_rad_s2: float = param(5.0, "Joint acceleration limit of the segments.", unit="rad/s^2",
+                                             low=1e-6, high=1000.0)
+    jerk_limit_rad_s3: float = param(50.0, "Joint jerk limit of the segments.", unit="rad/s^3", low=1e-6,
+                                     high=100000.0)
+    velocity_scale: float = param(1.0, "Fraction of the URDF's joint velocity limits the segments may use.",
+                                  low=1e-6, high=1.0)
+    sample_period_s: float = param(0.02, "Time between two points of a published segment.", unit="s", low=1e-4,
+                                   high=1.0)
 
 
 @dataclass(frozen=True)
 class IkConfig:
-    """Numerical IK for a tool0 pose in the base frame."""
+    """Numerical IK for a tool pose in the base frame."""
 
-    restarts: int = 32
-    max_iterations: int = 150
-    position_tolerance_m: float = 1e-4
-    rotation_tolerance_rad: float = 1e-3
-    damping: float = 1e-6
+    restarts: int = param(32, "IK runs from random seeds (besides the current state) for one pose goal.", low=1,
+                          high=10000)
+    max_iterations: int = param(150, "Iterations of one IK run.", low=1, high=100000)
+    position_tolerance_m: float = param(1e-4, "An IK solution's largest position error.", unit="m", low=1e-9,
+                                        high=0.1)
+    rotation_tolerance_rad: float = param(1e-3, "An IK solution's largest rotation error.", unit="rad", low=1e-9,
+                                          high=0.5)
+    damping: float = param(1e-6, "Damping of the least-squares IK step.", low=0.0, high=1.0)
 
 
 @dataclass(frozen=True)
 class SubgoalConfig:
     """The PLS loop (paper III-D, III-E, IV-A)."""
 
-    model_dir: str = "models/pls_v0"  # relative paths resolve against the package share dir
-    selection: str = "goal_oriented"  # goal_oriented | best_effort | random
-    distribution: str = "lognormal"  # lognormal | normal
-    t_d_s: float = 0.05  # time budget t_d for one subgoal plan [s]
-    confidence: float = 0.95  # t95's level
-    conformal: bool = True  # apply the split-conformal correction to t95
-    batch_size: int = 64  # CVAE candidates per generation
-    max_trials: int = 10  # generation trials per problem (the paper's limit)
-    direct_to_goal: bool = True  # plan straight to the goal when its predicted t95 fits t_d
-    subgoal_time_limit_s: float = 1.0  # RRTConnect budget per subgoal plan
-    shaping_fallback_s: float = 0.2  # a range-shaped plan to the goal continues over the full range after this; 0: never
-    final_fallback_s: float = 0.0  # ours: when the trials are spent, full-range RRTConnect to the goal for this long (0: off, the paper)
-    fallback_after_failures: int = 0  # ours: ... or as soon as this many plans in a row failed (0: only when the trials are spent)
-    final_fallback_shaped_s: float = 0.0  # ours: with range shaping and the trials spent, the final fallback plans range-shaped for this long [s] first, then over the full range (0: full range only; after failures in a row: full range)
-    subgoal_limit_t95_factor: float = 0.0  # ours: a subgoal plan's budget is this x its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s)
-    subgoal_limit_min_s: float = 0.02  # ours: the least budget of a subgoal plan under subgoal_limit_t95_factor [s]
-    avoid_failed_rad: float = 0.0  # ours: candidates within this joint distance [rad] of a subgoal that failed from the same state are not chosen again (0: off)
-    shortcut_path: bool = False  # ours: solve() shortens the whole path by greedy vertex skipping; its time counts in the path time
-    line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
-    line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
-    inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
+    model_dir: str = param("models/pls_v0", "The PLS model directory; a relative path resolves against the "
+                                            "package's share directory.")
+    selection: str = param("goal_oriented", "How a subgoal is chosen among the candidates whose t95 fits t_d "
+                                            "(paper III-D).", choices=("goal_oriented", "best_effort", "random"))
+    distribution: str = param("lognormal", "The distribution family of the learned planning-time estimate.",
+                              choices=("lognormal", "normal"))
+    t_d_s: float = param(0.05, "The time budget t_d that a subgoal plan's predicted t95 must fit (paper III-D).",
+                         unit="s", low=1e-6, high=60.0)
+    confidence: float = param(0.95, "The quantile of the predicted planning time that must fit t_d (0.95: t95).",
+                              low=0.5, high=0.999)
+    conformal: bool = param(True, "Apply the model's split-conformal correction to the predicted quantile.")
+    batch_size: int = param(64, "CVAE candidates generated per trial.", low=1, high=100000)
+    max_trials: int = param(10, "Generation trials per problem (the paper's limit).", low=1, high=100000)
+    direct_to_goal: bool = param(True, "Plan straight to the goal when its predicted t95 fits t_d.")
+    subgoal_time_limit_s: float = param(0.1, "RRTConnect's budget for one subgoal or goal plan; a plan past it is "
+                                             "in the heavy tail and another subgoal is tried.", unit="s", low=1e-6,
+                                        high=60.0)
+    shaping_fallback_s: float = param(0.2, "A range-shaped plan to the goal continues over the full range after "
+                                           "this long (beyond the paper; 0: never).", unit="s", low=0.0, high=60.0)
+    final_fallback_s: float = param(1.0, "When the trials are spent, plan to the goal with full-range RRTConnect "
+                                         "for up to this long (beyond the paper; 0: off).", unit="s", low=0.0,
+                                    high=60.0)
+    fallback_after_failures: int = param(2, "Start the final fallback as soon as this many plans in a row failed "
+                                            "(0: only when the trials are spent).", low=0, high=100000)
+    final_fallback_shaped_s: float = param(0.2, "With range shaping and the trials spent, the final fallback plans "
+                                                "range-shaped for this long first, then over the full range (0: full "
+                                                "range only; after failures in a row always full range).", unit="s",
+                                           low=0.0, high=60.0)
+    subgoal_limit_t95_factor: float = param(0.0, "A subgoal plan's budget is this many times its predicted t95, "
+                                                 "within [subgoal_limit_min_s, subgoal_time_limit_s] (0: "
+                                                 "subgoal_time_limit_s).", low=0.0, high=1000.0)
+    subgoal_limit_min_s: float = param(0.02, "The least budget of a subgoal plan under subgoal_limit_t95_factor.",
+                                       unit="s", low=1e-6, high=60.0)
+    avoid_failed_rad: float = param(0.0, "Candidates this near a subgoal that failed from the same state are not "
+                                         "chosen again (0: off).", unit="rad", low=0.0, high=10.0)
+    shortcut_path: bool = param(True, "A whole planned problem (pls eval, PlsPlanner.solve) is shortened by greedy "
+                                      "vertex skipping; the time counts in the path time.")
+    line_check: bool = param(False, "Before RRTConnect, try the straight segments to the goal and to the best "
+                                    "candidates (the -V variants).")
+    line_check_candidates: int = param(16, "Candidates whose straight segment from the current state is checked, "
+                                           "best first.", low=0, high=100000)
+    inference_threads: int = param(1, "Torch intra-op threads of the model (process-wide); 0: torch's default.",
+                                   low=0, high=256)
 
 
 @dataclass(frozen=True)
@@ -145,6 +200,17 @@ class PlsConfig:
 
     def __post_init__(self) -> None:
         _validate(self)
+
+
+def walk_params(cls: type, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field, Any]]:
+    """(dotted name, field, default) of every :func:`param` field of ``cls`` and of the
+    dataclasses nested in it, in declaration order."""
+    for f in fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if dataclasses.is_dataclass(default):
+            yield from walk_params(type(default), f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", f, default
 
 
 def _build(cls, data: Mapping[str, Any], where: str):

@@ -4,9 +4,13 @@ Two groups, both ROS parameters of the ``pls_planner`` node and both read from
 ``config/pls_planner.yaml`` (``pls_planner: ros__parameters:``):
 
 - the core configuration (``robot.*``, ``collision.*``, ``planning.*``, ``trajectory.*``, ``ik.*``,
-  ``pls.*``, ``range_shaping.*``): flattened with dots, defaults from the shipped file, validated by
-  building the core :class:`~pls_planner.config.PlsConfig`;
-- the node's own ``node.*`` parameters (:data:`NODE_PARAMS`).
+  ``pls.*``, ``range_shaping.*``): flattened with dots, validated by building the core
+  :class:`~pls_planner.config.PlsConfig`;
+- the node's own ``node.*`` parameters, :class:`NodeSettings` (:data:`NODE_PARAMS`).
+
+Every parameter is declared once, as a :func:`~pls_planner.config.param` field of those frozen
+dataclasses (default, sentence, unit, range); the specs here, the node's descriptors,
+``docs/parameters.md`` and ``config/pls_planner.yaml`` (:mod:`.parameter_docs`) come from them.
 
 :func:`validate` answers a proposed change with None (accepted) or the reason it is rejected;
 the node calls it from its ``add_on_set_parameters_callback``.
@@ -16,10 +20,10 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Mapping, Sequence
 
-from ..config import config_from_mapping, read_parameters, PlsConfig
+from ..config import PlsConfig, config_from_mapping, param, walk_params
 from ..errors import ConfigError, PlsError, ProblemError
 from ..scene import Obstacle, load_problems, parse_obstacle
 
@@ -46,6 +50,7 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     read_only: bool = False
     check: Callable[[Any], str | None] | None = field(default=None, compare=False)
+    unit: str = ""
 
 
 def _check_pose(v: Sequence[float]) -> str | None:
@@ -75,90 +80,6 @@ def _check_topic(v: str) -> str | None:
     if not v or " " in v:
         return f"not a valid topic name: {v!r}"
     return None
-
-
-NODE_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("node.cycle_period_s", 0.1, "period of the replanning timer [s]", "double", 0.01, 5.0),
-    ParamSpec("node.joint_states_topic", "/joint_states", "joint states of the planned arm", "string",
-              read_only=True, check=_check_topic),
-    ParamSpec("node.trajectory_topic", "/scaled_joint_trajectory_controller/joint_trajectory",
-              "JointTrajectory command topic of the controller (reliable QoS)", "string", read_only=True, check=_check_topic),
-    ParamSpec("node.markers_topic", "~/markers", "MarkerArray of the cycle", "string", read_only=True, check=_check_topic),
-    ParamSpec("node.diagnostics_topic", "/diagnostics", "DiagnosticArray of the cycle", "string", read_only=True,
-              check=_check_topic),
-    ParamSpec("node.controller_joint_names", [], "joint names the controller expects, in the robot's joint "
-              "order (empty: the robot's, with robot.tf_prefix)", "string_array", read_only=True),
-    ParamSpec("node.joint_state_timeout_s", 0.2, "joint states older than this are stale: hold, no new segment, "
-              "diagnostic STALE [s]", "double", 0.01, 60.0),
-    ParamSpec("node.input_fault_hold_s", 0.5, "after a bad joint state (NaN/inf, missing, duplicate or misnamed "
-              "joints of the arm) the node holds, plans nothing and reports ERROR for this long [s]", "double", 0.0, 60.0),
-    ParamSpec("node.on_rejected_goal", "keep", "a rejected goal: keep the previous goal (keep) or hold and drop it "
-              "(hold)", "string", choices=("keep", "hold")),
-    ParamSpec("node.model_fallback", True, "a PLS model that is missing, corrupt or for another robot: plan with "
-              "range-shaped RRTConnect with a WARN (true), or refuse to start with a ModelFileError (false)", "bool",
-              read_only=True),
-    ParamSpec("node.start_tolerance_rad", 0.05, "a segment is published only if the measured state is within this "
-              "of its first point (it starts at the current state) [rad]", "double", 1e-4, 0.5),
-    ParamSpec("node.fallback_rrtconnect", False, "plan straight to the goal with range-shaped RRTConnect "
-              "instead of PLS (also used when the model is missing)", "bool"),
-    ParamSpec("node.fallback_time_limit_s", 0.5, "RRTConnect budget per cycle in fallback mode [s]", "double", 0.005, 10.0),
-    ParamSpec("node.plan_budget_s", 0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: "
-              "at most fallback_time_limit_s); a plan that does not fit is tried again next cycle [s]", "double",
-              0.002, 10.0),
-    ParamSpec("node.max_plan_attempts", 3, "plans tried per cycle when a plan fails or its segment is predicted "
-              "to collide", "integer", 1, 20),
-    ParamSpec("node.goal_tolerance_rad", 0.01, "goal reached when every joint is within this [rad]", "double", 1e-5, 0.5),
-    ParamSpec("node.hold_time_s", 0.1, "time_from_start of the hold point [s]", "double", 0.0, 2.0),
-    ParamSpec("node.hold_settle_timeout_s", 0.5, "after a hold the node plans once the arm is within "
-              "start_tolerance_rad of it; an arm not there this long after the hold is held again at its "
-              "measured state [s]", "double", 0.05, 10.0),
-    ParamSpec("node.check_dt_s", 0.04, "largest time step when checking a segment over time [s]", "double", 0.001, 0.5),
-    ParamSpec("node.check_tail_s", 0.3, "the end state of a segment is also checked for this long after the "
-              "segment's end [s]", "double", 0.0, 10.0),
-    ParamSpec("node.check_time_margin_s", 0.1, "the robot may run this much early or late against the other "
-              "arm's extrapolated motion (latency) [s]", "double", 0.0, 2.0),
-    ParamSpec("node.check_margin_growth", 0.3, "the time margin grows by this many seconds per second of "
-              "look-ahead (the other arm may speed up or slow down along its path)", "double", 0.0, 2.0),
-    ParamSpec("node.plan_sweep_s", 1.5, "plans first avoid the other arm's extrapolated states over this "
-              "horizon (0: only its latest state) [s]", "double", 0.0, 10.0),
-    ParamSpec("node.plan_sweep_samples", 4, "predicted states of the other arm in that sweep", "integer", 2, 16),
-    ParamSpec("node.threat_horizon_s", 1.0, "when no segment towards the goal is safe and staying put is "
-              "predicted to be hit within this, retreat to an earlier rest state (0: never) [s]", "double", 0.0, 10.0),
-    ParamSpec("node.escape_budget_s", 0.03, "when staying put is predicted to be hit and no retreat works, search "
-              "this much wall time for an escape segment away from the other arm's predicted path (0: never) [s]",
-              "double", 0.0, 1.0),
-    ParamSpec("node.escape_candidates", 32, "escape targets sampled near the current state", "integer", 1, 1000),
-    ParamSpec("node.escape_tries", 6, "escape targets (the clearest) whose segments are checked over time", "integer",
-              1, 100),
-    ParamSpec("node.max_points", 0, "most points per JointTrajectory (0: every sample)", "integer", 0, 100000),
-    ParamSpec("node.publish_markers", True, "publish the MarkerArray", "bool"),
-    ParamSpec("node.seed", 0, "seed of the subgoal sampling", "integer", 0, 2**31 - 1),
-    ParamSpec("node.scene_file", "", "problem file (JSON Lines) whose scene obstacles are the static "
-              "obstacles (empty: node.obstacles)", "string", read_only=True),
-    ParamSpec("node.scene_id", "", "id of the record in node.scene_file (empty: the first)", "string", read_only=True),
-    ParamSpec("node.obstacles", [DEFAULT_TABLE], "static obstacles, one JSON object per entry in the problem file "
-              "format (robot base frame)", "string_array", read_only=True, check=_check_obstacles),
-    ParamSpec("node.other_arm.enabled", True, "a second UR10e is present", "bool", read_only=True),
-    ParamSpec("node.other_arm.joint_states_topic", "/other_arm/joint_states", "joint states of the other arm",
-              "string", read_only=True, check=_check_topic),
-    ParamSpec("node.other_arm.tf_prefix", "other_", "joint name prefix of the other arm", "string", read_only=True),
-    ParamSpec("node.other_arm.base_pose", [1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0], "other arm base pose in our base "
-              "frame [x, y, z, qx, qy, qz, qw]", "double_array", read_only=True, check=_check_pose),
-    ParamSpec("node.other_arm.timeout_s", 0.5, "other arm states older than this are stale (see on_stale) [s]",
-              "double", 0.01, 60.0),
-    ParamSpec("node.other_arm.on_stale", "hold", "the other arm's states stale, missing or bad: hold, no new segment "
-              "(hold), or plan against its last known state with stale_padding_m more padding (inflate)", "string",
-              choices=("hold", "inflate")),
-    ParamSpec("node.other_arm.stale_padding_m", 0.1, "extra padding against a stale other arm (on_stale: inflate) [m]",
-              "double", 0.0, 1.0),
-    ParamSpec("node.other_arm.velocity_window_s", 0.1, "window of the other arm's velocity estimate [s]",
-              "double", 0.0, 5.0),
-    ParamSpec("node.other_arm.horizon_s", 0.0, "cap of the constant velocity extrapolation (0: over the whole "
-              "segment) [s]", "double", 0.0, 60.0),
-    ParamSpec("node.other_arm.max_acceleration_rad_s2", 2.0, "extrapolate the other arm at constant acceleration "
-              "(a parabola fitted over velocity_window_s, clipped to this per joint; a braking joint stops, one "
-              "speeding up reaches at most the velocity limit); 0: constant velocity [rad/s^2]", "double", 0.0, 50.0),
-)
 
 
 def _kind_of(value: Any) -> str:
@@ -199,22 +120,16 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def core_specs(path: str | None = None) -> tuple[ParamSpec, ...]:
-    """Specs of the core configuration parameters, defaults from ``path`` (None: the shipped
-    config/pls_planner.yaml)."""
-    flat = flatten({k: v for k, v in read_parameters(path).items() if k != "node"})
-    out = []
-    for name, v in sorted(flat.items()):
-        kind = _kind_of(v)
-        if kind == "double_array":
-            v = [float(x) for x in v]
-        out.append(ParamSpec(name, v, f"core configuration {name} (see pls_planner/config.py)", kind,
-                             read_only=name.startswith(READ_ONLY_CORE)))
-    return tuple(out)
+def core_specs() -> tuple[ParamSpec, ...]:
+    """Specs of the core configuration parameters (:class:`~pls_planner.config.PlsConfig`, from
+    its :func:`~pls_planner.config.param` fields), in declaration order."""
+    return tuple(_spec(name, f, default, read_only=name.startswith(READ_ONLY_CORE))
+                 for name, f, default in walk_params(PlsConfig))
 
 
-def all_specs(path: str | None = None) -> tuple[ParamSpec, ...]:
-    return core_specs(path) + NODE_PARAMS
+def all_specs() -> tuple[ParamSpec, ...]:
+    """Every parameter of the node: the core configuration's, then its own ``node.*``."""
+    return core_specs() + NODE_PARAMS
 
 
 def _check_value(spec: ParamSpec, value: Any) -> str | None:
@@ -279,52 +194,129 @@ def config_from(flat: Mapping[str, Any]) -> PlsConfig:
 
 @dataclass(frozen=True)
 class NodeSettings:
-    """The ``node.*`` parameters as typed values (see :data:`NODE_PARAMS`)."""
+    """The node's own ``node.*`` parameters as typed values; ``other_arm_x`` is the parameter
+    ``node.other_arm.x``."""
 
-    cycle_period_s: float = 0.1
-    joint_states_topic: str = "/joint_states"
-    trajectory_topic: str = "/scaled_joint_trajectory_controller/joint_trajectory"
-    markers_topic: str = "~/markers"
-    diagnostics_topic: str = "/diagnostics"
-    controller_joint_names: tuple[str, ...] = ()
-    joint_state_timeout_s: float = 0.2
-    input_fault_hold_s: float = 0.5
-    on_rejected_goal: str = "keep"
-    model_fallback: bool = True
-    start_tolerance_rad: float = 0.05
-    fallback_rrtconnect: bool = False
-    fallback_time_limit_s: float = 0.5
-    plan_budget_s: float = 0.02
-    max_plan_attempts: int = 3
-    goal_tolerance_rad: float = 0.01
-    hold_time_s: float = 0.1
-    hold_settle_timeout_s: float = 0.5
-    check_dt_s: float = 0.04
-    check_tail_s: float = 0.3
-    check_time_margin_s: float = 0.1
-    check_margin_growth: float = 0.3
-    threat_horizon_s: float = 1.0
-    escape_budget_s: float = 0.03
-    escape_candidates: int = 32
-    escape_tries: int = 6
-    plan_sweep_s: float = 1.5
-    plan_sweep_samples: int = 4
-    max_points: int = 0
-    publish_markers: bool = True
-    seed: int = 0
-    scene_file: str = ""
-    scene_id: str = ""
-    obstacles: tuple[str, ...] = (DEFAULT_TABLE,)
-    other_arm_enabled: bool = True
-    other_arm_joint_states_topic: str = "/other_arm/joint_states"
-    other_arm_tf_prefix: str = "other_"
-    other_arm_base_pose: tuple[float, ...] = (1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
-    other_arm_timeout_s: float = 0.5
-    other_arm_on_stale: str = "hold"
-    other_arm_stale_padding_m: float = 0.1
-    other_arm_velocity_window_s: float = 0.1
-    other_arm_horizon_s: float = 0.0
-    other_arm_max_acceleration_rad_s2: float = 2.0
+    cycle_period_s: float = param(0.1, "Period of the replanning timer.", unit="s", low=0.01, high=5.0)
+    joint_states_topic: str = param("/joint_states", "Joint states of the planned arm.", read_only=True,
+                                    check=_check_topic)
+    trajectory_topic: str = param("/scaled_joint_trajectory_controller/joint_trajectory",
+                                  "JointTrajectory command topic of the controller (reliable QoS).", read_only=True,
+                                  check=_check_topic)
+    markers_topic: str = param("~/markers", "MarkerArray of the cycle.", read_only=True, check=_check_topic)
+    diagnostics_topic: str = param("/diagnostics", "DiagnosticArray of the cycle.", read_only=True, check=_check_topic)
+    controller_joint_names: tuple[str, ...] = param((), "Joint names the controller expects, in the robot's joint "
+                                                        "order (empty: the robot's, with robot.tf_prefix).",
+                                                    read_only=True)
+    joint_state_timeout_s: float = param(0.2, "Joint states older than this are stale: hold, no new segment, "
+                                              "diagnostic STALE.", unit="s", low=0.01, high=60.0)
+    input_fault_hold_s: float = param(0.5, "After a bad joint state (NaN/inf, missing, duplicate or misnamed joints "
+                                           "of the arm) the node holds, plans nothing and reports ERROR for this long.",
+                                      unit="s", low=0.0, high=60.0)
+    on_rejected_goal: str = param("keep", "A rejected goal: keep the previous goal (keep) or hold and drop it (hold).",
+                                  choices=("keep", "hold"))
+    model_fallback: bool = param(True, "A PLS model that is missing, corrupt or for another robot: plan with "
+                                       "range-shaped RRTConnect with a WARN (true), or refuse to start with a "
+                                       "ModelFileError (false).", read_only=True)
+    start_tolerance_rad: float = param(0.05, "A segment is published only if the measured state is within this of "
+                                             "its first point (it starts at the current state).", unit="rad",
+                                       low=1e-4, high=0.5)
+    fallback_rrtconnect: bool = param(False, "Plan straight to the goal with range-shaped RRTConnect instead of PLS "
+                                             "(also used when the model is missing).")
+    fallback_time_limit_s: float = param(0.5, "RRTConnect budget per cycle in fallback mode.", unit="s", low=0.005,
+                                         high=10.0)
+    plan_budget_s: float = param(0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: at "
+                                       "most fallback_time_limit_s); a plan that does not fit is tried again next "
+                                       "cycle.", unit="s", low=0.002, high=10.0)
+    max_plan_attempts: int = param(3, "Plans tried per cycle when a plan fails or its segment is predicted to "
+                                      "collide.", low=1, high=20)
+    goal_tolerance_rad: float = param(0.01, "The goal is reached when every joint is within this of it.", unit="rad",
+                                      low=1e-5, high=0.5)
+    hold_time_s: float = param(0.1, "The time_from_start of the hold point: how soon the controller is to stop there.", unit="s", low=0.0, high=2.0)
+    hold_settle_timeout_s: float = param(0.5, "After a hold the node plans once the arm is within "
+                                              "start_tolerance_rad of it; an arm not there this long after the hold is "
+                                              "held again at its measured state.", unit="s", low=0.05, high=10.0)
+    check_dt_s: float = param(0.04, "Largest time step when a segment is checked over time.", unit="s", low=0.001,
+                              high=0.5)
+    check_tail_s: float = param(0.3, "The end state of a segment is also checked for this long after the segment's "
+                                     "end.", unit="s", low=0.0, high=10.0)
+    check_time_margin_s: float = param(0.1, "The robot may run this much early or late against the other arm's "
+                                            "extrapolated motion (latency).", unit="s", low=0.0, high=2.0)
+    check_margin_growth: float = param(0.3, "The time margin grows by this many seconds per second of look-ahead "
+                                            "(the other arm may speed up or slow down along its path).", unit="s/s",
+                                       low=0.0, high=2.0)
+    threat_horizon_s: float = param(1.0, "When no segment towards the goal is safe and staying put is predicted to be "
+                                         "hit within this, retreat to an earlier rest state, else escape (0: never).",
+                                    unit="s", low=0.0, high=10.0)
+    escape_budget_s: float = param(0.03, "When staying put is predicted to be hit and no retreat works, search this "
+                                         "much wall time for an escape segment away from the other arm's predicted "
+                                         "path (0: never).", unit="s", low=0.0, high=1.0)
+    escape_candidates: int = param(32, "Escape targets sampled near the current state (arm raised, pan turned, "
+                                       "random 0.3-1.0 rad offsets).", low=1, high=1000)
+    escape_tries: int = param(6, "Escape targets (the clearest) whose segments are checked over time.", low=1,
+                              high=100)
+    plan_sweep_s: float = param(1.5, "Plans first avoid the other arm's extrapolated states over this horizon (0: "
+                                     "only its latest state).", unit="s", low=0.0, high=10.0)
+    plan_sweep_samples: int = param(4, "Predicted states of the other arm in that sweep.", low=2, high=16)
+    max_points: int = param(0, "Most points per JointTrajectory (0: every sample).", low=0, high=100000)
+    publish_markers: bool = param(True, "Publish the MarkerArray.")
+    seed: int = param(0, "Seed of the subgoal sampling and the escape candidates (0: a fresh seed).", low=0,
+                      high=2**31 - 1)
+    scene_file: str = param("", "Problem file (JSON Lines) whose scene obstacles are the static obstacles (empty: "
+                                "node.obstacles).", read_only=True)
+    scene_id: str = param("", "Id of the record in node.scene_file (empty: the first).", read_only=True)
+    obstacles: tuple[str, ...] = param((DEFAULT_TABLE,), "Static obstacles, one JSON object per entry in the problem "
+                                                         "file format (robot base frame).", read_only=True,
+                                       check=_check_obstacles)
+    other_arm_enabled: bool = param(True, "A second UR10e is present.", read_only=True)
+    other_arm_joint_states_topic: str = param("/other_arm/joint_states", "Joint states of the other arm.",
+                                              read_only=True, check=_check_topic)
+    other_arm_tf_prefix: str = param("other_", "Joint name prefix of the other arm.", read_only=True)
+    other_arm_base_pose: tuple[float, ...] = param((1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+                                                   "The other arm's base pose in our base frame [x, y, z, qx, qy, qz, "
+                                                   "qw].", unit="m, quaternion", read_only=True, check=_check_pose)
+    other_arm_timeout_s: float = param(0.5, "Other arm states older than this are stale (see on_stale).", unit="s",
+                                       low=0.01, high=60.0)
+    other_arm_on_stale: str = param("hold", "The other arm's states stale, missing or bad: hold, no new segment "
+                                            "(hold), or plan against its last known state with stale_padding_m more "
+                                            "padding (inflate).", choices=("hold", "inflate"))
+    other_arm_stale_padding_m: float = param(0.1, "Extra padding against a stale other arm (on_stale: inflate).",
+                                             unit="m", low=0.0, high=1.0)
+    other_arm_velocity_window_s: float = param(0.1, "Window of the other arm's velocity estimate.", unit="s", low=0.0,
+                                               high=5.0)
+    other_arm_horizon_s: float = param(0.0, "Cap of the extrapolation (0: over the whole segment).", unit="s",
+                                       low=0.0, high=60.0)
+    other_arm_max_acceleration_rad_s2: float = param(2.0, "Extrapolate the other arm at constant acceleration (a "
+                                                          "parabola fitted over velocity_window_s, clipped to this per "
+                                                          "joint; a braking joint stops, one speeding up reaches at "
+                                                          "most the velocity limit); 0: constant velocity.",
+                                                     unit="rad/s^2", low=0.0, high=50.0)
+
+
+def node_param_name(field_name: str) -> str:
+    """The ROS parameter name of a :class:`NodeSettings` field (``other_arm_x`` -> ``node.other_arm.x``)."""
+    if field_name.startswith("other_arm_"):
+        return "node.other_arm." + field_name[len("other_arm_"):]
+    return "node." + field_name
+
+
+def _spec(name: str, f: Any, default: Any, read_only: bool = False) -> ParamSpec:
+    md = f.metadata
+    if "doc" not in md:
+        raise ConfigError(f"{name}: declared without param() (no description, unit or range)")
+    value = list(default) if isinstance(default, tuple) else default
+    kind = _kind_of(value) if not (isinstance(value, list) and not value) else "string_array"
+    if kind == "double_array":
+        value = [float(x) for x in value]
+    return ParamSpec(name, value, md["doc"], kind, md["low"], md["high"], md["choices"], md["read_only"] or read_only,
+                     md["check"], md["unit"])
+
+
+def _node_params() -> tuple[ParamSpec, ...]:
+    return tuple(_spec(node_param_name(f.name), f, f.default) for f in fields(NodeSettings))
+
+
+NODE_PARAMS: tuple[ParamSpec, ...] = _node_params()
 
 
 def settings_from(flat: Mapping[str, Any]) -> NodeSettings:

@@ -66,7 +66,8 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durabil
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=spec.description,
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=spec.description + unit,
                             read_only=spec.read_only)
     if spec.kind == "double" and spec.low is not None and spec.high is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
