@@ -246,16 +246,13 @@ class PlannerCore:
         out.values.update({"segment_duration_s": p.traj.duration_s, "segment_check_states": p.check.states,
                            "target_kind": p.kind})
 
-    def _retreat(self, q_start: np.ndarray, pred: Prediction | None, budget_s: float) -> bool:
-        """Retreat or escape (:func:`.recovery.retreat`); True when a segment was planned."""
+    def _recover(self, q_start: np.ndarray, pred: Prediction | None, budget_s: float) -> Planned | None:
+        """A retreat or an escape segment (:func:`.recovery.retreat`), or None."""
         p = retreat(self._recovery(), self._out, q_start, pred, lambda: self._latest_prediction(pred),
                     self.rest_states, budget_s)
-        if p is None:
-            return False
-        if p.kind == SegmentKind.ESCAPE:
+        if p is not None and p.kind == SegmentKind.ESCAPE:
             self.stats["escapes"] += 1
-        self._accept(q_start, p)
-        return True
+        return p
 
     # -- the cycle ------------------------------------------------------------------------------------
     def cycle(self, send: Send | None = None) -> CycleOutput:
@@ -375,7 +372,9 @@ class PlannerCore:
             self.segment = None
             out.level, out.message = OK, "goal reached"
             # resting at the goal is a hold too: out of the way of the other arm when it is coming
-            if self._retreat(q_now, pred, s.plan_budget_s):
+            away = self._recover(q_now, pred, s.plan_budget_s)
+            if away is not None:
+                self._accept(q_now, away)
                 self.goals.reached = False
             return
         self._plan(out, q_start, pred)
@@ -452,13 +451,13 @@ class PlannerCore:
         finally:
             self._allow_direct = a.allow_direct
             self.last_step = a.last_step
+        if planned is None:
+            why = "; ".join(reasons[-2:]) or "no plan"
+            out.level = WARN
+            out.add_message(f"no collision-free segment: {why}")
+            planned = self._recover(q_start, pred, budget)  # a cycle's RRTConnect: at most 2 budgets
         if planned is not None:
             self._accept(q_start, planned)
-            return
-        why = "; ".join(reasons[-2:]) or "no plan"
-        out.level = WARN
-        out.add_message(f"no collision-free segment: {why}")
-        if self._retreat(q_start, pred, budget):  # a cycle's RRTConnect: at most 2 budgets
             return
         if self.segment is None or not self.segment.is_hold:
             st = self.own_state()
