@@ -159,7 +159,8 @@ class PlannerCore:
     def set_goal_q(self, q: np.ndarray) -> GoalDecision:
         """Set a goal configuration directly (validated like a message goal)."""
         d = validate_goal_q(self.robot, self.static_world, q, "joints", self.world)
-        self._apply_goal(d)
+        if self.goals.apply(d):
+            self._allow_direct = True
         return d
 
     def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -174,10 +175,6 @@ class PlannerCore:
         s = self.settings
         return self.other.prediction(self.robot.lower, self.robot.upper, s.other_arm_horizon_s, stationary,
                                      s.other_arm_max_acceleration_rad_s2, self.robot.velocity_limits)
-
-    def _apply_goal(self, d: GoalDecision) -> None:
-        if self.goals.apply(d):
-            self._allow_direct = True
 
     # -- what the cycle works with -----------------------------------------------------------------
     def _check_params(self) -> CheckParams:
@@ -291,7 +288,8 @@ class PlannerCore:
         for req, _t in self.inbox.take():
             d = decide_goal(req, self.robot, self.static_world, self.world, own[0] if own else None, self.cfg.ik,
                             self.cfg.robot.tool_frame, seed=s.seed)
-            self._apply_goal(d)
+            if self.goals.apply(d):
+                self._allow_direct = True  # a new goal: the next PLS step may plan straight to it
             out.events.append(self.goal_status[1])
             if d.accepted:  # separate call sites: rclpy loggers keep one severity per site
                 self.log.info(self.goal_status[1])
