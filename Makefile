@@ -14,7 +14,7 @@ $(STAMP): requirements.txt setup.py
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
-ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py
+ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py
 RELIABILITY_TESTS := test/test_reliability.py
 
 # The DDS tests run in their own pytest process, so their nodes and executors cannot slow the

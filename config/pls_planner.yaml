@@ -62,6 +62,8 @@ pls_planner:
       inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)
     node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
       cycle_period_s: 0.1      # replanning timer
+      executor: single         # single: one thread | multi: three (slow on VMs)
+      cpu_affinity: ""         # CPUs to run on, taskset -c syntax ("1", "0,2-3"); empty: as started
       joint_states_topic: /joint_states
       trajectory_topic: /scaled_joint_trajectory_controller/joint_trajectory
       fallback_rrtconnect: false  # true: range-shaped RRTConnect straight to the goal (also used without a model)

@@ -85,10 +85,13 @@ def _cmd_bench(args) -> int:
         return _cmd_bench_models(args)
     if args.what == "two-arm":
         return _cmd_bench_two_arm(args)
+    if args.what == "latency":
+        return _cmd_bench_latency(args)
     if args.what == "soak":
         from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
 
-        r = run_soak(600.0 if args.duration_s is None else args.duration_s, fallback=args.fallback, config=args.config)
+        r = run_soak(600.0 if args.duration_s is None else args.duration_s, fallback=args.fallback, config=args.config,
+                     in_process=args.in_process, logs=args.out)
         print(format_soak(r))
         main_json(r, args.json)
         return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
@@ -279,6 +282,26 @@ def _cmd_bench_two_arm(args) -> int:
     return 0
 
 
+def _cmd_bench_latency(args) -> int:
+    """``pls bench latency``: the node's reaction times as its own process, unpinned and pinned."""
+    from .errors import ConfigError
+    from .ros.latency_bench import format_table, run  # rclpy only here
+
+    from .ros.latency_bench import MODES
+
+    if args.events < 1:
+        raise ConfigError(f"--events must be >= 1, got {args.events}")
+    bad = [m for m in args.modes.split(",") if m not in MODES]
+    if bad:
+        raise ConfigError(f"--modes: {bad} not among {list(MODES)}")
+    report = run(Path(args.out or "out/bench_latency"), events=args.events, config=args.config,
+                 modes=tuple(args.modes.split(",")), cpu=args.cpu)
+    print(format_table(report))
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
 def _cmd_bench_models(args) -> int:
     """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
     from .learning.bench import bench_models, format_bench
@@ -333,10 +356,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_plan)
 
     p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop, the node's soak")
-    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak"])
+    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak", "latency"])
+    p.add_argument("--events", type=int, default=20, help="latency: events of each kind per way of starting the node")
+    p.add_argument("--cpu", type=int, default=1, help="latency: the CPU the pinned node runs on")
+    p.add_argument("--modes", default="unpinned,pinned", help="latency: ways of starting the node, comma-separated: "
+                   "unpinned (its console script), pinned (under taskset -c CPU), multi-thread (unpinned, "
+                   "node.executor multi)")
     p.add_argument("--duration-s", type=float, default=None,
                    help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30)")
     p.add_argument("--fallback", action="store_true", help="soak: RRTConnect fallback instead of PLS")
+    p.add_argument("--in-process", action="store_true", help="soak: the node, driver and other arm in the soak's "
+                   "own (pinned) process instead of each as its own unpinned process")
     p.add_argument("--model", help="models: model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
     p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
@@ -345,7 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="two-arm: seed of the first scenario (run i: seed + i)")
     p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
                    help="two-arm: PLS, the RRTConnect fallback, or both on the same scenarios (default)")
-    p.add_argument("--out", help="two-arm: write summary.json, runs.csv, cycles.csv and two_arm.png here")
+    p.add_argument("--out", help="two-arm: write summary.json, runs.csv, cycles.csv and two_arm.png here; "
+                   "soak: the processes' logs; latency: latency.json and the logs")
     p.add_argument("--quick", action="store_true", help="two-arm: 3 runs unless --runs")
     p.add_argument("--limit", type=int, default=0, help="first N problems only")
     p.add_argument("--states", type=int, default=20000)

@@ -22,8 +22,6 @@ import logging
 import math
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -39,26 +37,22 @@ log = logging.getLogger("pls_planner.demo")
 TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
 
 
-def _launch(name: str, args: list[str], env: dict[str, str], logs: Path) -> subprocess.Popen:
-    out = open(logs / f"{name}.log", "w", encoding="utf-8")  # noqa: SIM115 - closed with the process
-    p = subprocess.Popen([sys.executable, "-u", *args], env=env, cwd=str(PACKAGE_ROOT), stdout=out,
-                         stderr=subprocess.STDOUT, start_new_session=True)
-    p._log_file = out  # type: ignore[attr-defined]
-    return p
+def _launch(name: str, args: list[str], env: dict[str, str], logs: Path) -> Any:
+    """``args``: a console script's name and its arguments, or ``-m module ...``; its own,
+    unpinned process (as an integrator starts it), output in ``logs/NAME.log``."""
+    from .testing import NodeProcess, console_script
+
+    argv = [sys.executable, "-u", *args] if args[0] == "-m" else console_script(args[0], _MODULES[args[0]]) + args[1:]
+    return NodeProcess(argv, env, logs / f"{name}.log", cwd=str(PACKAGE_ROOT))
 
 
-def _stop(procs: list[subprocess.Popen]) -> None:
+_MODULES = {"pls_planner": ["pls_planner.ros.node"], "pls_sim": ["pls_planner.ros.sim", "driver"],
+            "pls_other_arm": ["pls_planner.ros.sim", "other_arm"]}
+
+
+def _stop(procs: list[Any]) -> None:
     for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    t_end = time.monotonic() + 15.0
-    for p in procs:
-        try:
-            p.wait(max(0.1, t_end - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5.0)
-        p._log_file.close()  # type: ignore[attr-defined]
+        p.stop()
 
 
 def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_duration_s: float = 8.0,
@@ -82,11 +76,11 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
            "RCUTILS_COLORIZED_OUTPUT": "0"}
     env.pop("ROS_LOCALHOST_ONLY", None)
     cfg_path = str(config or default_config_path())
-    node_args = ["-m", "pls_planner.ros.node", "--ros-args", "--params-file", cfg_path]
+    node_args = ["pls_planner", "--ros-args", "--params-file", cfg_path]
     if fallback:
         node_args += ["-p", "node.fallback_rrtconnect:=true"]
     start = "[" + ", ".join(f"{v:.6f}" for v in sc.G_START) + "]"
-    procs: list[subprocess.Popen] = []
+    procs: list[Any] = []
     recorder = None
     with RosHarness(domain_id=int(ros_env["ROS_DOMAIN_ID"]), threads=2) as ros:
         node = ros.node("pls_demo")
@@ -97,9 +91,8 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
             # the recorder first, in its own process: every topic, discovered as it appears
             recorder = _launch("recorder", ["-m", "pls_planner.ros.bags", "record", "--out", str(bag.resolve())], env, logs)
             procs.append(_launch("pls_planner", node_args, env, logs))
-            procs.append(_launch("ur_sim", ["-m", "pls_planner.ros.sim", "driver", "--ros-args", "-p",
-                                            f"initial_positions:={start}"], env, logs))
-            procs.append(_launch("other_arm", ["-m", "pls_planner.ros.sim", "other_arm", "--ros-args", "-p",
+            procs.append(_launch("ur_sim", ["pls_sim", "--ros-args", "-p", f"initial_positions:={start}"], env, logs))
+            procs.append(_launch("other_arm", ["pls_other_arm", "--ros-args", "-p",
                                                "autostart:=false", "-p", "start_delay_s:=0.0", "-p",
                                                f"duration_s:={float(other_duration_s)}"], env, logs))
             log.info("domain %s: started the recorder, the node, the simulated driver and the other arm", ros.domain_id)

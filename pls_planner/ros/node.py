@@ -19,7 +19,9 @@ why on ``/diagnostics`` (ERROR, or STALE for stale states); see README, *Reliabi
 
 The cycle itself is :class:`pls_planner.ros.core.PlannerCore` (no ROS in it); this module only
 wires it: parameters with descriptors and a validating ``add_on_set_parameters_callback``,
-subscriptions in one callback group, the timer in another, on a MultiThreadedExecutor.
+subscriptions in one callback group, the timer in another. It spins on one thread by default
+(``node.executor``), so that it answers within a cycle on virtual machines too, and a goal starts
+a cycle at once instead of waiting for the timer. ``node.cpu_affinity`` pins the process.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from ..config import share_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
 from .core import Command, CycleOutput, PlannerCore
-from .spin import spin_node
+from .spin import parse_cpu_list, pin_process, spin_node
 from .params import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
 
 NODE_NAME = "pls_planner"
@@ -140,12 +142,16 @@ class PlsPlannerNode(Node):
         elif settings.fallback_rrtconnect:
             self.get_logger().warning("node.fallback_rrtconnect: planning straight to the goal with range-shaped "
                                       "RRTConnect, no PLS")
+        if settings.cpu_affinity:
+            cpus = pin_process(parse_cpu_list(settings.cpu_affinity))
+            self.get_logger().info(f"pinned to CPU(s) {sorted(cpus)} (node.cpu_affinity)")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
         self.core.command_sink = self._send_command
         self.robot = robot
         self._flat = flat
         self._dirty = False
         self._param_lock = threading.Lock()
+        self._cycle_lock = threading.Lock()  # one cycle at a time (timer, or a goal's immediate cycle)
         self._cycle_ms: deque[float] = deque(maxlen=1000)  # the latest cycle times [ms]
         self.cycle_errors = 0
 
@@ -220,9 +226,16 @@ class PlsPlannerNode(Node):
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self.core.submit_goal("pose", msg)
+        self._cycle_now()
 
     def _on_goal_joints(self, msg: JointState) -> None:
         self.core.submit_goal("joints", msg)
+        self._cycle_now()
+
+    def _cycle_now(self) -> None:
+        """Run a cycle now (a new goal), and restart the timer's period from here."""
+        self.timer.reset()
+        self._on_timer()
 
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         changes = {}
@@ -253,6 +266,14 @@ class PlsPlannerNode(Node):
         self.get_logger().info("parameters applied")
 
     def _on_timer(self) -> None:
+        if not self._cycle_lock.acquire(blocking=False):
+            return  # a cycle is running on another executor thread (node.executor: multi)
+        try:
+            self._run_cycle()
+        finally:
+            self._cycle_lock.release()
+
+    def _run_cycle(self) -> None:
         try:
             if self._dirty:
                 self._apply_parameters()
@@ -300,7 +321,8 @@ class PlsPlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return spin_node(PlsPlannerNode, num_threads=3, args=args, name=NODE_NAME)
+    return spin_node(PlsPlannerNode, executor=lambda node: node.core.settings.executor, num_threads=3, args=args,
+                     name=NODE_NAME)
 
 
 if __name__ == "__main__":

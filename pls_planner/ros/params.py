@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 from ..config import config_from_mapping, read_parameters, PlsConfig
+from ..cpu_affinity import parse_cpu_list
 from ..errors import ConfigError, PlsError, ProblemError
 from ..scene import Obstacle, load_problems, parse_obstacle
 
@@ -77,8 +78,22 @@ def _check_topic(v: str) -> str | None:
     return None
 
 
+def _check_cpus(v: str) -> str | None:
+    try:
+        parse_cpu_list(v)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("node.cycle_period_s", 0.1, "period of the replanning timer [s]", "double", 0.01, 5.0),
+    ParamSpec("node.executor", "single", "how the node's callbacks are run: single (one thread, "
+              "SingleThreadedExecutor) or multi (MultiThreadedExecutor, 3 threads; slow on virtual machines, "
+              "where each handoff of the Python lock to an idle vCPU costs milliseconds)", "string",
+              choices=("single", "multi"), read_only=True),
+    ParamSpec("node.cpu_affinity", "", "CPUs the node's process runs on, in taskset -c syntax ('1', '0,2-3'); "
+              "empty: leave the affinity as started", "string", read_only=True, check=_check_cpus),
     ParamSpec("node.joint_states_topic", "/joint_states", "joint states of the planned arm", "string",
               read_only=True, check=_check_topic),
     ParamSpec("node.trajectory_topic", "/scaled_joint_trajectory_controller/joint_trajectory",
@@ -282,6 +297,8 @@ class NodeSettings:
     """The ``node.*`` parameters as typed values (see :data:`NODE_PARAMS`)."""
 
     cycle_period_s: float = 0.1
+    executor: str = "single"
+    cpu_affinity: str = ""
     joint_states_topic: str = "/joint_states"
     trajectory_topic: str = "/scaled_joint_trajectory_controller/joint_trajectory"
     markers_topic: str = "~/markers"

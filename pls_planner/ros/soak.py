@@ -1,12 +1,14 @@
 """Soak benchmark of the node: ``pls bench soak --duration-s 600``.
 
-In one process, on an isolated ROS domain: the ``pls_planner`` node (the shipped configuration
-and model, or ``--fallback``), the simulated UR10e driver and the second arm sweeping back and
-forth across the table without end. Goals alternate between the scenario's start and goal each
+On an isolated ROS domain: the ``pls_planner`` node (the shipped configuration and model, or
+``--fallback``), the simulated UR10e driver and the second arm sweeping back and forth across the
+table without end. Each runs as its own process, started by its console script and not pinned, as
+an integrator starts them (``--in-process``: all three in this process, on the pinned test
+harness). Goals alternate between the scenario's start and goal each
 time one is reached (or after ``goal_timeout_s``), so the node replans at its 10 Hz cycle beside
 a moving arm for the whole run.
 
-Every second it samples the process's resident memory (RSS, /proc/self/status) and, every cycle,
+Every second it samples the node process's resident memory (RSS, /proc/PID/status) and, every cycle,
 the cycle time from ``/diagnostics``; every 0.1 s it checks the two arms' latest measured states
 for contact (no padding). Per minute: RSS at its end, cycle p50/p95/max, segments, holds, goals
 reached, diagnostic levels. At the end: RSS at the start (after the first minute, the warm-up,
@@ -18,6 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import threading
 import time
 from pathlib import Path
@@ -40,8 +43,10 @@ def rss_mb() -> float:
 
 
 def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str | None = None,
-             goal_timeout_s: float = 20.0, other_duration_s: float = 6.0, minute_s: float = 60.0) -> dict[str, Any]:
-    """Run the soak for ``duration_s``; returns the figures (see the module docstring)."""
+             goal_timeout_s: float = 20.0, other_duration_s: float = 6.0, minute_s: float = 60.0,
+             in_process: bool = False, logs: str | Path | None = None) -> dict[str, Any]:
+    """Run the soak for ``duration_s``; returns the figures (see the module docstring).
+    ``logs``: where the processes write their output (default: a temporary directory)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
@@ -50,16 +55,22 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
     import pls_msgs_py as pm
 
     from ..collision import CollisionWorld
-    from ..config import CollisionConfig, read_parameters
+    from ..config import CollisionConfig, default_config_path, read_parameters
     from ..robot import UR_JOINTS, Robot
     from . import scenario as sc
     from .node import PlsPlannerNode
     from .params import flatten
     from .sim import OtherArmSim, SimDriver
-    from .testing import RosHarness
+    from .testing import NodeProcess, RosHarness, console_script
 
     f = pm.as_factory(None)
     rss0 = rss_mb()
+    if logs is None:
+        import tempfile
+
+        logs = tempfile.mkdtemp(prefix="pls_soak_")
+    logs = Path(logs)
+    logs.mkdir(parents=True, exist_ok=True)
     overrides = [Parameter(k, value=v) for k, v in flatten(read_parameters(config)).items()
                  if not k.startswith("robot.")] if config else []
     if fallback:
@@ -71,13 +82,31 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
     reached_flag = threading.Event()
     latest: dict[str, Any] = {}
     contact_events: list[dict[str, Any]] = []
+    procs: list[NodeProcess] = []
     with RosHarness(threads=4) as ros:
-        node = ros.add(PlsPlannerNode(parameter_overrides=overrides, context=ros.context))
-        ros.add(SimDriver(context=ros.context))
-        ros.add(OtherArmSim(parameter_overrides=[Parameter("back_and_forth", value=True),
-                                                 Parameter("start_delay_s", value=0.0),
-                                                 Parameter("duration_s", value=float(other_duration_s))],
-                            context=ros.context))
+        if in_process:
+            node = ros.add(PlsPlannerNode(parameter_overrides=overrides, context=ros.context))
+            ros.add(SimDriver(context=ros.context))
+            ros.add(OtherArmSim(parameter_overrides=[Parameter("back_and_forth", value=True),
+                                                     Parameter("start_delay_s", value=0.0),
+                                                     Parameter("duration_s", value=float(other_duration_s))],
+                                context=ros.context))
+            node_rss, node_cycle_errors = rss_mb, lambda: node.cycle_errors
+        else:
+            env = {**os.environ, **ros.env, "RCUTILS_COLORIZED_OUTPUT": "0"}
+            env.pop("ROS_LOCALHOST_ONLY", None)
+            node_argv = console_script("pls_planner", ["pls_planner.ros.node"]) + [
+                "--ros-args", "--params-file", str(config or default_config_path())]
+            if fallback:
+                node_argv += ["-p", "node.fallback_rrtconnect:=true"]
+            procs.append(NodeProcess(node_argv, env, logs / "pls_planner.log"))
+            procs.append(NodeProcess(console_script("pls_sim", ["pls_planner.ros.sim", "driver"]), env,
+                                     logs / "ur_sim.log"))
+            procs.append(NodeProcess(console_script("pls_other_arm", ["pls_planner.ros.sim", "other_arm"]) + [
+                "--ros-args", "-p", "back_and_forth:=true", "-p", "start_delay_s:=0.0", "-p",
+                f"duration_s:={float(other_duration_s)}"], env, logs / "other_arm.log"))
+            node_rss = procs[0].rss_mb
+            node_cycle_errors = lambda: procs[0].output().count("planning cycle crashed")  # noqa: E731
         probe = ros.node("pls_soak")
 
         def on_diag(msg: Any) -> None:
@@ -136,10 +165,12 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
         t_start = [time.monotonic()]
         probe.create_timer(0.1, contact_check)
-        if not ros.wait_for(lambda: goal_pub.get_subscription_count() > 0 and cycle_ms, 60.0):
-            raise RuntimeError("the node did not come up within 60 s")
+        if not ros.wait_for(lambda: goal_pub.get_subscription_count() > 0 and cycle_ms, 90.0):
+            for p in procs:
+                p.stop()
+            raise RuntimeError(f"the node did not come up within 90 s (logs: {logs})")
         minutes: list[dict[str, Any]] = []
-        rss_start = rss_mb()
+        rss_start = node_rss()
         t0 = t_start[0] = time.monotonic()
         goals = [sc.G_GOAL, sc.G_START]
         k_goal, t_goal = 0, -math.inf
@@ -164,7 +195,7 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
                     seg, holds, reached = counts["segments"], counts["holds"], counts["reached"]
                     lv = dict(levels)
                 window = window[np.isfinite(window)]
-                row = {"minute": len(minutes) + 1, "t_s": round(now - t0, 1), "rss_mb": round(rss_mb(), 1),
+                row = {"minute": len(minutes) + 1, "t_s": round(now - t0, 1), "rss_mb": round(node_rss(), 1),
                        "cycles": int(len(window)),
                        "cycle_ms_p50": round(float(np.percentile(window, 50)), 2) if len(window) else math.nan,
                        "cycle_ms_p95": round(float(np.percentile(window, 95)), 2) if len(window) else math.nan,
@@ -180,12 +211,15 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
                 if now - t0 >= duration_s:
                     break
             time.sleep(0.05)
-        rss_end = rss_mb()
-        cycle_errors = node.cycle_errors
+        rss_end = node_rss()
+        cycle_errors = node_cycle_errors()
         harness_errors = len(ros.errors)
+        exit_codes = [p.stop() for p in procs]
     rss_warm = minutes[0]["rss_mb"] if minutes else rss_start
     return {
         "duration_s": duration_s, "mode": "rrtconnect" if fallback else "pls",
+        "node": "in the soak's process (pinned harness)" if in_process else "its own process, unpinned",
+        "exit_codes": exit_codes, "logs": str(logs),
         "rss_mb_before_nodes": round(rss0, 1), "rss_mb_start": round(rss_start, 1),
         "rss_mb_after_first_minute": rss_warm, "rss_mb_end": round(rss_end, 1),
         "rss_growth_pct": round(100.0 * (rss_end - rss_start) / rss_start, 2),
@@ -196,7 +230,7 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
 
 def format_soak(r: dict[str, Any]) -> str:
-    lines = [f"soak: {r['duration_s']:.0f} s, mode {r['mode']}",
+    lines = [f"soak: {r['duration_s']:.0f} s, mode {r['mode']}, node {r.get('node', '?')}",
              "minute  t_s     RSS_MiB  cycles  p50_ms  p95_ms  max_ms  segments  holds  reached"]
     for m in r["minutes"]:
         lines.append(f"{m['minute']:>6}  {m['t_s']:>6.0f}  {m['rss_mb']:>7.1f}  {m['cycles']:>6}  {m['cycle_ms_p50']:>6.1f}  "

@@ -1,29 +1,50 @@
-"""Start, spin and shut down one rclpy node (shared by the planner node and the simulators)."""
+"""Start, spin and shut down one rclpy node (shared by the planner node and the simulators).
+
+Every node spins on one Python thread by default (``single``: rclpy's SingleThreadedExecutor).
+Several executor threads in one Python process hand the GIL to each other thousands of times a
+second; on a virtual machine a handoff to an idle vCPU costs milliseconds, which made the node
+answer a goal in 0.6-4.9 s where one thread answers in one cycle (``pls bench latency``).
+"""
 
 from __future__ import annotations
 
 import sys
+from typing import Any, Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
+from ..cpu_affinity import parse_cpu_list, pin_process  # noqa: F401 - re-exported for the node
 from ..errors import ConfigError, ModelFileError
 
+EXECUTORS = ("single", "multi")
 
-def spin_node(factory, num_threads: int = 2, args: list[str] | None = None, name: str = "") -> int:
-    """rclpy.init, build the node, spin it on a MultiThreadedExecutor, shut down cleanly (as
-    Jazzy's demo nodes do). Returns 2 when the node could not be built from its config or its
-    model files (one FATAL line says why)."""
+
+def make_executor(kind: str, num_threads: int = 2) -> Any:
+    """``single``: SingleThreadedExecutor; ``multi``: MultiThreadedExecutor(num_threads)."""
+    if kind == "single":
+        return SingleThreadedExecutor()
+    if kind == "multi":
+        return MultiThreadedExecutor(num_threads=num_threads)
+    raise ConfigError(f"executor {kind!r} is not one of {list(EXECUTORS)}")
+
+
+def spin_node(factory: Callable[[], Any], executor: str | Callable[[Any], str] = "single", num_threads: int = 2,
+              args: list[str] | None = None, name: str = "") -> int:
+    """rclpy.init, build the node, spin it on the executor ``executor`` names (or that
+    ``executor(node)`` returns), shut down cleanly (as Jazzy's demo nodes do). Returns 2 when the
+    node could not be built from its config or its model files (one FATAL line says why)."""
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     try:
         node = factory()
-        executor = MultiThreadedExecutor(num_threads=num_threads)
-        executor.add_node(node)
+        kind = executor(node) if callable(executor) else executor
+        ex = make_executor(kind, num_threads)
+        ex.add_node(node)
         try:
-            executor.spin()
+            ex.spin()
         finally:
-            executor.shutdown()
+            ex.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ModelFileError) as exc:

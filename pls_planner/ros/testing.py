@@ -6,9 +6,14 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
+import signal
+import subprocess
+import sys
 import threading
 import time
 import traceback
+from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
@@ -17,7 +22,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["RosHarness", "Collector", "isolated_ros_env", "pin_to_one_cpu"]
+__all__ = ["RosHarness", "Collector", "isolated_ros_env", "pin_to_one_cpu", "NodeProcess", "console_script"]
 
 _ENV_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
 
@@ -61,6 +66,9 @@ class Collector:
             return self.items[-1][1] if self.items else None
 
 
+_UNPINNED: set[int] | None = None  # this process's CPUs before pin_to_one_cpu first pinned it
+
+
 def pin_to_one_cpu() -> set[int] | None:
     """Pin this process to one CPU; returns the affinity before (None: not pinned).
 
@@ -73,12 +81,88 @@ def pin_to_one_cpu() -> set[int] | None:
     want = os.environ.get("PLS_ROS_PIN_CPU", "").strip().lower()
     if want in ("off", "no", "false") or not hasattr(os, "sched_setaffinity"):
         return None
+    global _UNPINNED
     before = os.sched_getaffinity(0)
     if len(before) <= 1:
         return None
+    if _UNPINNED is None:
+        _UNPINNED = set(before)
     cpu = int(want) if want.isdigit() and int(want) in before else min(before)
     os.sched_setaffinity(0, {cpu})
     return before
+
+
+def console_script(name: str, module_fallback: list[str]) -> list[str]:
+    """The installed console script ``name`` (next to this interpreter, else on PATH), else
+    ``python -m`` with ``module_fallback`` (a source checkout without an install)."""
+    exe = Path(sys.executable).parent / name
+    if exe.exists():
+        return [str(exe)]
+    found = shutil.which(name)
+    return [found] if found else [sys.executable, "-m", *module_fallback]
+
+
+class NodeProcess:
+    """A node started as its own process, as an integrator starts it: its own session (signals go
+    to its whole group), its output in ``log_path``, and this process's CPUs from before
+    :func:`pin_to_one_cpu` (a child inherits the harness's pinning otherwise)."""
+
+    def __init__(self, argv: list[str], env: dict[str, str], log_path: Path, cwd: str | None = None):
+        self.argv = list(argv)
+        self.log_path = Path(log_path)
+        self._log = open(self.log_path, "w", encoding="utf-8")  # noqa: SIM115 - closed in stop()
+        cpus = set(_UNPINNED) if _UNPINNED else None
+
+        def _unpin() -> None:
+            if cpus:
+                os.sched_setaffinity(0, cpus)
+
+        self.popen = subprocess.Popen(self.argv, env=env, cwd=cwd, stdout=self._log, stderr=subprocess.STDOUT,
+                                      start_new_session=True, preexec_fn=_unpin)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def running(self) -> bool:
+        return self.popen.poll() is None
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to the process group (SIGSTOP/SIGCONT freeze and thaw it)."""
+        if self.running():
+            os.killpg(self.popen.pid, sig)
+
+    def rss_mb(self) -> float:
+        """Its resident set size [MiB] (nan once it has ended)."""
+        try:
+            with open(f"/proc/{self.popen.pid}/status", encoding="ascii") as fh:
+                for line in fh:
+                    if line.startswith("VmRSS:"):
+                        return int(line.split()[1]) / 1024.0
+        except OSError:
+            pass
+        return float("nan")
+
+    def stop(self, timeout_s: float = 15.0) -> int | None:
+        """SIGINT (after SIGCONT), then SIGKILL after ``timeout_s``; returns the exit code."""
+        if self.running():
+            self.signal(signal.SIGCONT)
+            self.signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait(5.0)
+        if not self._log.closed:
+            self._log.close()
+        return self.popen.returncode
+
+    def output(self) -> str:
+        self._log.flush()
+        try:
+            return self.log_path.read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            return ""
 
 
 class RosHarness:
