@@ -63,6 +63,8 @@ pls_planner:
       inference_threads: 1  # Torch intra-op threads of the model (process-wide); 0: torch's default.
     node:
       cycle_period_s: 0.1  # Period of the replanning timer. [s]
+      executor: "single"  # How the node's callbacks are run: single (one thread, SingleThreadedExecutor) or multi (MultiThreadedExecutor, 3 threads; slow on virtual machines, where each handoff of the Python lock to an idle vCPU costs milliseconds).
+      cpu_affinity: ""  # CPUs the node's process runs on, in taskset -c syntax ('1', '0,2-3'); empty: leave the affinity as started.
       joint_states_topic: "/joint_states"  # Joint states of the planned arm.
       trajectory_topic: "/scaled_joint_trajectory_controller/joint_trajectory"  # JointTrajectory command topic of the controller (reliable QoS).
       markers_topic: "~/markers"  # MarkerArray of the cycle.

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Mapping, Sequence
 
 from ..config import PlsConfig, config_from_mapping, param, walk_params
+from ..cpu_affinity import parse_cpu_list
 from ..errors import ConfigError, PlsError, ProblemError
 from ..scene import Obstacle, load_problems, parse_obstacle
 
@@ -79,6 +80,14 @@ def _check_obstacles(v: Sequence[str]) -> str | None:
 def _check_topic(v: str) -> str | None:
     if not v or " " in v:
         return f"not a valid topic name: {v!r}"
+    return None
+
+
+def _check_cpus(v: str) -> str | None:
+    try:
+        parse_cpu_list(v)
+    except ConfigError as exc:
+        return str(exc)
     return None
 
 
@@ -198,6 +207,12 @@ class NodeSettings:
     ``node.other_arm.x``."""
 
     cycle_period_s: float = param(0.1, "Period of the replanning timer.", unit="s", low=0.01, high=5.0)
+    executor: str = param("single", "How the node's callbacks are run: single (one thread, SingleThreadedExecutor) "
+                                    "or multi (MultiThreadedExecutor, 3 threads; slow on virtual machines, where each "
+                                    "handoff of the Python lock to an idle vCPU costs milliseconds).",
+                          choices=("single", "multi"), read_only=True)
+    cpu_affinity: str = param("", "CPUs the node's process runs on, in taskset -c syntax ('1', '0,2-3'); empty: "
+                                  "leave the affinity as started.", read_only=True, check=_check_cpus)
     joint_states_topic: str = param("/joint_states", "Joint states of the planned arm.", read_only=True,
                                     check=_check_topic)
     trajectory_topic: str = param("/scaled_joint_trajectory_controller/joint_trajectory",
