@@ -15,15 +15,14 @@ $(STAMP): requirements.txt setup.py
 	touch $(STAMP)
 
 ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py
-RELIABILITY_TESTS := test/test_reliability.py
+RELIABILITY_TESTS := $(wildcard test/test_reliability_*.py)
 
 # The DDS tests run in their own pytest process, so their nodes and executors cannot slow the
 # timed planning tests of the core; the ROS harness pins that process to one CPU (GIL handoffs to an
-# idle vCPU cost milliseconds on a VM: see the README's reliability section). A DDS test that fails
-# is rerun up to twice (pytest-rerunfailures), as a guard for a loaded machine; the reruns are listed
-# in the summary (R), and a test that keeps failing still fails. The reliability tests get a process
-# of their own, as they did when some failed after test_node.py in the same process (before the
-# pinning and the settle rule for holds; not retried together since).
+# idle vCPU cost milliseconds on a VM: see docs/architecture.md). A DDS test that fails is rerun up
+# to twice (pytest-rerunfailures), as a guard for a loaded machine; the reruns are listed in the
+# summary (R), and a test that keeps failing still fails. The reliability tests (the core under
+# random input, and the node over DDS under bad input) get a process of their own.
 test: $(STAMP)
 	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)

@@ -91,11 +91,11 @@ def _check_dir_integrity(out: Path) -> dict:
     m = ds.read_manifest(out)
     assert m["schema_version"] == ds.SCHEMA_VERSION
     for key, info in m["shards"].items():
-        req_p, lab_p = ds._shard_paths(out, int(key))
+        req_p, lab_p = ds.shard_paths(out, int(key))
         assert set(info["files"]) == {req_p.name, lab_p.name}
         for p in (req_p, lab_p):
             assert p.is_file(), p
-            assert ds._sha256(p) == info["files"][p.name], p
+            assert ds.file_sha256(p) == info["files"][p.name], p
         assert pq.read_metadata(req_p).num_rows == info["requests"]
         assert pq.read_metadata(lab_p).num_rows == info["labels"]
     assert not list(out.glob("*.tmp")), list(out.glob("*.tmp"))
@@ -216,10 +216,10 @@ def test_generate_and_read_back(small_ds, dcfg, cfg, robot):
 def test_rerun_complete_dataset_is_a_noop(small_ds, dcfg, cfg, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(small_ds, out)
-    before = {p.name: ds._sha256(p) for p in _shard_files(out)}
+    before = {p.name: ds.file_sha256(p) for p in _shard_files(out)}
     m = ds.generate(out, N_SMALL, dcfg, cfg, workers=1, progress=False)
     assert sorted(m["shards"], key=int) == ["0", "1"]
-    assert {p.name: ds._sha256(p) for p in _shard_files(out)} == before
+    assert {p.name: ds.file_sha256(p) for p in _shard_files(out)} == before
 
 
 # -- 2. determinism -----------------------------------------------------------------------
@@ -319,7 +319,7 @@ def test_foreign_schema_version_rejected(small_ds, tmp_path):
     table = table.replace_schema_metadata({**table.schema.metadata, b"pls_schema_version": b"2"})
     pq.write_table(table, path)
     m = ds.read_manifest(out)
-    m["shards"]["0"]["files"][path.name] = ds._sha256(path)  # checksum fine, version not
+    m["shards"]["0"]["files"][path.name] = ds.file_sha256(path)  # checksum fine, version not
     (out / ds.MANIFEST).write_text(json.dumps(m))
     with pytest.raises(ConfigError, match=r"shard-00000\.labels\.parquet: schema version 2"):
         ds.read_dataset(out)

@@ -249,11 +249,11 @@ def make_shard(shard: int, dcfg: DatasetConfig, cfg: PlsConfig) -> tuple[pa.Tabl
 
 
 # -- the directory -----------------------------------------------------------------------
-def _shard_paths(out: Path, shard: int) -> tuple[Path, Path]:
+def shard_paths(out: Path, shard: int) -> tuple[Path, Path]:
     return out / f"shard-{shard:05d}.requests.parquet", out / f"shard-{shard:05d}.labels.parquet"
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
@@ -294,7 +294,7 @@ def _check_out_dir(out: Path) -> None:
 
 
 def _commit_shard(out: Path, manifest: dict, shard: int, req: pa.Table, lab: pa.Table, seconds: float) -> None:
-    paths = _shard_paths(out, shard)
+    paths = shard_paths(out, shard)
     for table, path in zip((req, lab), paths):
         tmp = path.with_name(path.name + ".tmp")
         pq.write_table(table, tmp, compression="zstd")
@@ -302,7 +302,7 @@ def _commit_shard(out: Path, manifest: dict, shard: int, req: pa.Table, lab: pa.
     manifest["shards"][str(shard)] = {
         "requests": req.num_rows, "labels": lab.num_rows,
         "pairs": int(sum(len(t) for t in lab.column("times_s").to_pylist())) if lab.num_rows else 0,
-        "seconds": round(seconds, 2), "files": {p.name: _sha256(p) for p in paths}}
+        "seconds": round(seconds, 2), "files": {p.name: file_sha256(p) for p in paths}}
     _write_json_atomic(out / MANIFEST, manifest)
 
 
@@ -336,7 +336,7 @@ def generate(out: str | Path, n_requests: int, dcfg: DatasetConfig, cfg: PlsConf
         _write_json_atomic(out / MANIFEST, manifest)
     n_shards = math.ceil(n_requests / dcfg.shard_size)
     todo = [k for k in range(n_shards) if str(k) not in manifest["shards"] or not all(
-        p.is_file() for p in _shard_paths(out, k))]
+        p.is_file() for p in shard_paths(out, k))]
     if max_shards is not None:
         todo = todo[:max_shards]
     for stale in out.glob("*.tmp"):
@@ -412,8 +412,8 @@ def read_dataset(out: str | Path, split: str | None = None, verify: bool = True)
     reqs, labs = [], []
     for key in sorted(manifest["shards"], key=int):
         info = manifest["shards"][key]
-        for path, schema, dest in zip(_shard_paths(out, int(key)), (REQUEST_SCHEMA, LABEL_SCHEMA), (reqs, labs)):
-            if verify and _sha256(path) != info["files"][path.name]:
+        for path, schema, dest in zip(shard_paths(out, int(key)), (REQUEST_SCHEMA, LABEL_SCHEMA), (reqs, labs)):
+            if verify and file_sha256(path) != info["files"][path.name]:
                 raise ConfigError(f"{path}: checksum differs from the manifest (corrupt shard)")
             table = pq.read_table(path)
             _check_schema(table, schema, path)

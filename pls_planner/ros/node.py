@@ -3,7 +3,7 @@
 Run: ``pls_planner --ros-args --params-file config/pls_planner.yaml`` (console script) or
 ``python -m pls_planner.ros.node``.
 
-Topics (names are parameters, see :mod:`pls_planner.replan.settings`):
+Topics (names are parameters, see docs/parameters.md):
 
 - in: ``/joint_states`` (sensor_msgs/JointState; other joints in it are ignored), the other arm's
   ``/other_arm/joint_states`` (names with ``node.other_arm.tf_prefix``), ``~/goal_pose``
@@ -15,7 +15,7 @@ Topics (names are parameters, see :mod:`pls_planner.replan.settings`):
 
 Bad or stale input (NaN, missing or misnamed joints, no states, a stale other arm, rejected
 goals, a missing model) never crashes the node: it holds, publishes nothing unchecked and says
-why on ``/diagnostics`` (ERROR, or STALE for stale states); see README, *Reliability*.
+why on ``/diagnostics`` (ERROR, or STALE for stale states); see docs/architecture.md, *What the node does with bad input*.
 
 The cycle itself is :class:`pls_planner.replan.cycle.PlannerCore` (no ROS in it); this module only
 wires it: parameters with descriptors and a validating ``add_on_set_parameters_callback``,
@@ -186,6 +186,11 @@ class PlsPlannerNode(Node):
             f"{'on ' + other_topic if s.other_arm_enabled else 'off'}, commands on {s.trajectory_topic}")
 
     # -- helpers ----------------------------------------------------------------------------------
+    @property
+    def parameters_pending(self) -> bool:
+        """A parameter change was accepted and waits for the next cycle to be applied."""
+        return self._dirty
+
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
