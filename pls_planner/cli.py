@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
-from .config import default_config_path, load_config, share_dir
+from .config import default_config_path, load_config, resolve_model_dir, share_dir
 from .errors import PlsError
 
 log = logging.getLogger("pls")
@@ -165,11 +165,6 @@ def _cmd_dataset(args) -> int:
     return 0
 
 
-def _resolve_model_dir(path: str) -> Path:
-    p = Path(path)
-    return p if p.is_absolute() or p.exists() else share_dir() / p
-
-
 def _set_overrides(items: list[str] | None) -> dict:
     """``--set SECTION.KEY=VALUE`` options as a nested mapping (values parsed as YAML)."""
     import yaml
@@ -205,7 +200,7 @@ def _cmd_eval(args) -> int:
     runs = args.runs
     if args.quick:
         problems, runs = problems[: args.quick_problems], min(runs, 2)
-    model = SubgoalModel.load(_resolve_model_dir(args.model or cfg.pls.model_dir))
+    model = SubgoalModel.load(resolve_model_dir(args.model or cfg.pls.model_dir))
     variants = [v for v in args.variants.split(",") if v] if args.variants else list(DEFAULT_VARIANTS)
     summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
                        seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s)
@@ -271,7 +266,7 @@ def _cmd_bench_two_arm(args) -> int:
     if "pls" in modes and args.model:
         from .sim.two_arm_bench import load_model
 
-        model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(_resolve_model_dir(args.model)))))
+        model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(resolve_model_dir(args.model)))))
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
                             duration_s=30.0 if args.duration_s is None else args.duration_s)
     print(format_two_arm(summary))

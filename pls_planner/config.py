@@ -37,6 +37,12 @@ def share_dir() -> Path:
         return PACKAGE_ROOT
 
 
+def resolve_model_dir(path: str | Path) -> Path:
+    """A model directory: absolute or existing as given, else relative to :func:`share_dir`."""
+    p = Path(path)
+    return p if p.is_absolute() or p.exists() else share_dir() / p
+
+
 def default_config_path() -> Path:
     return share_dir() / "config" / "pls_planner.yaml"
 

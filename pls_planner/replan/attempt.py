@@ -15,7 +15,7 @@ from ..planning import PlanResult, PlanStatus, plan
 from ..pls import PlsPlanner, Step
 from ..robot import Robot
 from ..trajectory import time_parameterize
-from .motion_check import CheckParams
+from .motion_check import Cause, CheckParams
 from .prediction import Prediction
 from .recovery import MIN_PLAN_S, Planned
 from .report import CycleOutput, markers
@@ -122,7 +122,7 @@ def plan_segment(a: Attempts, out: CycleOutput, q_start: np.ndarray, goal: np.nd
         if not chk.ok:
             stats["rejected_segments"] += 1
             reasons.append(f"{kind} segment rejected: {chk.describe(t_pub)}")
-            other_q = chk.other_q_hit if chk.cause == "extrapolated" else None
+            other_q = chk.other_q_hit if chk.cause == Cause.EXTRAPOLATED else None
             continue
         return Planned(traj, target, kind, res, chk, step)
     return None

@@ -11,6 +11,7 @@ import math
 import threading
 import weakref
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 import pinocchio as pin
@@ -20,8 +21,24 @@ from ..robot import pose_to_se3
 from ..trajectory import Trajectory
 from .prediction import Prediction
 
-__all__ = ["MotionCheck", "CheckParams", "check_segment", "sample_times", "hold_trajectory",
+__all__ = ["Cause", "MotionCheck", "CheckParams", "check_segment", "sample_times", "hold_trajectory",
            "CapsuleKinematics", "arm_capsule_kinematics", "segment_distances", "capsule_distances", "capsule_boxes", "positions_at"]
+
+
+class Cause(StrEnum):
+    """Why a segment check failed: against the scene with the other arm at its latest state
+    (``static``), against the other arm's extrapolated motion (``extrapolated``), or the joint
+    limits (``limits``)."""
+
+    STATIC = "static"
+    EXTRAPOLATED = "extrapolated"
+    LIMITS = "limits"
+
+    @property
+    def sentence(self) -> str:
+        return {Cause.STATIC: "the scene and the other arm's latest state",
+                Cause.EXTRAPOLATED: "the other arm's extrapolated motion",
+                Cause.LIMITS: "the joint limits"}[self]
 
 
 @dataclass(frozen=True)
@@ -33,7 +50,7 @@ class MotionCheck:
 
     ok: bool
     t_hit_s: float = math.nan
-    cause: str = ""
+    cause: Cause | str = ""
     q_hit: np.ndarray | None = field(default=None, repr=False)
     other_q_hit: np.ndarray | None = field(default=None, repr=False)
     states: int = 0
@@ -41,9 +58,7 @@ class MotionCheck:
     def describe(self, now_s: float) -> str:
         if self.ok:
             return "segment clear"
-        what = {"static": "the scene and the other arm's latest state",
-                "extrapolated": "the other arm's extrapolated motion",
-                "limits": "the joint limits"}.get(self.cause, self.cause)
+        what = Cause(self.cause).sentence if self.cause in set(Cause) else self.cause
         return f"predicted collision with {what} in {max(0.0, self.t_hit_s - now_s):.2f} s"
 
 
@@ -253,7 +268,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
     first_bad = None
     cause = ""
     if not in_limits.all():
-        first_bad, cause = int(np.argmin(in_limits)), "limits"
+        first_bad, cause = int(np.argmin(in_limits)), Cause.LIMITS
     has_arm = prediction is not None and len(world.scene.other_arms) > arm
     if has_arm and not np.array_equal(np.asarray(world.scene.other_arms[arm].q, dtype=float), prediction.q):
         world.set_other_arm_q(arm, prediction.q)  # (placing it rebuilds the broad phase: only when it moved)
@@ -271,7 +286,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
     if hits.any():
         k = int(np.argmax(hits))
         if first_bad is None or k < first_bad:
-            first_bad, cause = k, "static"
+            first_bad, cause = k, Cause.STATIC
     states = len(qs)
     other_hit = None
     if has_arm and prediction.moving:
@@ -301,7 +316,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
                 if bad.size and bad[0] < first:
                     first, other_hit = int(bad[0]), q_grid[idx[int(bad[0])]]
             if first < stop:
-                first_bad, cause = first, "extrapolated"
+                first_bad, cause = first, Cause.EXTRAPOLATED
         else:
             try:
                 for k in range(stop):
@@ -316,7 +331,7 @@ def check_segment(world: CollisionWorld, traj: Trajectory, seg_start_s: float, t
                             hit = True
                             break
                     if hit:
-                        first_bad, cause, other_hit = k, "extrapolated", q_other
+                        first_bad, cause, other_hit = k, Cause.EXTRAPOLATED, q_other
                         break
             finally:
                 world.set_other_arm_q(arm, prediction.q)

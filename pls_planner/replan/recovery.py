@@ -20,7 +20,7 @@ from ..planning import PlanResult, PlanStatus, plan
 from ..pls import Step
 from ..robot import Robot
 from ..trajectory import Trajectory, time_parameterize
-from .motion_check import CheckParams, MotionCheck, arm_capsule_kinematics, capsule_distances, hold_trajectory
+from .motion_check import Cause, CheckParams, MotionCheck, arm_capsule_kinematics, capsule_distances, hold_trajectory
 from .prediction import Prediction
 from .report import CycleOutput
 from .segments import SegmentKind
@@ -172,7 +172,7 @@ def escape(r: Recovery, out: CycleOutput, q_start: np.ndarray, pred: Prediction,
         t_pub = r.clock()
         chk = c.check(r.world, traj, t_pub, t_pub, latest_pred, tail_s=r.threat_horizon_s)
         res = PlanResult(PlanStatus.SOLVED, path, time_s=0.0, planner="straight")
-        if not chk.ok and chk.cause == "static" and deadline - time.perf_counter() > MIN_PLAN_S:
+        if not chk.ok and chk.cause == Cause.STATIC and deadline - time.perf_counter() > MIN_PLAN_S:
             res = r.plan(q_start, q_to, deadline - time.perf_counter())
             if not res.solved:
                 continue

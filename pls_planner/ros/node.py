@@ -31,7 +31,6 @@ import sys
 import threading
 import traceback
 from collections import deque
-from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -47,7 +46,7 @@ from visualization_msgs.msg import MarkerArray
 
 import pls_msgs_py as pm
 
-from ..config import share_dir
+from ..config import resolve_model_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
 from ..replan.cycle import PlannerCore
@@ -80,11 +79,6 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     elif spec.kind == "double_array" and spec.low is not None:
         d.additional_constraints = f"each value in [{spec.low}, {spec.high}]"
     return d
-
-
-def resolve_model_dir(path: str) -> Path:
-    p = Path(path)
-    return p if p.is_absolute() or p.exists() else share_dir() / p
 
 
 def load_model(cfg: Any, logger: Any, fallback: bool = True) -> Any:
