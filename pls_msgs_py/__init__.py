@@ -3,6 +3,8 @@ rosbags message objects alike, and never import rclpy.
 
 - :mod:`.convert`: messages -> numpy (joint states by name with tf_prefix, goal poses in the base
   frame, goal joints, trajectories);
+- :mod:`.decoder`: joint states decoded at a bounded cost per message (the name lookup cached by
+  the message's list of names);
 - :mod:`.build`: numpy / core types -> messages through a factory (JointTrajectory segments and
   holds, MarkerArray, DiagnosticArray, JointState, PoseStamped);
 - :mod:`.factory`: the factories (rosidl-generated classes or a rosbags typestore).
@@ -14,13 +16,14 @@ from .build import (ERROR, OK, STALE, WARN, diagnostic_array, diagnostic_status,
 from .convert import (JointSample, misnamed_arm_joints, joint_goal_to_q, joint_state_sample, joint_state_to_q,
                       pose_stamped_to_matrix, pose_stamped_to_se3, pose_to_matrix, prefixed, stamp_to_s,
                       trajectory_points)
+from .decoder import JointStateDecoder
 from .errors import FrameError, MessageError
 from .factory import GeneratedFactory, RosbagsFactory, as_factory, byte_value, msgtype_of
 
 __all__ = [
     "OK", "WARN", "ERROR", "STALE", "diagnostic_array", "diagnostic_status", "diagnostic_values",
     "hold_trajectory", "joint_state", "joint_trajectory", "markers", "planner_diagnostics", "pose_stamped",
-    "JointSample", "misnamed_arm_joints", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
+    "JointSample", "JointStateDecoder", "misnamed_arm_joints", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
     "pose_stamped_to_se3", "pose_to_matrix", "prefixed", "stamp_to_s", "trajectory_points",
     "FrameError", "MessageError", "GeneratedFactory", "RosbagsFactory", "as_factory", "byte_value", "msgtype_of",
 ]

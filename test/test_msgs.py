@@ -353,6 +353,55 @@ def test_property_joint_state_sample_returns_our_joints_or_a_typed_error(msg, st
         assert s.v.shape == (6,) and np.all(np.isfinite(s.v))
 
 
+def _outcome(fn):
+    try:
+        s = fn()
+    except PlsError as exc:
+        return type(exc), str(exc)
+    return s.stamp_s, s.q.tolist(), None if s.v is None else s.v.tolist()
+
+
+@_PROP
+@given(msg=_joint_states(), frame=st.text(max_size=9), extra=st.integers(0, 3))
+def test_property_cached_decoder_matches_joint_state_sample(msg, frame, extra):
+    """JointStateDecoder, on the message object and on its serialized bytes (as a raw
+    subscription gets them), gives what joint_state_sample(strict=True) gives: the same values
+    or the same typed error -- for the first message with these names and from its cache."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    msg.header.frame_id = frame
+    msg.header.stamp.nanosec = 123456789
+    msg.effort = [0.5] * extra
+    want = _outcome(lambda: pm.joint_state_sample(msg, UR_JOINTS, strict=True))
+    raw = serialize_message(msg)
+    # what a subscriber gets (a name is a C string on the wire: it ends at a NUL)
+    want_wire = _outcome(lambda: pm.joint_state_sample(deserialize_message(raw, JointState), UR_JOINTS, strict=True))
+    dec, dec_cdr = pm.JointStateDecoder(UR_JOINTS), pm.JointStateDecoder(UR_JOINTS)
+    for _ in range(2):  # the second time from the cache
+        assert _outcome(lambda: dec.decode(msg)) == want
+        assert _outcome(lambda: dec_cdr.decode_cdr(raw)) == want_wire
+    assert dec.layouts_built == 1 and dec_cdr.layouts_built == 1
+
+
+def test_decoder_looks_names_up_once_per_list_of_names():
+    """5,000 other joints: the names are looked up once; later messages with the same names
+    (new objects, new bytes) reuse that; a message with other names gets its own lookup."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    names = [f"device_{i}_joint" for i in range(5000)] + list(reversed(UR_JOINTS))
+    dec = pm.JointStateDecoder(UR_JOINTS)
+    for k in range(3):
+        m = JointState(name=list(names), position=[0.0] * 5000 + [k + 0.1 * j for j in range(6)][::-1])
+        for s in (dec.decode(m), dec.decode_cdr(serialize_message(m))):
+            assert np.allclose(s.q, [k + 0.1 * j for j in range(6)]) and s.v is None
+    assert dec.layouts_built == 2  # one for the objects, one for the bytes
+    m = JointState(name=list(UR_JOINTS), position=[0.0] * 6)
+    dec.decode(m)
+    assert dec.layouts_built == 3
+
+
 @_PROP
 @given(frame=st.sampled_from(["base_link", "/base_link", "world", "", "tool0"]),
        xyz=st.lists(st.one_of(st.floats(-5, 5), _ANY_FLOAT), min_size=3, max_size=3),
