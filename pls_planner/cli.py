@@ -111,6 +111,13 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_bag(args) -> int:
+    """``pls bag record|replay``: :func:`pls_planner.ros.bags.main` (rclpy only here)."""
+    from .ros import bags
+
+    return bags.run(args)
+
+
 def _cmd_problems(args) -> int:
     from .problem_sets import generate_problems
     from .scene import write_problems
@@ -352,6 +359,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the figures as JSON here")
     _add_config(p)
     p.set_defaults(fn=_cmd_bench)
+
+    p = sub.add_parser("bag", help="record topics into an MCAP bag, or replay one (optionally with /clock)")
+    from .ros.bag_args import add_bag_arguments  # rclpy-free
+
+    add_bag_arguments(p)
+    p.set_defaults(fn=_cmd_bag)
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
     p.add_argument("--family", default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "

@@ -11,14 +11,15 @@
   :func:`read_bag_checked` also reads truncated or partly corrupt bags: the readable records,
   and a :class:`BagRecordError` naming the file and record for each one that is not.
 
-CLI: ``python -m pls_planner.ros.bags record --out DIR [TOPIC ...]`` and
-``python -m pls_planner.ros.bags replay BAG [--topics T ...] [--record-out DIR]``.
+CLI: ``pls bag record --out DIR [TOPIC ...]`` and ``pls bag replay BAG [--topics T ...] [--clock [HZ]]
+[--loop N] [--record-out DIR]`` (or ``python -m pls_planner.ros.bags ...``).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import struct
 import sys
 import threading
@@ -67,15 +68,18 @@ def _qos(reliable: bool, depth: int = 100) -> QoSProfile:
 
 class BagRecorder:
     """Record ``topics`` (name -> type, e.g. ``{"/joint_states": "sensor_msgs/msg/JointState"}``)
-    of ``node``'s graph into a new bag at ``path``; ``topics`` None: every topic, discovered every
-    ``discover_period_s`` (``exclude`` left out). Subscriptions are raw: the CDR bytes are stored
-    unchanged, stamped with the node's clock at receipt. Call :meth:`close` when done."""
+    of ``node``'s graph into a new bag at ``path``; a type None: the topic's type on the graph,
+    recorded from when it appears there (as ``ros2 bag record TOPIC`` waits for it); ``topics``
+    None: every topic. The graph is looked at every ``discover_period_s`` while a topic is
+    awaited (``exclude`` left out). Subscriptions are raw: the CDR bytes are stored unchanged,
+    stamped with the node's clock at receipt. Call :meth:`close` when done."""
 
-    def __init__(self, node: Node, path: str | Path, topics: Mapping[str, str] | None = None,
+    def __init__(self, node: Node, path: str | Path, topics: Mapping[str, str | None] | None = None,
                  exclude: Sequence[str] = EXCLUDED_TOPICS, discover_period_s: float = 0.25, callback_group: Any = None):
         self.node = node
         self.path = Path(path)
         self.exclude = set(exclude)
+        self.awaited: set[str] = set()  # named topics not on the graph yet
         self._writer = open_writer(self.path)
         self._lock = threading.Lock()
         self._conns: dict[str, Any] = {}
@@ -85,10 +89,14 @@ class BagRecorder:
         # reentrant: a burst on one topic does not wait for another topic's write
         self._group = callback_group if callback_group is not None else ReentrantCallbackGroup()
         self._timer = None
+        self._all = topics is None
         if topics is not None:
             for name, msgtype in topics.items():
-                self.add(name, msgtype)
-        else:
+                if msgtype:
+                    self.add(name, msgtype)
+                else:
+                    self.awaited.add(name)
+        if self._all or self.awaited:
             self.discover()
             self._timer = node.create_timer(discover_period_s, self.discover, callback_group=callback_group)
 
@@ -124,10 +132,17 @@ class BagRecorder:
         return False
 
     def discover(self) -> None:
+        """Subscribe to the topics on the graph that are to be recorded and are not yet."""
+        if not self._all and not self.awaited:
+            return
         for name, types in self.node.get_topic_names_and_types():
-            if name in self.exclude or name in self._subs or not types:
+            if name in self._subs or not types:
                 continue
-            self.add(name, types[0])
+            if self._all and name not in self.exclude or name in self.awaited:
+                self.add(name, types[0])
+                if name in self.awaited:
+                    self.awaited.discard(name)
+                    log.info("recording %s (%s) from now on", name, types[0])
 
     def _write(self, topic: str, data: bytes) -> None:
         t_ns = self.node.get_clock().now().nanoseconds
@@ -357,16 +372,25 @@ class BagPlayer:
     """Publish the messages of the bag at ``path`` on ``node`` with their original timing (bag
     receipt times; ``rate`` speeds it up). ``topics``: only these (default: all); ``remap``: topic
     renames; ``restamp``: header stamps are moved by the same offset as the timing (bag start ->
-    playback start), so they lie on the present clock."""
+    playback start), so they lie on the present clock (default: unless ``clock_hz``).
+    ``clock_hz`` > 0: publish ``/clock`` (rosgraph_msgs/Clock) at that rate with the bag's time
+    at the playback position, and before each message its bag time, as ``ros2 bag play --clock``
+    does: nodes with ``use_sim_time`` then run on the bag's time. ``loops``: play it this many
+    times in a row (each time from its start: the bag's clock goes back)."""
 
     def __init__(self, node: Node, path: str | Path, topics: Iterable[str] | None = None,
-                 remap: Mapping[str, str] | None = None, rate: float = 1.0, restamp: bool = True):
+                 remap: Mapping[str, str] | None = None, rate: float = 1.0, restamp: bool | None = None,
+                 clock_hz: float = 0.0, loops: int = 1):
         if rate <= 0:
             raise ValueError(f"rate must be > 0, got {rate}")
+        if clock_hz < 0 or loops < 1:
+            raise ValueError(f"clock_hz must be >= 0 and loops >= 1, got {clock_hz}, {loops}")
         self.node = node
         self.path = Path(path)
         self.rate = rate
-        self.restamp = restamp
+        self.clock_hz = float(clock_hz)
+        self.loops = int(loops)
+        self.restamp = (clock_hz <= 0) if restamp is None else restamp
         self.remap = dict(remap or {})
         ts = typestore()
         self.errors: list[BagRecordError] = []  # records left out: unreadable (logged)
@@ -385,6 +409,15 @@ class BagPlayer:
         for _t, topic, msgtype, _raw in self.messages:
             if topic not in self._pubs:
                 self._pubs[topic] = node.create_publisher(_GEN.cls(msgtype), self.remap.get(topic, topic), _qos(True, 1000))
+        self._clock_pub = None
+        if self.clock_hz > 0:
+            from rosgraph_msgs.msg import Clock
+
+            self._clock_cls = Clock
+            self._clock_pub = node.create_publisher(Clock, "/clock", _qos(True, 10))
+        self.clock_published = 0
+        self._clock_ns = 0
+        self.loops_played = 0
         self._ts = ts
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -411,25 +444,48 @@ class BagPlayer:
             time.sleep(0.02)
         return False
 
+    def _publish_clock(self, bag_ns: int) -> None:
+        bag_ns = max(bag_ns, self._clock_ns)  # never back within one pass (a message sent late)
+        self._clock_ns = bag_ns
+        msg = self._clock_cls()
+        msg.clock.sec, msg.clock.nanosec = bag_ns // 1_000_000_000, bag_ns % 1_000_000_000
+        self._clock_pub.publish(msg)
+        self.clock_published += 1
+
     def play(self, delay_s: float = 0.0) -> None:
-        """Play in the calling thread until done or :meth:`stop`."""
+        """Play in the calling thread (``loops`` times) until done or :meth:`stop`."""
+        for k in range(self.loops):
+            if self._stop.is_set() or not self._play_once(delay_s if k == 0 else 0.0):
+                return
+            self.loops_played += 1
+
+    def _play_once(self, delay_s: float) -> bool:
         if not self.messages:
-            return
+            return True
         clock = self.node.get_clock()
         bag0 = self.messages[0][0]
         # the clock first: a message's restamped time is then never later than its publication
         self.start_ns = clock.now().nanoseconds + int(delay_s * 1e9)
         wall0 = time.monotonic() + delay_s
         self.offset_ns = self.start_ns - bag0
+        tick_s = 1.0 / self.clock_hz if self.clock_hz > 0 else math.inf
+        next_tick = wall0
+        self._clock_ns = 0
         for t_ns, topic, msgtype, raw in self.messages:
             due = wall0 + (t_ns - bag0) * 1e-9 / self.rate
             while not self._stop.is_set():
-                left = due - time.monotonic()
+                now = time.monotonic()
+                if self._clock_pub is not None and now >= next_tick:
+                    self._publish_clock(bag0 + int(max(0.0, now - wall0) * self.rate * 1e9))
+                    next_tick += tick_s * max(1, math.ceil((now - next_tick) / tick_s))
+                left = due - now
                 if left <= 0:
                     break
-                time.sleep(min(left, 0.05))
+                time.sleep(max(0.0, min(left, 0.05, next_tick - now)))
             if self._stop.is_set():
-                return
+                return False
+            if self._clock_pub is not None:
+                self._publish_clock(t_ns)  # the clock reaches the message's time before it is published
             data = raw
             if self.restamp:
                 msg = deserialize(raw, msgtype)
@@ -440,6 +496,7 @@ class BagPlayer:
             self._pubs[topic].publish(data)
             self.published += 1
             self.counts[topic] = self.counts.get(topic, 0) + 1
+        return True
 
     def start(self, delay_s: float = 0.0) -> None:
         self._thread = threading.Thread(target=self.play, args=(delay_s,), daemon=True, name="bag-player")
@@ -485,28 +542,29 @@ def replay_into_node(node: Node, bag_in: str | Path, bag_out: str | Path, input_
     return player, recorder
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, prog: str = "python -m pls_planner.ros.bags") -> int:
     """``record``: until SIGINT/SIGTERM, then what is still queued is written (until no message
-    arrives for 0.3 s) before the bag is closed. ``replay``: play, optionally recording meanwhile."""
+    arrives for 0.3 s) before the bag is closed; named topics not on the graph yet are recorded
+    from when they appear. ``replay``: play, optionally recording meanwhile."""
+    from rclpy.utilities import remove_ros_args
+
+    from .bag_args import add_bag_arguments
+
+    argv_full = sys.argv if argv is None else ["bags", *argv]
+    ap = argparse.ArgumentParser(prog=prog)
+    add_bag_arguments(ap)
+    return run(ap.parse_args(remove_ros_args(argv_full)[1:]), argv_full)
+
+
+def run(args: argparse.Namespace, rcl_args: list[str] | None = None) -> int:
+    """Run a parsed ``record`` or ``replay`` command (see :func:`main`)."""
     import signal
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
 
-    argv_full = sys.argv if argv is None else ["bags", *argv]
-    ap = argparse.ArgumentParser(prog="python -m pls_planner.ros.bags")
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("record", help="record topics (default: all) into a new MCAP bag until Ctrl-C")
-    r.add_argument("--out", required=True)
-    r.add_argument("topics", nargs="*", help="topic names (types are looked up on the graph)")
-    p = sub.add_parser("replay", help="play a bag with its original timing")
-    p.add_argument("bag")
-    p.add_argument("--topics", nargs="*", default=None)
-    p.add_argument("--rate", type=float, default=1.0)
-    p.add_argument("--record-out", default=None, help="record every topic meanwhile into this bag")
-    args = ap.parse_args(remove_ros_args(argv_full)[1:])
+    argv_full = rcl_args if rcl_args is not None else ["bags"]
     logging.basicConfig(level=logging.INFO, format="[bags] %(message)s", stream=sys.stderr)
     stop = threading.Event()
     rclpy.init(args=argv_full, signal_handler_options=SignalHandlerOptions.NO)
@@ -522,22 +580,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "record":
             topics = None
             if args.topics:
-                time.sleep(1.0)  # discovery
                 graph = dict(node.get_topic_names_and_types())
-                missing = [t for t in args.topics if t not in graph]
-                if missing:
-                    log.error("topics not on the graph: %s", missing)
-                    return 1
-                topics = {t: graph[t][0] for t in args.topics}
+                topics = {t: graph[t][0] if graph.get(t) else None for t in args.topics}
             rec = BagRecorder(node, args.out, topics)
-            log.info("recording into %s", args.out)
+            log.info("recording into %s", args.out + (f"; waiting for {sorted(rec.awaited)}" if rec.awaited else ""))
             while not stop.wait(0.2):
                 pass
         else:
             if args.record_out:
                 rec = BagRecorder(node, args.record_out, None)
-            player = BagPlayer(node, args.bag, args.topics, rate=args.rate)
-            log.info("playing %d messages over %.1f s on %s", len(player.messages), player.duration_s, player.topics)
+            player = BagPlayer(node, args.bag, args.topics, rate=args.rate, clock_hz=args.clock, loops=args.loop)
+            log.info("playing %d messages over %.1f s on %s%s", len(player.messages), player.duration_s, player.topics,
+                     f" x{args.loop}" if args.loop > 1 else "")
             player.wait_for_subscribers(5.0)
             player.start()
             while not stop.wait(0.1) and not player.join(0.0):

@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from pls_msgs_py import joint_state_sample
+from pls_msgs_py import JointStateDecoder, MessageError
 
 from ..collision import CollisionWorld
 from ..config import PlsConfig
@@ -49,6 +49,7 @@ from .goals import GoalDecision, joint_goal, pose_goal
 from .motion import (ArmStateEstimator, MotionCheck, Prediction, arm_capsule_kinematics, capsule_distances,
                      check_segment, hold_trajectory)
 from .params import NodeSettings
+from .timeline import Timeline, TimeJump
 
 __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData", "InputFault", "OK", "WARN",
            "ERROR", "STALE", "worse"]
@@ -56,6 +57,7 @@ __all__ = ["PlannerCore", "CycleOutput", "Command", "ActiveSegment", "MarkerData
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 _SEVERITY = {OK: 0, WARN: 1, STALE: 2, ERROR: 3}
 _MIN_PLAN_S = 0.002  # a plan budget left below this is not started
+_FRESH_OTHER_SAMPLES = 3  # the other arm's states after a clock jump before planning again (a velocity needs 2+)
 _ESCAPE_CUTOFF_M = 0.3  # escape targets: clearances to the other arm beyond this are only bounded from below
 log = logging.getLogger(__name__)
 
@@ -177,8 +179,18 @@ class PlannerCore:
         self._pending: list[tuple[str, Any, float]] = []
         self._lock = threading.Lock()
         self.command_sink: Callable[[Command], None] | None = None  # called as each command is issued
+        self.deserialize_joint_state: Callable[[bytes], Any] | None = None  # for serialized states not in plain CDR
+        self._decoders: dict[str, JointStateDecoder] = {}
+        # jumps of the clock (sim time): forward ones only where the node says the clock can jump
+        self.timeline = Timeline()
+        self._time_lock = threading.Lock()
+        self._jumps_pending: list[TimeJump] = []
+        self._jump_q: np.ndarray | None = None  # the own arm's latest state before the last jump
+        self._awaiting_fresh = False  # after a jump: no planning until fresh states of both arms
+        self._cycle_epoch = 0
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
-                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0}
+                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "time_jumps": 0,
+                      "dropped_across_jump": 0}
 
     @property
     def world(self) -> CollisionWorld:
@@ -217,27 +229,52 @@ class PlannerCore:
     # -- inputs (any thread) -------------------------------------------------------------------
     def on_joint_state(self, msg: Any, recv_s: float | None = None) -> None:
         """The planned arm's joint states (other arms' and devices' joints in the message are
-        ignored). A bad message (NaN/inf, a missing, repeated or misnamed joint of this arm) is
-        recorded as this arm's input fault (:attr:`faults`, reported by the cycle) and raises the
-        typed error of :func:`pls_msgs_py.joint_state_sample`."""
-        t = self.clock() if recv_s is None else recv_s
-        try:
-            s = joint_state_sample(msg, self.robot.joint_names, self.robot.tf_prefix, strict=True)
-        except PlsError as exc:
-            self._fault("own", self.settings.joint_states_topic, exc, t)
-            raise
-        self.own.update(t, s.q, s.stamp_s, s.v)
+        ignored): a message object, or its serialized bytes (a raw subscription). A bad message
+        (NaN/inf, a missing, repeated or misnamed joint of this arm) is recorded as this arm's
+        input fault (:attr:`faults`, reported by the cycle) and raises the typed error of
+        :func:`pls_msgs_py.joint_state_sample`. Bounded work per message: the name lookup is
+        cached (:class:`pls_msgs_py.JointStateDecoder`), only the latest states are kept."""
+        self._on_state("own", msg, recv_s)
 
     def on_other_joint_state(self, msg: Any, recv_s: float | None = None) -> None:
         """The other arm's joint states (names with ``other_arm.tf_prefix``); as :meth:`on_joint_state`."""
+        self._on_state("other", msg, recv_s)
+
+    def _decoder(self, arm: str) -> JointStateDecoder:
+        if arm == "own":
+            names, prefix, what = self.robot.joint_names, self.robot.tf_prefix, "joint_states"
+        else:
+            names, prefix, what = _ur_names(self.robot), self.settings.other_arm_tf_prefix, "other arm joint_states"
+        dec = self._decoders.get(arm)
+        if dec is None or dec.tf_prefix != prefix:
+            dec = self._decoders[arm] = JointStateDecoder(names, prefix, what)
+        return dec
+
+    def _on_state(self, arm: str, msg: Any, recv_s: float | None) -> None:
+        epoch = self.timeline.epoch
         t = self.clock() if recv_s is None else recv_s
+        topic = self.settings.joint_states_topic if arm == "own" else self.settings.other_arm_joint_states_topic
+        dec = self._decoder(arm)
         try:
-            s = joint_state_sample(msg, _ur_names(self.robot), self.settings.other_arm_tf_prefix,
-                                   what="other arm joint_states", strict=True)
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                s = dec.decode_cdr(msg)
+                if s is None:  # not plain CDR: deserialized the slow way
+                    if self.deserialize_joint_state is None:
+                        raise MessageError(f"{dec.what}: serialized message in an unsupported encoding")
+                    s = dec.decode(self.deserialize_joint_state(msg))
+            else:
+                s = dec.decode(msg)
         except PlsError as exc:
-            self._fault("other", self.settings.other_arm_joint_states_topic, exc, t)
+            self._fault(arm, topic, exc, t)
             raise
-        self.other.update(t, s.q, s.stamp_s, s.v)
+        jump = self.timeline.observe(t)
+        if jump is not None:
+            self._time_jumped(jump)
+            return  # received across the jump: fresh states come next
+        est = self.own if arm == "own" else self.other
+        with self._time_lock:
+            if epoch == self.timeline.epoch:  # not received on a timeline that has been left since
+                est.update(t, s.q, s.stamp_s, s.v)
 
     def _fault(self, arm: str, topic: str, exc: Exception, t: float) -> None:
         with self._fault_lock:
@@ -261,6 +298,29 @@ class PlannerCore:
             raise ValueError(f"goal kind must be 'joints' or 'pose', got {kind!r}")
         with self._lock:
             self._pending.append((kind, msg, self.clock()))
+
+    def on_time_jump(self, after_s: float, delta_s: float) -> TimeJump | None:
+        """The clock jumped by ``delta_s`` to ``after_s`` (the clock's jump callback, any thread):
+        the time-based state is reset at once (see :meth:`_time_jumped`); the next cycle holds and
+        reports it. None when the jump was seen already."""
+        j = self.timeline.report(after_s, delta_s)
+        if j is not None:
+            self._time_jumped(j)
+        return j
+
+    def _time_jumped(self, j: TimeJump) -> None:
+        """Forget what was timed on the old timeline: both arms' state estimates (the stale-input
+        timers, the other arm's velocity window and extrapolation) and the input faults; the
+        running segment is held by the next cycle (:meth:`_after_jump`)."""
+        with self._time_lock:
+            latest = self.own.latest()
+            if latest is not None:
+                self._jump_q = latest[1]
+            self.own.reset()
+            self.other.reset()
+            with self._fault_lock:
+                self.faults.clear()
+            self._jumps_pending.append(j)
 
     def set_goal_q(self, q: np.ndarray) -> GoalDecision:
         """Set a goal configuration directly (validated like a message goal)."""
@@ -338,6 +398,7 @@ class PlannerCore:
             "goal_reached": self.goal_reached,
             "segments": self.stats["segments"], "holds": self.stats["holds"],
             "rejected_segments": self.stats["rejected_segments"],
+            "time_jumps": self.stats["time_jumps"],
             "mode": "pls" if self.pls is not None else "rrtconnect",
         })
         return out
@@ -388,10 +449,16 @@ class PlannerCore:
         q_est = latest[1] + self.own.velocity() * max(0.0, now - self.own.last_receipt_s)
         return max(float(np.max(np.abs(latest[1] - q))), float(np.max(np.abs(q_est - q))))
 
-    def _emit(self, out: CycleOutput, cmd: Command) -> None:
+    def _emit(self, out: CycleOutput, cmd: Command) -> bool:
+        """Issue ``cmd``; a segment planned before a jump of the clock is dropped (False)."""
+        if cmd.kind == "trajectory" and self.timeline.epoch != self._cycle_epoch:
+            self.stats["dropped_across_jump"] += 1
+            out.events.append("segment dropped: planned before the clock jumped")
+            return False
         out.commands.append(cmd)
         if self.command_sink is not None:
             self.command_sink(cmd)  # published now, not at the end of the cycle
+        return True
 
     def _hold(self, out: CycleOutput, q: np.ndarray, reason: str) -> None:
         latest = self.own.latest()  # the freshest state, not the cycle's snapshot
@@ -402,19 +469,70 @@ class PlannerCore:
         self.stats["holds"] += 1
         out.events.append(f"hold: {reason}")
 
+    def _after_jump(self, out: CycleOutput, j: TimeJump, now: float) -> None:
+        """The cycle after a jump of the clock: report it once, hold the arm where it was last
+        measured, wait for fresh states (nothing is extrapolated across the jump)."""
+        self.stats["time_jumps"] += 1
+        text = (f"{j.describe()}: stale-input timers, the other arm's velocity window and the running "
+                "segment reset; holding until fresh joint states arrive")
+        self.log.warning(text)
+        out.events.append(text)
+        out.level, out.message = WARN, text
+        self._awaiting_fresh = True
+        q = self._jump_q
+        if self.segment is not None and q is not None:
+            self._hold(out, q, j.describe())
+        elif self.segment is not None:
+            self.segment = None
+
+    def _fresh_after_jump(self, out: CycleOutput) -> bool:
+        """After a jump: True once the own arm has a state and the other arm (when enabled)
+        enough states for its velocity again."""
+        other_n = self.other.samples if self.settings.other_arm_enabled else _FRESH_OTHER_SAMPLES
+        if self.own.has_state and other_n >= _FRESH_OTHER_SAMPLES:
+            self._awaiting_fresh = False
+            out.events.append("fresh joint states after the clock jump: planning again")
+            return True
+        out.level = WARN
+        out.message = (f"after the clock jump: waiting for fresh joint states ({int(self.own.has_state)} own, "
+                       f"{other_n} of {_FRESH_OTHER_SAMPLES} of the other arm's)")
+        return False
+
     def _cycle(self, out: CycleOutput) -> None:
         s = self.settings
         now = self.clock()
+        jump = self.timeline.observe(now)
+        if jump is not None:
+            self._time_jumped(jump)
+        with self._time_lock:
+            jumps, self._jumps_pending = self._jumps_pending, []
+            self._cycle_epoch = self.timeline.epoch
+        if jumps:
+            self._after_jump(out, jumps[-1], now)
+            return
+        if self._awaiting_fresh and not self._fresh_after_jump(out):
+            return
         with self._lock:
             pending, self._pending = self._pending, []
         own = self.own_state()
         preempt = False
+        if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
+            self.goal_seq += len(pending) - 1
+            self.stats["superseded_goals"] = self.stats.get("superseded_goals", 0) + len(pending) - 1
+            out.events.append(f"{len(pending) - 1} goal(s) superseded by goal {self.goal_seq + 1} before validation")
+            pending = pending[-1:]
         for kind, msg, _t in pending:
             if kind == "joints":
                 d = joint_goal(msg, self.robot, self.static_world, self.world)
             else:
                 d = pose_goal(msg, self.robot, self.static_world, own[0] if own else None, self.cfg.ik,
                               self.cfg.robot.tool_frame, self.world, seed=s.seed)
+            if d.accepted and self.goal is not None and np.array_equal(d.q, self.goal):
+                # the current goal again (re-sent): no preemption, the running segment goes on
+                self.goal_seq += 1
+                self.goal_status = (OK, f"goal {self.goal_seq} accepted ({d.source}): the current goal, kept")
+                out.events.append(self.goal_status[1])
+                continue
             self._apply_goal(d)
             out.events.append(self.goal_status[1])
             if d.accepted:  # separate call sites: rclpy loggers keep one severity per site
@@ -679,7 +797,8 @@ class PlannerCore:
             if st is not None:
                 self._hold(out, st[1], why)
             return
-        self._emit(out, Command("trajectory", q_start.copy(), traj))
+        if not self._emit(out, Command("trajectory", q_start.copy(), traj)):
+            return
         self.segment = ActiveSegment(traj, self.clock(), np.asarray(target, dtype=float).copy(), kind)
         self.stats["segments"] += 1
         if kind not in ("retreat", "escape") and (not self.rest_states or np.max(np.abs(self.rest_states[-1] - q_start)) > 1e-3):

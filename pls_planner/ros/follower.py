@@ -104,6 +104,12 @@ class TrajectoryFollower:
         v = (d00 * p0 + d10 * m0 + d01 * p1 + d11 * m1) / h
         return q, v
 
+    def shift(self, dt_s: float) -> None:
+        """Move the running trajectory's timeline by ``dt_s`` (the clock jumped by that much:
+        the arm goes on from where it is, as a controller on its own steady clock would)."""
+        with self._lock:
+            self._t = self._t + dt_s
+
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n,) [rad] and velocities (n,) [rad/s] at time ``t`` [s]."""
         with self._lock:

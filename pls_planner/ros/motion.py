@@ -139,6 +139,12 @@ class ArmStateEstimator:
             return bool(self._buf)
 
     @property
+    def samples(self) -> int:
+        """States kept (since the last :meth:`reset`, at most ``max_samples``)."""
+        with self._lock:
+            return len(self._buf)
+
+    @property
     def last_receipt_s(self) -> float:
         with self._lock:
             return self._recv_s

@@ -37,8 +37,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import JumpThreshold, TimeJump
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -142,6 +145,7 @@ class PlsPlannerNode(Node):
                                       "RRTConnect, no PLS")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
         self.core.command_sink = self._send_command
+        self.core.deserialize_joint_state = lambda raw: deserialize_message(raw, JointState)
         self.robot = robot
         self._flat = flat
         self._dirty = False
@@ -153,15 +157,17 @@ class PlsPlannerNode(Node):
         self._timer_group = MutuallyExclusiveCallbackGroup()
         s = settings
         own_topic, other_topic = s.joint_states_topic, s.other_arm_joint_states_topic
+        # joint states raw (serialized): the core reads the arm's joints in place, whatever else the
+        # message carries (pls_msgs_py.JointStateDecoder)
         if s.other_arm_enabled and other_topic == own_topic:
             self.create_subscription(JointState, own_topic, self._on_both, qos_profile_sensor_data,
-                                     callback_group=self._sub_group)
+                                     callback_group=self._sub_group, raw=True)
         else:
             self.create_subscription(JointState, own_topic, self._on_joint_state, qos_profile_sensor_data,
-                                     callback_group=self._sub_group)
+                                     callback_group=self._sub_group, raw=True)
             if s.other_arm_enabled:
                 self.create_subscription(JointState, other_topic, self._on_other, qos_profile_sensor_data,
-                                         callback_group=self._sub_group)
+                                         callback_group=self._sub_group, raw=True)
         self.create_subscription(PoseStamped, "~/goal_pose", self._on_goal_pose, RELIABLE, callback_group=self._sub_group)
         self.create_subscription(JointState, "~/goal_joints", self._on_goal_joints, RELIABLE,
                                  callback_group=self._sub_group)
@@ -171,6 +177,14 @@ class PlsPlannerNode(Node):
         self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._bad_input_logged: dict[str, float] = {}  # kind -> when last logged
+        # jumps of the clock (use_sim_time: a looped bag restarting, a replay resumed or seeked)
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        forward_s = max(0.5, 5.0 * s.cycle_period_s)
+        self.core.timeline.forward_jump_s = forward_s if sim_time else 0.0
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=int(forward_s * 1e9)),
+                          min_backward=Duration(nanoseconds=-int(self.core.timeline.backward_tolerance_s * 1e9)),
+                          on_clock_change=False), post_callback=self._on_time_jump)
         self.get_logger().info(
             f"pls_planner ready: mode {'PLS' if self.core.pls is not None else 'RRTConnect fallback'}, "
             f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
@@ -198,25 +212,29 @@ class PlsPlannerNode(Node):
             self.get_logger().error(f"ignoring {what}: {exc}")
 
     # -- callbacks ------------------------------------------------------------------------------
-    def _on_joint_state(self, msg: JointState) -> None:
+    # (the core reads the receipt time from the node's clock itself, after noting the clock's epoch)
+    def _on_joint_state(self, msg: bytes) -> None:
         try:
-            self.core.on_joint_state(msg, self.now_s())
+            self.core.on_joint_state(msg)
         except PlsError as exc:
             self._bad_input(self.core.settings.joint_states_topic, exc)
 
-    def _on_other(self, msg: JointState) -> None:
+    def _on_other(self, msg: bytes) -> None:
         try:
-            self.core.on_other_joint_state(msg, self.now_s())
+            self.core.on_other_joint_state(msg)
         except PlsError as exc:
             self._bad_input(self.core.settings.other_arm_joint_states_topic, exc)
 
-    def _on_both(self, msg: JointState) -> None:
-        t = self.now_s()
+    def _on_both(self, msg: bytes) -> None:
         for fn, what in ((self.core.on_joint_state, "own"), (self.core.on_other_joint_state, "other")):
             try:
-                fn(msg, t)
+                fn(msg)
             except PlsError as exc:
                 self._bad_input(f"joint_states ({what} arm)", exc)
+
+    def _on_time_jump(self, jump: TimeJump) -> None:
+        if self.core.on_time_jump(self.now_s(), jump.delta.nanoseconds * 1e-9) is not None:
+            self._bad_input_logged.clear()  # their times are on the old timeline
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self.core.submit_goal("pose", msg)

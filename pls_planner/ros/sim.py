@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -68,6 +70,12 @@ class SimDriver(Node):
                                  RELIABLE)
         self.create_timer(1.0 / rate, self._tick)
         self.received = 0
+        # with use_sim_time a jump of /clock (back, or forward by more than 0.5 s) does not move the
+        # arm: its trajectory's timeline follows
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(seconds=0.5), min_backward=Duration(nanoseconds=-1_000_000),
+                          on_clock_change=False),
+            post_callback=lambda j: self.follower.shift(j.delta.nanoseconds * 1e-9))
         self.get_logger().info(f"simulated UR10e at {q0.round(3).tolist()}, joint states at {rate:.0f} Hz")
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
