@@ -319,6 +319,89 @@ def test_closed_loop_against_the_moving_arm_without_ros(robot, cfg):
     assert checks and all(c["collision_free"] for c in checks), checks
 
 
+def test_timeline_tells_jumps_from_steps():
+    from pls_planner.ros.timeline import Timeline
+
+    tl = Timeline(forward_jump_s=0.5)
+    assert tl.observe(0.0) is None and tl.observe(100.0) is None  # sim time before the first /clock: no jump
+    assert tl.observe(100.1) is None and tl.observe(100.05) is None  # a little out of order (threads): no jump
+    j = tl.observe(90.0)
+    assert j is not None and j.delta_s == pytest.approx(-10.1) and tl.epoch == 1 and "back by 10.10 s" in j.describe()
+    assert tl.report(90.0, -10.1) is None  # the clock's own callback for the jump seen already
+    assert tl.observe(90.4) is None
+    j = tl.observe(95.5)
+    assert j is not None and j.delta_s == pytest.approx(5.1) and tl.epoch == 2
+    j = tl.report(200.0, 104.0)  # reported before any time on the new timeline was seen
+    assert j is not None and j.before_s == pytest.approx(96.0) and tl.epoch == 3
+    system = Timeline()  # no forward jumps: a stalled process is not a jump of the system clock
+    assert system.observe(100.0) is None and system.observe(105.0) is None and system.epoch == 0
+
+
+class _FakeClock:
+    def __init__(self, t=100.0):
+        self.t = t
+
+    def __call__(self):
+        return self.t
+
+
+def _feed(core, clock, q_own, q_other, n=1, dt=0.01):
+    for _ in range(n):
+        clock.t += dt
+        core.on_joint_state(pm.joint_state(F, UR_JOINTS, q_own, stamp_s=clock.t))
+        core.on_other_joint_state(pm.joint_state(F, sc.OTHER_JOINTS, q_other, stamp_s=clock.t))
+
+
+def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg, caplog):
+    """Without ROS, on a fake clock: a segment runs; the clock jumps back 10 s. The next cycle
+    holds at the arm's last state and reports the jump once (WARN); the state estimates are
+    gone (nothing is extrapolated across the jump), so the node waits; with fresh states of both
+    arms it plans again. A segment planned while the clock jumps is dropped, not published."""
+    import logging
+
+    clock = _FakeClock()
+    core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True, seed=1), (sc.TABLE,), clock=clock)
+    sent = []
+    core.command_sink = sent.append
+    _feed(core, clock, sc.G_START, sc.P_RIGHT, n=5)
+    core.set_goal_q(sc.G_GOAL)
+    core.cycle()
+    assert [c.kind for c in sent] == ["trajectory"], core.stats
+    caplog.set_level(logging.WARNING, logger="pls_planner.ros.core")
+    clock.t -= 10.0  # a looped bag restarting
+    out = core.cycle()
+    assert [c.kind for c in sent] == ["trajectory", "hold"] and np.allclose(sent[-1].q, sc.G_START)
+    assert out.level == 1 and "clock jumped back by 10.0" in out.message
+    assert not core.own.has_state and core.other.samples == 0 and core.other_prediction() is None
+    for _ in range(3):  # no fresh states yet: nothing published, the jump not reported again
+        clock.t += 0.1
+        out = core.cycle()
+        assert "waiting for fresh joint states" in out.message and len(sent) == 2
+    jump_logs = [r for r in caplog.records if "clock jumped" in r.getMessage()]
+    assert len(jump_logs) == 1 and jump_logs[0].levelno == logging.WARNING
+    assert out.values["time_jumps"] == 1
+    _feed(core, clock, sc.G_START, sc.P_RIGHT, n=4)
+    core.cycle()
+    assert [c.kind for c in sent][-1] == "trajectory" and core.segment.start_s == pytest.approx(clock.t)
+    # a jump while a segment is being planned: that segment is never published
+    real = core._plan_once
+
+    def plan_then_jump(*a, **kw):
+        res = real(*a, **kw)
+        clock.t += 5.0
+        core.on_time_jump(clock.t, 5.0)  # the clock's jump callback, from another thread
+        return res
+
+    core.segment = None  # plan again from rest
+    core._plan_once = plan_then_jump
+    n = len(sent)
+    core.cycle()
+    core._plan_once = real
+    assert len(sent) == n and core.stats["dropped_across_jump"] == 1
+    out = core.cycle()
+    assert "clock jumped forward by 5.0" in out.message and out.values["time_jumps"] == 2
+
+
 # -- the node over DDS -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ros():

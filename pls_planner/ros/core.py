@@ -450,10 +450,9 @@ class PlannerCore:
         return max(float(np.max(np.abs(latest[1] - q))), float(np.max(np.abs(q_est - q))))
 
     def _emit(self, out: CycleOutput, cmd: Command) -> bool:
-        """Issue ``cmd``; a segment planned before a jump of the clock is dropped (False)."""
+        """Issue ``cmd``; a segment planned before a jump of the clock is not (False)."""
         if cmd.kind == "trajectory" and self.timeline.epoch != self._cycle_epoch:
             self.stats["dropped_across_jump"] += 1
-            out.events.append("segment dropped: planned before the clock jumped")
             return False
         out.commands.append(cmd)
         if self.command_sink is not None:
@@ -787,6 +786,10 @@ class PlannerCore:
 
     def _accept(self, out: CycleOutput, q_start: np.ndarray, traj: Trajectory, target: np.ndarray, kind: str,
                 step: Step | None, res: PlanResult, chk: MotionCheck) -> None:
+        if self.timeline.epoch != self._cycle_epoch:  # planned on a timeline the clock has left
+            self.stats["dropped_across_jump"] += 1
+            out.events.append(f"{kind} segment dropped: planned before the clock jumped")
+            return
         why = self.unsafe_reason(traj, q_start)
         if why:  # never published: hold where the arm is, plan again next cycle
             self.stats["unsafe_segments"] += 1
