@@ -759,3 +759,111 @@ def test_node_pls_mode_plans_through_a_subgoal(stack):
     t95 = [float(v["predicted_t95_s"]) for v in vals if v.get("target_kind") == "subgoal"]
     assert t95 and all(0 < x <= 0.05 for x in t95)
     assert len(s.traj.since(t0)) >= 2
+
+
+def test_node_on_a_jumping_sim_clock_holds_reports_once_and_reaches_its_goal(ros):
+    """The node, the simulated driver and the (standing) other arm with use_sim_time on a
+    /clock the test publishes. Mid-goal the clock jumps back 10 s (a looped bag restarting),
+    later, on the next segment, forward 5 s (a paused replay resumed). After each jump the node
+    reports it once at WARN, holds first (no segment planned on the old timeline reaches the
+    driver: every segment starts at the arm's state when it arrives) and reaches its goal."""
+    import threading
+
+    from rcl_interfaces.msg import Log
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from pls_planner.ros.node import PlsPlannerNode
+    from pls_planner.ros.sim import OtherArmSim, SimDriver
+    from pls_planner.ros.testing import Collector
+
+    sim_time = [Parameter("use_sim_time", value=True)]
+    probe = ros.node("clock_probe")
+    clock_pub = probe.create_publisher(Clock, "/clock", 10)
+    base = {"t": 1000.0, "m0": time.monotonic()}
+    stop = threading.Event()
+
+    def sim_now():
+        return base["t"] + time.monotonic() - base["m0"]
+
+    def publish_clock():
+        while not stop.is_set():
+            t = sim_now()
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = int(t), int((t - int(t)) * 1e9)
+            clock_pub.publish(msg)
+            time.sleep(0.004)
+
+    th = threading.Thread(target=publish_clock, daemon=True)
+    th.start()
+    n_err = len(ros.errors)
+    made = [probe]
+    try:
+        _jumping_clock_run(ros, probe, base, sim_now, n_err, made)
+    finally:
+        stop.set()
+        th.join(1.0)
+        for n in reversed(made):
+            ros.remove(n)
+
+
+def _jumping_clock_run(ros, probe, base, sim_now, n_err, made):
+    from rcl_interfaces.msg import Log
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pls_planner.ros.node import PlsPlannerNode
+    from pls_planner.ros.sim import OtherArmSim, SimDriver
+    from pls_planner.ros.testing import Collector
+
+    sim_time = [Parameter("use_sim_time", value=True)]
+    node = ros.add(PlsPlannerNode(parameter_overrides=sim_time + [Parameter("node.fallback_rrtconnect", value=True)],
+                                  context=ros.context))
+    sim = ros.add(SimDriver(parameter_overrides=sim_time, context=ros.context))
+    other = ros.add(OtherArmSim(parameter_overrides=sim_time + [Parameter("autostart", value=False)], context=ros.context))
+    made += [node, sim, other]
+    logs = Collector(probe, Log, "/rosout", depth=1000)
+    goal_pub = probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
+    arrivals = []  # (sim time, the arm's state, first point, points) of each command at the driver
+    set_trajectory = sim.follower.set_trajectory
+
+    def recording(now_s, names, times, pos, vel=None, stamp_s=0.0):
+        arrivals.append((now_s, sim.follower.state(now_s)[0], np.asarray(pos[0], dtype=float), len(times)))
+        return set_trajectory(now_s, names, times, pos, vel, stamp_s)
+
+    sim.follower.set_trajectory = recording
+
+    def arm():
+        return sim.follower.state(sim_now())[0]
+
+    def jump_warnings(way):
+        return [m for m in logs.messages() if m.name == "pls_planner" and f"clock jumped {way}" in m.msg]
+
+    assert ros.wait_for(lambda: node.core.own.has_state and node.core.other.has_state
+                        and goal_pub.get_subscription_count() > 0, 15.0)
+    goal_pub.publish(pm.joint_state(F, UR_JOINTS, sc.G_GOAL))
+    assert ros.wait_for(lambda: np.max(np.abs(arm() - sc.G_START)) > 0.1, 15.0), "the arm did not move"
+    jumps = []
+    for delta, way in ((-10.0, "back"), (5.0, "forward")):
+        n_before = len(arrivals)
+        base["t"] += delta
+        jumps.append(n_before)
+        assert ros.wait_for(lambda: jump_warnings(way), 5.0), [m.msg for m in logs.messages()][-5:]
+        # the first command after the jump is a hold; then a segment from where the arm stopped
+        seg = ros.wait_for(lambda: [a for a in arrivals[n_before:] if a[3] > 1], 10.0)
+        assert seg, [a[3] for a in arrivals[n_before:]]
+        assert arrivals[n_before][3] == 1, [a[3] for a in arrivals[n_before:]]
+        q_seg = seg[0][1]
+        if way == "back":  # the next jump once the arm is on its way on that segment
+            assert ros.wait_for(lambda: np.max(np.abs(arm() - q_seg)) > 0.05
+                                or np.allclose(arm(), sc.G_GOAL, atol=0.01), 10.0)
+    assert ros.wait_for(lambda: node.core.goal_reached and np.allclose(arm(), sc.G_GOAL, atol=0.011), 20.0), \
+        node.core.goal_status
+    assert len(jump_warnings("back")) == 1 and len(jump_warnings("forward")) == 1  # reported once each
+    assert all(m.level == 30 for m in jump_warnings("back") + jump_warnings("forward"))  # WARN
+    assert node.core.stats["time_jumps"] == 2
+    for now_s, q_arm, q_first, n in arrivals:
+        if n > 1:  # every segment starts at the arm's state when it arrives: none is from an old timeline
+            assert np.max(np.abs(q_first - q_arm)) <= 0.05, (now_s, q_first, q_arm)
+    assert node.cycle_errors == 0 and not ros.errors[n_err:], ros.errors[n_err:][:1]
