@@ -182,3 +182,79 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     assert not math.isnan(float(pm.diagnostic_values(data["/diagnostics"][-1][1].status[0])["cycle_ms"]))
     for n in (planner, sim, io):
         ros.remove(n)
+
+
+def test_record_waits_for_a_named_topic_that_appears_later(ros, tmp_path):
+    """``pls bag record --out DIR TOPIC`` started before anything publishes TOPIC: it waits for
+    the topic (as ``ros2 bag record`` does) and records it from when it appears."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from sensor_msgs.msg import JointState
+
+    from pls_planner.ros.bags import read_bag
+
+    out = tmp_path / "late"
+    code = ("import sys; from pls_planner.cli import main; "
+            f"sys.exit(main(['bag', 'record', '--out', {str(out)!r}, '/late/joint_states']))")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=dict(os.environ), stderr=subprocess.PIPE,
+                            text=True)
+    node = ros.node("late_source")
+    try:
+        assert ros.wait_for(lambda: "pls_bags" in node.get_node_names() or proc.poll() is not None, 60.0)
+        assert proc.poll() is None, proc.stderr.read()[-2000:]
+        time.sleep(1.5)  # longer than the recorder used to wait for discovery before refusing
+        pub = node.create_publisher(JointState, "/late/joint_states", 10)  # only now does the topic exist
+        assert ros.wait_for(lambda: pub.get_subscription_count() > 0 or proc.poll() is not None, 15.0)
+        assert proc.poll() is None, proc.stderr.read()[-2000:]
+        f = pm.as_factory(None)
+        for k in range(20):
+            pub.publish(pm.joint_state(f, UR_JOINTS, np.full(6, 0.01 * k), stamp_s=50.0 + k))
+            time.sleep(0.01)
+        time.sleep(0.5)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            _out, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _out, err = proc.communicate()
+        ros.remove(node)
+    assert proc.returncode == 0, err[-2000:]
+    data = read_bag(out)
+    got = [pm.joint_state_to_q(m, UR_JOINTS) for _t, m in data["/late/joint_states"]]
+    assert np.allclose(got, [np.full(6, 0.01 * k) for k in range(20)]), err[-1000:]
+
+
+def test_replaying_the_two_arm_bag_twice_with_sim_time(ros):
+    """The committed bag played twice in a row with /clock from its time (``pls bag replay
+    --clock --loop 2``) into the node with use_sim_time: on the second pass the bag's clock goes
+    back 12 s. The node reports that jump once, plans on both passes and ends without a crash
+    or a cycle error."""
+    from rclpy.parameter import Parameter
+
+    from pls_planner.ros.bags import BagPlayer
+    from pls_planner.ros.node import PlsPlannerNode
+
+    n_err = len(ros.errors)
+    planner = ros.add(PlsPlannerNode(parameter_overrides=[Parameter("use_sim_time", value=True),
+                                                          Parameter("node.fallback_rrtconnect", value=True)],
+                                     context=ros.context))
+    io = ros.node("bag_clock")
+    player = BagPlayer(io, TWO_ARM, clock_hz=100.0, loops=2)
+    try:
+        assert player.wait_for_subscribers(10.0)
+        player.play()
+        assert player.loops_played == 2 and player.counts[sc.OTHER_TOPIC] == 2 * 601
+        assert planner.core.stats["cycles"] >= 150  # ~24 s of bag time at 10 Hz
+        jumps = planner.core.timeline.jumps
+        assert len(jumps) == 1 and jumps[0].delta_s == pytest.approx(-12.0, abs=0.5), jumps
+        assert planner.core.stats["time_jumps"] == 1
+        assert planner.core.stats["segments"] >= 2 and planner.core.goal is not None
+        assert planner.cycle_errors == 0 and not ros.errors[n_err:], ros.errors[n_err:][:1]
+    finally:
+        player.stop()
+        for n in (planner, io):
+            ros.remove(n)
