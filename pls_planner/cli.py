@@ -85,6 +85,14 @@ def _cmd_bench(args) -> int:
         return _cmd_bench_models(args)
     if args.what == "two-arm":
         return _cmd_bench_two_arm(args)
+    if args.what == "load":
+        from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
+
+        r = run_load_bench(20.0 if args.duration_s is None else args.duration_s, extra_hz=args.extra_hz,
+                           fallback=args.fallback, config=args.config)
+        print(format_load(r))
+        write_json(r, args.json)
+        return 0
     if args.what == "soak":
         from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
 
@@ -340,10 +348,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_plan)
 
     p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop, the node's soak")
-    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak"])
+    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak", "load"])
     p.add_argument("--duration-s", type=float, default=None,
-                   help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30)")
-    p.add_argument("--fallback", action="store_true", help="soak: RRTConnect fallback instead of PLS")
+                   help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30); "
+                        "load: each phase [s] (20)")
+    p.add_argument("--fallback", action="store_true", help="soak, load: RRTConnect fallback instead of PLS")
+    p.add_argument("--extra-hz", type=float, default=100.0,
+                   help="load: rate of the joint states with 5,000 extra names [Hz]")
     p.add_argument("--model", help="models: model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
     p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
