@@ -867,3 +867,32 @@ def _jumping_clock_run(ros, probe, base, sim_now, n_err, made):
         if n > 1:  # every segment starts at the arm's state when it arrives: none is from an old timeline
             assert np.max(np.abs(q_first - q_arm)) <= 0.05, (now_s, q_first, q_arm)
     assert node.cycle_errors == 0 and not ros.errors[n_err:], ros.errors[n_err:][:1]
+
+
+def test_load_bench_messages_and_table():
+    """``pls bench load``'s pieces without DDS: the patched serialized joint states (5,000 extra
+    names) read back as the node reads them; the table and targets from given phase figures."""
+    from pls_planner.ros.load_bench import EXTRA_NAMES, _summarize, _Template, format_load
+
+    tpl = _Template(list(UR_JOINTS) + [f"device_{i}_joint" for i in range(EXTRA_NAMES)])
+    dec = pm.JointStateDecoder(UR_JOINTS)
+    for k in range(3):
+        q, v = np.full(6, 0.1 * k), np.arange(6) * 0.01 * k
+        s = dec.decode_cdr(tpl.bytes(123.25 + k, q, v))
+        assert s.stamp_s == pytest.approx(123.25 + k) and np.allclose(s.q, q) and np.allclose(s.v, v)
+    assert dec.layouts_built == 1
+
+    def phase(load, cpu_s, msgs, p95, gap):
+        return {"load": load, "duration_s": 10.0, "messages": msgs, "rate_hz": msgs / 10.0, "node_cpu_s": cpu_s,
+                "node_cpu_pct": 10.0 * cpu_s, "cycles": 100, "cycle_ms_p50": 5.0, "cycle_ms_p95": p95,
+                "cycle_ms_max": 2 * p95, "max_gap_s": gap, "goals_reached": 3}
+
+    r = _summarize([phase("none", 2.0, 0, 10.0, 0.12), phase("joint_states_1khz", 3.0, 10000, 12.0, 0.15),
+                    phase("goals_100hz", 2.5, 1000, 16.0, 0.15), phase("none", 2.0, 0, 10.0, 0.11)],
+                   {"6 names": {"deserialize_and_lookup_us": 80.0, "cached_decode_us": 30.0}},
+                   dict(phase_s=10.0, extra_hz=100.0, fallback=True, node_command=["pls_planner"]))
+    js, goals = r["phases"][1], r["phases"][2]
+    assert js["per_message_us"] == pytest.approx(100.0) and js["p95_ok"] and js["gap_ok"]
+    assert goals["per_message_us"] == pytest.approx(500.0) and not goals["p95_ok"] and not r["targets_met"]
+    text = format_load(r)
+    assert "joint_states_1khz" in text and "NOT met" in text and "p95/base" in text
