@@ -88,7 +88,7 @@ def _cmd_bench(args) -> int:
     if args.what == "load":
         from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
 
-        r = run_load_bench(20.0 if args.duration_s is None else args.duration_s, extra_hz=args.extra_hz,
+        r = run_load_bench(15.0 if args.duration_s is None else args.duration_s, extra_hz=args.extra_hz,
                            fallback=args.fallback, config=args.config)
         print(format_load(r))
         write_json(r, args.json)
@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak", "load"])
     p.add_argument("--duration-s", type=float, default=None,
                    help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30); "
-                        "load: each phase [s] (20)")
+                        "load: each phase [s] (15)")
     p.add_argument("--fallback", action="store_true", help="soak, load: RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=float, default=100.0,
                    help="load: rate of the joint states with 5,000 extra names [Hz]")

@@ -6,7 +6,8 @@ simulated UR10e driver, the second arm sweeping back and forth across the table,
 alternate between the scenario's start and goal each time one is reached (as ``pls bench
 soak``). The run is split into phases of ``phase_s`` seconds; in each, one load is added:
 
-- ``none``: no load (the baseline; measured first and last, pooled);
+- ``none``: no load (the baseline; before the first load and after each, so that each load
+  is compared with the baselines next to it);
 - ``joint_states_1khz``: ``/joint_states`` at 1 kHz more (the driver's present state);
 - ``extra_names_5000``: ``/joint_states`` carrying 5,000 other joints beside the arm's six
   (``--extra-hz``, 100 Hz);
@@ -159,7 +160,7 @@ def _node_command(config: str | None, fallback: bool) -> list[str]:
     return cmd
 
 
-def run_load_bench(phase_s: float = 20.0, *, extra_hz: float = 100.0, fallback: bool = False,
+def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: bool = False,
                    config: str | None = None, loads: tuple[str, ...] = LOADS[1:],
                    other_duration_s: float = 6.0, goal_timeout_s: float = 20.0) -> dict[str, Any]:
     """Run the phases (baseline, each of ``loads``, baseline again); returns the figures."""
@@ -254,7 +255,10 @@ def run_load_bench(phase_s: float = 20.0, *, extra_hz: float = 100.0, fallback: 
                     goal["sent"] += 1
                     send_goal()
 
-            for name in ("none", *loads, "none"):
+            order = ["none"]
+            for name in loads:  # each load between two baselines: drift of the machine's load cancels
+                order += [name, "none"]
+            for name in order:
                 if proc.poll() is not None:
                     raise RuntimeError(f"the node exited: {proc.stderr.read()[-2000:]}")
                 sender = None
@@ -301,17 +305,20 @@ def _phase_figures(name: str, window: list[tuple[float, float, float]], cpu_s: f
 
 
 def _summarize(phases: list[dict[str, Any]], costs: dict, meta: dict) -> dict[str, Any]:
+    """Each load phase against the baseline phases next to it (before and after)."""
     base = [p for p in phases if p["load"] == "none"]
-    ms_rate = sum(p["node_cpu_s"] for p in base) / sum(p["duration_s"] for p in base)
     base_p95 = float(np.mean([p["cycle_ms_p95"] for p in base]))
-    for p in phases:
+    for i, p in enumerate(phases):
         if p["load"] == "none":
             p["per_message_us"] = math.nan
             p["p95_ratio"] = p["cycle_ms_p95"] / base_p95
             continue
+        near = [q for q in phases[max(0, i - 1):i + 2] if q["load"] == "none"] or base
+        ms_rate = sum(q["node_cpu_s"] for q in near) / sum(q["duration_s"] for q in near)
+        p["baseline_cycle_ms_p95"] = float(np.mean([q["cycle_ms_p95"] for q in near]))
         extra_cpu = p["node_cpu_s"] - ms_rate * p["duration_s"]
         p["per_message_us"] = 1e6 * extra_cpu / p["messages"] if p["messages"] else math.nan
-        p["p95_ratio"] = p["cycle_ms_p95"] / base_p95
+        p["p95_ratio"] = p["cycle_ms_p95"] / p["baseline_cycle_ms_p95"]
         p["gap_ok"] = p["max_gap_s"] <= GAP_TARGET_S
         p["p95_ok"] = p["p95_ratio"] <= P95_RATIO_TARGET
     loaded = [p for p in phases if p["load"] != "none"]
@@ -328,8 +335,9 @@ def format_load(r: dict[str, Any]) -> str:
         lines.append(f"{p['load']:<19} {p['messages']:>6}  {p['rate_hz']:>8.0f}  {p['node_cpu_pct']:>8.1f}  "
                      f"{p['per_message_us']:>6.0f}  {p['cycles']:>6}  {p['cycle_ms_p50']:>6.1f}  {p['cycle_ms_p95']:>6.1f}  "
                      f"{p['cycle_ms_max']:>6.1f}  {p['p95_ratio']:>8.2f}  {p['max_gap_s']:>9.3f}  {p['goals_reached']:>7}")
-    lines.append(f"targets (each load: max gap <= {GAP_TARGET_S} s, p95 <= {P95_RATIO_TARGET}x the baseline's "
-                 f"{r['baseline_cycle_ms_p95']:.1f} ms): {'met' if r['targets_met'] else 'NOT met'}")
+    lines.append(f"p95/base: against the no-load phases before and after (all of them: p95 "
+                 f"{r['baseline_cycle_ms_p95']:.1f} ms); targets (each load: max gap <= {GAP_TARGET_S} s, "
+                 f"p95/base <= {P95_RATIO_TARGET}): {'met' if r['targets_met'] else 'NOT met'}")
     for label, c in r["decode_costs_us"].items():
         lines.append(f"reading the arm's joints from a JointState with {label}: {c['deserialize_and_lookup_us']:.0f} us "
                      f"deserialized and looked up by name, {c['cached_decode_us']:.0f} us from the bytes with the "
