@@ -328,7 +328,7 @@ def _summarize(phases: list[dict[str, Any]], costs: dict, meta: dict) -> dict[st
 
 def format_load(r: dict[str, Any]) -> str:
     lines = [f"load bench: phases of {r['phase_s']:.0f} s, node as its own process "
-             f"({'RRTConnect fallback' if r['fallback'] else 'shipped config'}); baseline = no load, first and last",
+             f"({'RRTConnect fallback' if r['fallback'] else 'shipped config'}); each load between two phases without load",
              "load                 msgs    rate_Hz  node_CPU%  us/msg  cycles  p50_ms  p95_ms  max_ms  p95/base  "
              "max_gap_s  reached"]
     for p in r["phases"]:
