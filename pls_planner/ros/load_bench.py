@@ -30,10 +30,9 @@ import logging
 import math
 import os
 import shutil
-import signal
 import struct
-import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -175,15 +174,14 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
     from . import scenario as sc
     from .node import RELIABLE
     from .sim import OtherArmSim, SimDriver
-    from .testing import RosHarness
+    from .testing import NodeProcess, RosHarness
 
     f = pm.as_factory(None)
     lock = threading.Lock()
     cycles: list[tuple[float, float, float]] = []  # (receipt monotonic, stamp [s], cycle_ms)
     reached = threading.Event()
     costs = decode_costs()
-    cpus = os.sched_getaffinity(0)  # the node's process gets them all (the harness pins this one)
-    with RosHarness(threads=4) as ros:
+    with RosHarness(threads=4) as ros, tempfile.TemporaryDirectory(prefix="pls_load_") as tmp:
         driver = ros.add(SimDriver(context=ros.context))
         other = ros.add(OtherArmSim(parameter_overrides=[Parameter("back_and_forth", value=True),
                                                          Parameter("start_delay_s", value=0.0),
@@ -236,13 +234,12 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
                    "other_arm_1khz": (send_other, 1000.0)}
         cmd = _node_command(config, fallback)
         log.info("load bench: starting the node: %s", " ".join(cmd))
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                start_new_session=True, preexec_fn=lambda: os.sched_setaffinity(0, cpus))
+        proc = NodeProcess(cmd, dict(os.environ), Path(tmp) / "node.log")  # unpinned, its own session
         phases: list[dict[str, Any]] = []
         try:
             if not ros.wait_for(lambda: (goal_pub.get_subscription_count() > 0 and len(cycles) > 20)
-                                or proc.poll() is not None, 120.0) or proc.poll() is not None:
-                raise RuntimeError(f"the node did not come up: {proc.stderr.read()[-2000:] if proc.poll() is not None else ''}")
+                                or not proc.running(), 120.0) or not proc.running():
+                raise RuntimeError(f"the node did not come up: {proc.output()[-2000:]}")
 
             def goals_tick() -> None:
                 now = time.monotonic()
@@ -259,8 +256,8 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
             for name in loads:  # each load between two baselines: drift of the machine's load cancels
                 order += [name, "none"]
             for name in order:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"the node exited: {proc.stderr.read()[-2000:]}")
+                if not proc.running():
+                    raise RuntimeError(f"the node exited: {proc.output()[-2000:]}")
                 sender = None
                 if name != "none":
                     sender = _LoadThread(*senders[name])
@@ -282,11 +279,7 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
                                              0 if sender is None else sender.sent, goal["reached"] - reached0))
                 log.info("load bench: %s", phases[-1])
         finally:
-            try:
-                os.killpg(proc.pid, signal.SIGINT)
-                proc.wait(10.0)
-            except (subprocess.TimeoutExpired, ProcessLookupError):
-                proc.kill()
+            proc.stop()
     return _summarize(phases, costs, dict(phase_s=phase_s, extra_hz=extra_hz, fallback=fallback, node_command=cmd))
 
 
