@@ -117,7 +117,7 @@ class _LoadThread:
         self._th.join(2.0)
 
 
-def decode_costs(repeats: int = 200) -> dict[str, dict[str, float]]:
+def decode_costs(repeats: int = 50) -> dict[str, dict[str, float]]:
     """Per-message cost [us] of reading the arm's joints from a JointState with 6 names and with
     5,000 more: deserialized and looked up name by name (``joint_state_sample``), and from the
     serialized bytes with the cached lookup (:class:`pls_msgs_py.JointStateDecoder`, what the node
@@ -132,20 +132,24 @@ def decode_costs(repeats: int = 200) -> dict[str, dict[str, float]]:
     out = {}
     for label, extra in (("6 names", 0), (f"{EXTRA_NAMES + 6} names", EXTRA_NAMES)):
         names = list(UR_JOINTS) + [f"device_{i}_joint" for i in range(extra)]
-        raws = [_Template(names).bytes(100.0 + k * 0.002, np.full(6, 0.001 * k), np.zeros(6))
-                for k in range(min(repeats, 50))]
-        n = max(1, repeats // len(raws)) * len(raws) if extra == 0 else len(raws)
-        t = time.perf_counter()
-        for k in range(n):
-            pm.joint_state_sample(deserialize_message(raws[k % len(raws)], JointState), UR_JOINTS, strict=True)
-        uncached = (time.perf_counter() - t) / n * 1e6
+        tpl = _Template(names)
+        raws = [tpl.bytes(100.0 + k * 0.002, np.full(6, 0.001 * k), np.zeros(6)) for k in range(repeats)]
         dec = pm.JointStateDecoder(UR_JOINTS)
         dec.decode_cdr(raws[0])
-        t = time.perf_counter()
-        for k in range(n):
-            dec.decode_cdr(raws[k % len(raws)])
-        cached = (time.perf_counter() - t) / n * 1e6
-        out[label] = {"deserialize_and_lookup_us": uncached, "cached_decode_us": cached}
+
+        def best_us(fn: Callable[[bytes], Any]) -> float:
+            """The best of 5 batches' mean (the machine is shared: the least disturbed batch)."""
+            best = math.inf
+            for _ in range(5):
+                t = time.perf_counter()
+                for raw in raws:
+                    fn(raw)
+                best = min(best, (time.perf_counter() - t) / len(raws) * 1e6)
+            return best
+
+        out[label] = {"deserialize_and_lookup_us": best_us(lambda raw: pm.joint_state_sample(
+                          deserialize_message(raw, JointState), UR_JOINTS, strict=True)),
+                      "cached_decode_us": best_us(dec.decode_cdr)}
     return out
 
 
