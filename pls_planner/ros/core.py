@@ -251,8 +251,6 @@ class PlannerCore:
         return dec
 
     def _on_state(self, arm: str, msg: Any, recv_s: float | None) -> None:
-        epoch = self.timeline.epoch
-        t = self.clock() if recv_s is None else recv_s
         topic = self.settings.joint_states_topic if arm == "own" else self.settings.other_arm_joint_states_topic
         dec = self._decoder(arm)
         try:
@@ -265,16 +263,18 @@ class PlannerCore:
             else:
                 s = dec.decode(msg)
         except PlsError as exc:
-            self._fault(arm, topic, exc, t)
+            self._fault(arm, topic, exc, self.clock() if recv_s is None else recv_s)
             raise
-        jump = self.timeline.observe(t)
-        if jump is not None:
-            self._time_jumped(jump)
-            return  # received across the jump: fresh states come next
         est = self.own if arm == "own" else self.other
+        # the receipt time read, checked for a jump and stored at once: a state timed before a
+        # jump is never stored after the reset (times read on other threads cannot interleave)
         with self._time_lock:
-            if epoch == self.timeline.epoch:  # not received on a timeline that has been left since
+            t = self.clock() if recv_s is None else recv_s
+            jump = self.timeline.observe(t)
+            if jump is None:
                 est.update(t, s.q, s.stamp_s, s.v)
+        if jump is not None:
+            self._time_jumped(jump)  # this state was received across the jump: fresh ones come next
 
     def _fault(self, arm: str, topic: str, exc: Exception, t: float) -> None:
         with self._fault_lock:
@@ -499,8 +499,9 @@ class PlannerCore:
 
     def _cycle(self, out: CycleOutput) -> None:
         s = self.settings
-        now = self.clock()
-        jump = self.timeline.observe(now)
+        with self._time_lock:
+            now = self.clock()
+            jump = self.timeline.observe(now)
         if jump is not None:
             self._time_jumped(jump)
         with self._time_lock:
