@@ -124,8 +124,9 @@ class JointStateDecoder:
     # -- serialized messages ------------------------------------------------------------------------
     def decode_cdr(self, raw: bytes) -> JointSample | None:
         """As :meth:`decode`, for a serialized (CDR) message as a raw subscription receives it:
-        the names are compared byte for byte with the cached ones, the arm's values read at their
-        offsets; nothing is allocated per extra joint. None when the encoding is not plain
+        the names are compared byte for byte with the cached ones (in place; where the serializer
+        left other bytes in the padding between names, one masked comparison), the arm's values
+        read at their offsets; no Python object per name. None when the encoding is not plain
         little- or big-endian CDR (then deserialize and :meth:`decode`)."""
         raw = bytes(raw) if not isinstance(raw, bytes) else raw
         if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
