@@ -1,36 +1,75 @@
 """Messages -> the replanning core's inputs: the node (and the simulations and tests that feed
 the core messages) convert here, so the core only sees numpy arrays and core types.
 
-- :func:`deliver_joint_state`: a sensor_msgs/JointState of either arm -> a state sample of the
-  core, or, when it is refused, the core's record of an input fault (and the typed error);
+- :class:`StateFeed` (and :func:`deliver_joint_state`): a sensor_msgs/JointState of either arm,
+  as an object or serialized -> a state sample of the core, or, when it is refused, the core's
+  record of an input fault (and the typed error);
 - :func:`goal_request`: a goal message -> :class:`pls_planner.replan.goals.GoalRequest`.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import weakref
+from typing import Any, Callable
 
 from pls_planner.errors import PlsError
 from pls_planner.replan.goals import GoalKind, GoalRequest
 
-from .convert import joint_goal_to_q, joint_state_sample, pose_stamped_to_matrix
+from .convert import joint_goal_to_q, pose_stamped_to_matrix
+from .decoder import JointStateDecoder
+from .errors import MessageError
 
-__all__ = ["deliver_joint_state", "goal_request"]
+__all__ = ["StateFeed", "deliver_joint_state", "goal_request"]
+
+
+class StateFeed:
+    """Joint-state messages of either arm into ``core`` (a
+    :class:`~pls_planner.replan.cycle.PlannerCore`): a message object, or its serialized bytes
+    from a raw subscription, decoded at a bounded cost (:class:`~.decoder.JointStateDecoder`, one
+    per arm, its name lookup cached); ``deserialize``: bytes -> message, for bytes that are not
+    plain CDR. A refused message is recorded as the arm's input fault and raises its typed error."""
+
+    def __init__(self, core: Any, deserialize: Callable[[bytes], Any] | None = None):
+        self.core = core
+        self.deserialize = deserialize
+        self._decoders: dict[Any, JointStateDecoder] = {}
+
+    def decoder(self, arm: Any) -> JointStateDecoder:
+        names, prefix, what = self.core.input_joints(arm)
+        dec = self._decoders.get(arm)
+        if dec is None or dec.tf_prefix != prefix:
+            dec = self._decoders[arm] = JointStateDecoder(names, prefix, what)
+        return dec
+
+    def deliver(self, arm: Any, msg: Any, recv_s: float | None = None) -> None:
+        """``msg`` of ``arm`` received at ``recv_s`` (node clock; None: the core reads its clock
+        now, after noting the clock's epoch)."""
+        receipt = self.core.receipt(recv_s)
+        dec = self.decoder(arm)
+        try:
+            if isinstance(msg, (bytes, bytearray, memoryview)):
+                s = dec.decode_cdr(msg)
+                if s is None:  # not plain CDR: deserialized the slow way
+                    if self.deserialize is None:
+                        raise MessageError(f"{dec.what}: serialized message in an unsupported encoding")
+                    s = dec.decode(self.deserialize(msg))
+            else:
+                s = dec.decode(msg)
+        except PlsError as exc:
+            self.core.on_bad_input(arm, str(exc), receipt.t_s)
+            raise
+        self.core.on_state(arm, s.q, receipt=receipt, stamp_s=s.stamp_s, v=s.v)
+
+
+_FEEDS: "weakref.WeakKeyDictionary[Any, StateFeed]" = weakref.WeakKeyDictionary()
 
 
 def deliver_joint_state(core: Any, arm: Any, msg: Any, recv_s: float | None = None) -> None:
-    """Give ``core`` (a :class:`~pls_planner.replan.cycle.PlannerCore`) the joint state
-    ``msg`` of ``arm`` received at ``recv_s`` (node clock; None: now). A bad message (NaN/inf, a
-    missing, repeated or misnamed joint of this arm) is recorded as the arm's input fault and
-    raises the typed error of :func:`~.convert.joint_state_sample`."""
-    t = core.clock() if recv_s is None else recv_s
-    names, prefix, what = core.input_joints(arm)
-    try:
-        s = joint_state_sample(msg, names, prefix, what=what, strict=True)
-    except PlsError as exc:
-        core.on_bad_input(arm, str(exc), t)
-        raise
-    core.on_state(arm, s.q, recv_s=t, stamp_s=s.stamp_s, v=s.v)
+    """:meth:`StateFeed.deliver` through one feed per core (its decoders cached)."""
+    feed = _FEEDS.get(core)
+    if feed is None:
+        feed = _FEEDS[core] = StateFeed(core)
+    feed.deliver(arm, msg, recv_s)
 
 
 def goal_request(kind: str, msg: Any, robot: Any) -> GoalRequest:

@@ -85,6 +85,14 @@ def _cmd_bench(args) -> int:
         return _cmd_bench_models(args)
     if args.what == "two-arm":
         return _cmd_bench_two_arm(args)
+    if args.what == "load":
+        from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
+
+        r = run_load_bench(15.0 if args.duration_s is None else args.duration_s, extra_hz=args.extra_hz,
+                           fallback=args.fallback, config=args.config)
+        print(format_load(r))
+        write_json(r, args.json)
+        return 0
     if args.what == "latency":
         return _cmd_bench_latency(args)
     if args.what == "soak":
@@ -112,6 +120,13 @@ def _cmd_bench(args) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(r, indent=2))
     return 0
+
+
+def _cmd_bag(args) -> int:
+    """``pls bag record|replay``: :func:`pls_planner.ros.bags.main` (rclpy only here)."""
+    from .ros import bags
+
+    return bags.run(args)
 
 
 def _cmd_problems(args) -> int:
@@ -359,17 +374,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_plan)
 
     p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop, the node's soak")
-    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak", "latency"])
+    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak", "latency", "load"])
     p.add_argument("--events", type=int, default=20, help="latency: events of each kind per way of starting the node")
     p.add_argument("--cpu", type=int, default=1, help="latency: the CPU the pinned node runs on")
     p.add_argument("--modes", default="unpinned,pinned", help="latency: ways of starting the node, comma-separated: "
                    "unpinned (its console script), pinned (under taskset -c CPU), multi-thread (unpinned, "
                    "node.executor multi)")
     p.add_argument("--duration-s", type=float, default=None,
-                   help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30)")
-    p.add_argument("--fallback", action="store_true", help="soak: RRTConnect fallback instead of PLS")
+                   help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30); "
+                        "load: each phase [s] (15)")
+    p.add_argument("--fallback", action="store_true", help="soak, load: RRTConnect fallback instead of PLS")
     p.add_argument("--in-process", action="store_true", help="soak: the node, driver and other arm in the soak's "
                    "own (pinned) process instead of each as its own unpinned process")
+    p.add_argument("--extra-hz", type=float, default=100.0,
+                   help="load: rate of the joint states with 5,000 extra names [Hz]")
     p.add_argument("--model", help="models: model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
     p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
@@ -386,6 +404,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the figures as JSON here")
     _add_config(p)
     p.set_defaults(fn=_cmd_bench)
+
+    p = sub.add_parser("bag", help="record topics into an MCAP bag, or replay one (optionally with /clock)")
+    from .bag_args import add_bag_arguments  # rclpy-free
+
+    add_bag_arguments(p)
+    p.set_defaults(fn=_cmd_bag)
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
     p.add_argument("--family", default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "

@@ -22,6 +22,7 @@ from pls_planner.scene import Scene
 from pls_planner.trajectory import time_parameterize
 from pls_planner.sim import scenario as sc
 from pls_planner.replan.cycle import PlannerCore
+from pls_planner.replan.inputs import Arm
 from pls_planner.sim.follower import TrajectoryFollower
 from pls_planner.replan.goals import joint_goal, pose_goal
 from pls_planner.replan.motion_check import check_segment
@@ -319,6 +320,94 @@ def test_closed_loop_against_the_moving_arm_without_ros(robot, cfg):
     checks = check_segments_against(robot, cfg, (sc.TABLE,), [(t0, tr.times_s, tr.positions) for t0, tr in log.segments],
                                     ts, other, padding_m=0.0)
     assert checks and all(c["collision_free"] for c in checks), checks
+
+
+def test_timeline_tells_jumps_from_steps():
+    from pls_planner.replan.timeline import Timeline
+
+    tl = Timeline(forward_jump_s=0.5)
+    assert tl.observe(0.0) is None and tl.observe(100.0) is None  # sim time before the first /clock: no jump
+    assert tl.observe(100.1) is None and tl.observe(100.05) is None  # a little out of order (threads): no jump
+    j = tl.observe(90.0)
+    assert j is not None and j.delta_s == pytest.approx(-10.1) and tl.epoch == 1 and "back by 10.10 s" in j.describe()
+    assert tl.report(90.0, -10.1) is None  # the clock's own callback for the jump seen already
+    assert tl.observe(90.4) is None
+    j = tl.observe(95.5)
+    assert j is not None and j.delta_s == pytest.approx(5.1) and tl.epoch == 2
+    j = tl.report(200.0, 104.0)  # reported before any time on the new timeline was seen
+    assert j is not None and j.before_s == pytest.approx(96.0) and tl.epoch == 3
+    system = Timeline()  # no forward jumps: a stalled process is not a jump of the system clock
+    assert system.observe(100.0) is None and system.observe(105.0) is None and system.epoch == 0
+
+
+class _FakeClock:
+    def __init__(self, t=100.0):
+        self.t = t
+
+    def __call__(self):
+        return self.t
+
+
+def _feed(core, clock, q_own, q_other, n=1, dt=0.01):
+    for _ in range(n):
+        clock.t += dt
+        pm.deliver_joint_state(core, Arm.OWN, pm.joint_state(F, UR_JOINTS, q_own, stamp_s=clock.t))
+        pm.deliver_joint_state(core, Arm.OTHER, pm.joint_state(F, sc.OTHER_JOINTS, q_other, stamp_s=clock.t))
+
+
+def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg, caplog):
+    """Without ROS, on a fake clock: a segment runs; the clock jumps back 10 s. The next cycle
+    holds at the arm's last state and reports the jump once (WARN); the state estimates are
+    gone (nothing is extrapolated across the jump), so the node waits; with fresh states of both
+    arms it plans again. A segment planned while the clock jumps is dropped, not published."""
+    import logging
+
+    clock = _FakeClock()
+    core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True, seed=1), (sc.TABLE,), clock=clock)
+    sent = []
+
+    def cycle():  # the commands of a cycle leave through its send argument
+        return core.cycle(sent.append)
+
+    _feed(core, clock, sc.G_START, sc.P_RIGHT, n=5)
+    core.set_goal_q(sc.G_GOAL)
+    cycle()
+    assert [c.kind for c in sent] == ["trajectory"], core.stats
+    caplog.set_level(logging.WARNING, logger="pls_planner.replan.cycle")
+    clock.t -= 10.0  # a looped bag restarting
+    out = cycle()
+    assert [c.kind for c in sent] == ["trajectory", "hold"] and np.allclose(sent[-1].q, sc.G_START)
+    assert out.level == 1 and "clock jumped back by 10.0" in out.message
+    assert not core.own.has_state and core.other.samples == 0 and core.other_prediction() is None
+    for _ in range(3):  # no fresh states yet: nothing published, the jump not reported again
+        clock.t += 0.1
+        out = cycle()
+        assert "waiting for fresh joint states" in out.message and len(sent) == 2
+    jump_logs = [r for r in caplog.records if "clock jumped" in r.getMessage()]
+    assert len(jump_logs) == 1 and jump_logs[0].levelno == logging.WARNING
+    assert out.values["time_jumps"] == 1
+    _feed(core, clock, sc.G_START, sc.P_RIGHT, n=4)
+    cycle()
+    assert [c.kind for c in sent][-1] == "trajectory" and core.segment.start_s == pytest.approx(clock.t)
+    # a jump while a segment is being planned: that segment is never published
+    from pls_planner.replan import attempt
+
+    real = attempt.plan_once
+
+    def plan_then_jump(*a, **kw):
+        res = real(*a, **kw)
+        clock.t += 5.0
+        core.on_time_jump(clock.t, 5.0)  # the clock's jump callback, from another thread
+        return res
+
+    core.segment = None  # plan again from rest
+    attempt.plan_once = plan_then_jump
+    n = len(sent)
+    cycle()
+    attempt.plan_once = real
+    assert len(sent) == n and core.stats["dropped_across_jump"] == 1
+    out = cycle()
+    assert "clock jumped forward by 5.0" in out.message and out.values["time_jumps"] == 2
 
 
 # -- the node over DDS -------------------------------------------------------------------------------
@@ -678,3 +767,140 @@ def test_node_pls_mode_plans_through_a_subgoal(stack):
     t95 = [float(v["predicted_t95_s"]) for v in vals if v.get("target_kind") == "subgoal"]
     assert t95 and all(0 < x <= 0.05 for x in t95)
     assert len(s.traj.since(t0)) >= 2
+
+
+def test_node_on_a_jumping_sim_clock_holds_reports_once_and_reaches_its_goal(ros):
+    """The node, the simulated driver and the (standing) other arm with use_sim_time on a
+    /clock the test publishes. Mid-goal the clock jumps back 10 s (a looped bag restarting),
+    later, on the next segment, forward 5 s (a paused replay resumed). After each jump the node
+    reports it once at WARN, holds first (no segment planned on the old timeline reaches the
+    driver: every segment starts at the arm's state when it arrives) and reaches its goal."""
+    import threading
+
+    from rcl_interfaces.msg import Log
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from pls_planner.ros.node import PlsPlannerNode
+    from pls_planner.ros.sim import OtherArmSim, SimDriver
+    from pls_planner.ros.testing import Collector
+
+    sim_time = [Parameter("use_sim_time", value=True)]
+    probe = ros.node("clock_probe")
+    clock_pub = probe.create_publisher(Clock, "/clock", 10)
+    base = {"t": 1000.0, "m0": time.monotonic()}
+    stop = threading.Event()
+
+    def sim_now():
+        return base["t"] + time.monotonic() - base["m0"]
+
+    def publish_clock():
+        while not stop.is_set():
+            t = sim_now()
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = int(t), int((t - int(t)) * 1e9)
+            clock_pub.publish(msg)
+            time.sleep(0.004)
+
+    th = threading.Thread(target=publish_clock, daemon=True)
+    th.start()
+    n_err = len(ros.errors)
+    made = [probe]
+    try:
+        _jumping_clock_run(ros, probe, base, sim_now, n_err, made)
+    finally:
+        stop.set()
+        th.join(1.0)
+        for n in reversed(made):
+            ros.remove(n)
+
+
+def _jumping_clock_run(ros, probe, base, sim_now, n_err, made):
+    from rcl_interfaces.msg import Log
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pls_planner.ros.node import PlsPlannerNode
+    from pls_planner.ros.sim import OtherArmSim, SimDriver
+    from pls_planner.ros.testing import Collector
+
+    sim_time = [Parameter("use_sim_time", value=True)]
+    node = ros.add(PlsPlannerNode(parameter_overrides=sim_time + [Parameter("node.fallback_rrtconnect", value=True)],
+                                  context=ros.context))
+    sim = ros.add(SimDriver(parameter_overrides=sim_time, context=ros.context))
+    other = ros.add(OtherArmSim(parameter_overrides=sim_time + [Parameter("autostart", value=False)], context=ros.context))
+    made += [node, sim, other]
+    logs = Collector(probe, Log, "/rosout", depth=1000)
+    goal_pub = probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
+    arrivals = []  # (sim time, the arm's state, first point, points) of each command at the driver
+    set_trajectory = sim.follower.set_trajectory
+
+    def recording(now_s, names, times, pos, vel=None, stamp_s=0.0):
+        arrivals.append((now_s, sim.follower.state(now_s)[0], np.asarray(pos[0], dtype=float), len(times)))
+        return set_trajectory(now_s, names, times, pos, vel, stamp_s)
+
+    sim.follower.set_trajectory = recording
+
+    def arm():
+        return sim.follower.state(sim_now())[0]
+
+    def jump_warnings(way):
+        return [m for m in logs.messages() if m.name == "pls_planner" and f"clock jumped {way}" in m.msg]
+
+    assert ros.wait_for(lambda: node.core.own.has_state and node.core.other.has_state
+                        and goal_pub.get_subscription_count() > 0, 15.0)
+    goal_pub.publish(pm.joint_state(F, UR_JOINTS, sc.G_GOAL))
+    assert ros.wait_for(lambda: np.max(np.abs(arm() - sc.G_START)) > 0.1, 15.0), "the arm did not move"
+    jumps = []
+    for delta, way in ((-10.0, "back"), (5.0, "forward")):
+        n_before = len(arrivals)
+        base["t"] += delta
+        jumps.append(n_before)
+        assert ros.wait_for(lambda: jump_warnings(way), 5.0), [m.msg for m in logs.messages()][-5:]
+        # the first command after the jump is a hold; then a segment from where the arm stopped
+        seg = ros.wait_for(lambda: [a for a in arrivals[n_before:] if a[3] > 1], 10.0)
+        assert seg, [a[3] for a in arrivals[n_before:]]
+        assert arrivals[n_before][3] == 1, [a[3] for a in arrivals[n_before:]]
+        q_seg = seg[0][1]
+        if way == "back":  # the next jump once the arm is on its way on that segment
+            assert ros.wait_for(lambda: np.max(np.abs(arm() - q_seg)) > 0.05
+                                or np.allclose(arm(), sc.G_GOAL, atol=0.01), 10.0)
+    assert ros.wait_for(lambda: node.core.goal_reached and np.allclose(arm(), sc.G_GOAL, atol=0.011), 20.0), \
+        node.core.goal_status
+    assert len(jump_warnings("back")) == 1 and len(jump_warnings("forward")) == 1  # reported once each
+    assert all(m.level == 30 for m in jump_warnings("back") + jump_warnings("forward"))  # WARN
+    assert node.core.stats["time_jumps"] == 2
+    for now_s, q_arm, q_first, n in arrivals:
+        if n > 1:  # every segment starts at the arm's state when it arrives: none is from an old timeline
+            assert np.max(np.abs(q_first - q_arm)) <= 0.05, (now_s, q_first, q_arm)
+    assert node.cycle_errors == 0 and not ros.errors[n_err:], ros.errors[n_err:][:1]
+
+
+def test_load_bench_messages_and_table():
+    """``pls bench load``'s pieces without DDS: the patched serialized joint states (5,000 extra
+    names) read back as the node reads them; the table and targets from given phase figures."""
+    from pls_planner.ros.load_bench import EXTRA_NAMES, _summarize, _Template, format_load
+
+    tpl = _Template(list(UR_JOINTS) + [f"device_{i}_joint" for i in range(EXTRA_NAMES)])
+    dec = pm.JointStateDecoder(UR_JOINTS)
+    for k in range(3):
+        q, v = np.full(6, 0.1 * k), np.arange(6) * 0.01 * k
+        s = dec.decode_cdr(tpl.bytes(123.25 + k, q, v))
+        assert s.stamp_s == pytest.approx(123.25 + k) and np.allclose(s.q, q) and np.allclose(s.v, v)
+    assert dec.layouts_built == 1
+
+    def phase(load, cpu_s, msgs, p95, gap):
+        return {"load": load, "duration_s": 10.0, "messages": msgs, "rate_hz": msgs / 10.0, "node_cpu_s": cpu_s,
+                "node_cpu_pct": 10.0 * cpu_s, "cycles": 100, "cycle_ms_p50": 5.0, "cycle_ms_p95": p95,
+                "cycle_ms_max": 2 * p95, "max_gap_s": gap, "goals_reached": 3}
+
+    r = _summarize([phase("none", 2.0, 0, 10.0, 0.12), phase("joint_states_1khz", 3.0, 10000, 12.0, 0.15),
+                    phase("goals_100hz", 2.5, 1000, 16.0, 0.15), phase("none", 2.0, 0, 10.0, 0.11)],
+                   {"6 names": {"deserialize_and_lookup_us": 80.0, "cached_decode_us": 30.0}},
+                   dict(phase_s=10.0, extra_hz=100.0, fallback=True, node_command=["pls_planner"]))
+    js, goals = r["phases"][1], r["phases"][2]
+    assert js["per_message_us"] == pytest.approx(100.0) and js["p95_ok"] and js["gap_ok"]
+    assert goals["per_message_us"] == pytest.approx(500.0) and not goals["p95_ok"] and not r["targets_met"]
+    text = format_load(r)
+    assert "joint_states_1khz" in text and "NOT met" in text and "p95/base" in text

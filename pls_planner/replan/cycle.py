@@ -49,6 +49,7 @@ from .recovery import Planned, Recovery, retreat
 from .report import CycleOutput, Level, MarkerData, cycle_values, markers, worse
 from .segments import ActiveSegment, Command, CommandKind, SegmentKind
 from .settings import NodeSettings
+from .timeline import ClockJumps, Receipt, TimeJump, Timeline
 from .worlds import Worlds
 
 __all__ = ["PlannerCore", "CycleOutput", "Command", "CommandKind", "ActiveSegment", "SegmentKind", "MarkerData",
@@ -83,6 +84,8 @@ class PlannerCore:
         self.goals = GoalState()
         self.inbox = GoalInbox()
         self.faults = InputFaults()
+        # jumps of the clock (sim time): forward ones only where the node says the clock can jump
+        self.jumps = ClockJumps(self.own, self.other, self.faults)
         self._notes: list[tuple[Level, str]] = []  # (level, text) the cycle's diagnostic must carry
         self.segment: ActiveSegment | None = None
         self.last_step: Step | None = None
@@ -91,7 +94,8 @@ class PlannerCore:
         self._send: Send | None = None
         self._out: CycleOutput | None = None
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
-                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0}
+                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "time_jumps": 0,
+                      "dropped_across_jump": 0}
 
     # -- state ------------------------------------------------------------------------------------
     @property
@@ -133,12 +137,29 @@ class PlannerCore:
             return self.robot.joint_names, self.robot.tf_prefix, "joint_states"
         return _ur_names(self.robot), self.settings.other_arm_tf_prefix, "other arm joint_states"
 
-    def on_state(self, arm: Arm, q: np.ndarray, *, recv_s: float | None = None, stamp_s: float = 0.0,
-                 v: np.ndarray | None = None) -> None:
+    @property
+    def timeline(self) -> Timeline:
+        """The node clock's timeline (its jumps and epochs)."""
+        return self.jumps.timeline
+
+    def receipt(self, recv_s: float | None = None) -> Receipt:
+        """A message arrives: the clock's epoch, then the receipt time ``recv_s`` (None: now)."""
+        epoch = self.jumps.timeline.epoch
+        return Receipt(epoch, self.clock() if recv_s is None else recv_s)
+
+    def on_state(self, arm: Arm, q: np.ndarray, *, receipt: Receipt | None = None, recv_s: float | None = None,
+                 stamp_s: float = 0.0, v: np.ndarray | None = None) -> None:
         """A joint state of ``arm``: ``q`` (6,) [rad], ``v`` (6,) [rad/s] or None, stamped
-        ``stamp_s``, received at ``recv_s`` (node clock; None: now)."""
-        t = self.clock() if recv_s is None else recv_s
-        (self.own if Arm(arm) == Arm.OWN else self.other).update(t, q, stamp_s, v)
+        ``stamp_s``, received at ``receipt`` (or at ``recv_s``, node clock; None: now). A state
+        received across a jump of the clock is dropped; fresh ones come next."""
+        r = receipt or self.receipt(recv_s)
+        self.jumps.update(self.own if Arm(arm) == Arm.OWN else self.other, r, q, stamp_s, v)
+
+    def on_time_jump(self, after_s: float, delta_s: float) -> TimeJump | None:
+        """The clock jumped by ``delta_s`` to ``after_s`` (its jump callback, any thread): the
+        time-based state is reset at once; the next cycle holds and reports it. None when the
+        jump was seen already."""
+        return self.jumps.report(after_s, delta_s)
 
     def on_bad_input(self, arm: Arm, reason: str, recv_s: float | None = None) -> InputFault:
         """A refused joint state of ``arm``: recorded as its input fault, reported by the cycle."""
@@ -202,10 +223,15 @@ class PlannerCore:
         return seg is not None and not seg.is_hold and now < seg.end_s
 
     # -- commands: they leave the cycle through ``send`` only ---------------------------------------
-    def _emit(self, cmd: Command) -> None:
+    def _emit(self, cmd: Command) -> bool:
+        """Send ``cmd``; a segment planned before a jump of the clock is not (False)."""
+        if cmd.kind == CommandKind.TRAJECTORY and self.jumps.stale:
+            self.stats["dropped_across_jump"] += 1
+            return False
         self._out.commands.append(cmd)
         if self._send is not None:
             self._send(cmd)  # published now, not at the end of the cycle
+        return True
 
     def _hold(self, q: np.ndarray, reason: str) -> None:
         latest = self.own.latest()  # the freshest state, not the cycle's snapshot
@@ -219,6 +245,10 @@ class PlannerCore:
     def _accept(self, q_start: np.ndarray, p: Planned) -> None:
         """The publish gate, then the segment is sent and becomes the running one."""
         out, s, now = self._out, self.settings, self.clock()
+        if self.jumps.stale:  # planned on a timeline the clock has left
+            self.stats["dropped_across_jump"] += 1
+            out.events.append(f"{p.kind} segment dropped: planned before the clock jumped")
+            return
         why = unsafe_reason(p.traj, q_start, lower=self.robot.lower, upper=self.robot.upper,
                             velocity_limits=self.robot.velocity_limits, own=self.own, now_s=now,
                             state_timeout_s=s.joint_state_timeout_s, start_tolerance_rad=s.start_tolerance_rad,
@@ -231,7 +261,8 @@ class PlannerCore:
             if st is not None:
                 self._hold(st[1], why)
             return
-        self._emit(Command(CommandKind.TRAJECTORY, q_start.copy(), p.traj))
+        if not self._emit(Command(CommandKind.TRAJECTORY, q_start.copy(), p.traj)):
+            return
         self.segment = ActiveSegment(p.traj, self.clock(), np.asarray(p.target, dtype=float).copy(), p.kind)
         self.stats["segments"] += 1
         if p.kind not in (SegmentKind.RETREAT, SegmentKind.ESCAPE) and (
@@ -285,9 +316,17 @@ class PlannerCore:
         """Decide the pending goal requests; True when one was accepted (it preempts)."""
         s = self.settings
         preempt = False
-        for req, _t in self.inbox.take():
+        pending = self.inbox.take()
+        if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
+            out.events.append(self.goals.supersede(len(pending) - 1))
+            self.stats["superseded_goals"] = self.stats.get("superseded_goals", 0) + len(pending) - 1
+            pending = pending[-1:]
+        for req, _t in pending:
             d = decide_goal(req, self.robot, self.static_world, self.world, own[0] if own else None, self.cfg.ik,
                             self.cfg.robot.tool_frame, seed=s.seed)
+            if self.goals.same_again(d):  # the current goal re-sent: no preemption, the segment goes on
+                out.events.append(self.goals.status[1])
+                continue
             if self.goals.apply(d):
                 self._allow_direct = True  # a new goal: the next PLS step may plan straight to it
             out.events.append(self.goal_status[1])
@@ -326,9 +365,34 @@ class PlannerCore:
             out.values["other_arm_padding_m"] = self.world.other_padding_m
         return pred, other_why, other_level
 
+    def _after_jump(self, out: CycleOutput, j: TimeJump) -> None:
+        """The cycle after a jump of the clock: report it once, hold the arm where it was last
+        measured, wait for fresh states (nothing is extrapolated across the jump)."""
+        self.stats["time_jumps"] += 1
+        text = (f"{j.describe()}: stale-input timers, the other arm's velocity window and the running "
+                "segment reset; holding until fresh joint states arrive")
+        self.log.warning(text)
+        out.events.append(text)
+        out.level, out.message = WARN, text
+        q = self.jumps.q_before
+        if self.segment is not None and q is not None:
+            self._hold(q, j.describe())
+        elif self.segment is not None:
+            self.segment = None
+
     def _cycle(self, out: CycleOutput) -> None:
         s = self.settings
         now = self.clock()
+        jump = self.jumps.begin_cycle(now)
+        if jump is not None:
+            self._after_jump(out, jump)
+            return
+        if self.jumps.awaiting_fresh:
+            fresh, why = self.jumps.fresh(s.other_arm_enabled)
+            if not fresh:
+                out.level, out.message = WARN, why
+                return
+            out.events.append("fresh joint states after the clock jump: planning again")
         own = self.own_state()
         preempt = self._take_goals(out, own, now)
         # inputs good and fresh?

@@ -157,6 +157,19 @@ class GoalState:
         self.status = (Level.ERROR, f"goal {self.seq} rejected: {d.reason}")
         return False
 
+    def supersede(self, n: int) -> str:
+        """``n`` goals of a burst are left out unvalidated (only the latest is decided)."""
+        self.seq += n
+        return f"{n} goal(s) superseded by goal {self.seq + 1} before validation"
+
+    def same_again(self, d: GoalDecision) -> bool:
+        """``d`` accepts the goal already pursued: counted and reported, nothing else changes."""
+        if not (d.accepted and self.q is not None and np.array_equal(d.q, self.q)):
+            return False
+        self.seq += 1
+        self.status = (Level.OK, f"goal {self.seq} accepted ({d.source}): the current goal, kept")
+        return True
+
     def drop(self) -> None:
         self.q = None
         self.source = ""

@@ -53,6 +53,11 @@ class InputFaults:
             self.count += 1
             return f
 
+    def clear(self) -> None:
+        """Forget the faults (the clock jumped: their times are on the old timeline)."""
+        with self._lock:
+            self._faults.clear()
+
     def latest(self, arm: Arm) -> InputFault | None:
         with self._lock:
             return self._faults.get(Arm(arm))

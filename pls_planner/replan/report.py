@@ -108,6 +108,7 @@ def cycle_values(stats: dict[str, int], faults: dict[str, Any], goals: Any, mode
         "goal_reached": goals.reached,
         "segments": stats["segments"], "holds": stats["holds"],
         "rejected_segments": stats["rejected_segments"],
+        "time_jumps": stats["time_jumps"],
         "mode": mode,
     })
     return values

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import sys
 import threading
+import time
 import traceback
 from collections import deque
 from typing import Any
@@ -38,8 +39,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import JumpThreshold, TimeJump
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -144,6 +148,7 @@ class PlsPlannerNode(Node):
             cpus = pin_process(parse_cpu_list(settings.cpu_affinity))
             self.get_logger().info(f"pinned to CPU(s) {sorted(cpus)} (node.cpu_affinity)")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
+        self.feed = pm.StateFeed(self.core, deserialize=lambda raw: deserialize_message(raw, JointState))
         self.robot = robot
         self._flat = flat
         self._dirty = False
@@ -156,15 +161,17 @@ class PlsPlannerNode(Node):
         self._timer_group = MutuallyExclusiveCallbackGroup()
         s = settings
         own_topic, other_topic = s.joint_states_topic, s.other_arm_joint_states_topic
+        # joint states raw (serialized): the core reads the arm's joints in place, whatever else the
+        # message carries (pls_msgs_py.JointStateDecoder)
         if s.other_arm_enabled and other_topic == own_topic:
             self.create_subscription(JointState, own_topic, self._on_both, qos_profile_sensor_data,
-                                     callback_group=self._sub_group)
+                                     callback_group=self._sub_group, raw=True)
         else:
             self.create_subscription(JointState, own_topic, self._on_joint_state, qos_profile_sensor_data,
-                                     callback_group=self._sub_group)
+                                     callback_group=self._sub_group, raw=True)
             if s.other_arm_enabled:
                 self.create_subscription(JointState, other_topic, self._on_other, qos_profile_sensor_data,
-                                         callback_group=self._sub_group)
+                                         callback_group=self._sub_group, raw=True)
         self.create_subscription(PoseStamped, "~/goal_pose", self._on_goal_pose, RELIABLE, callback_group=self._sub_group)
         self.create_subscription(JointState, "~/goal_joints", self._on_goal_joints, RELIABLE,
                                  callback_group=self._sub_group)
@@ -174,6 +181,15 @@ class PlsPlannerNode(Node):
         self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._bad_input_logged: dict[str, float] = {}  # kind -> when last logged
+        self._goal_cycle_s = -math.inf  # when a goal last started a cycle (time.monotonic)
+        # jumps of the clock (use_sim_time: a looped bag restarting, a replay resumed or seeked)
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        forward_s = max(0.5, 5.0 * s.cycle_period_s)
+        self.core.timeline.forward_jump_s = forward_s if sim_time else 0.0
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=int(forward_s * 1e9)),
+                          min_backward=Duration(nanoseconds=-int(self.core.timeline.backward_tolerance_s * 1e9)),
+                          on_clock_change=False), post_callback=self._on_time_jump)
         self.get_logger().info(
             f"pls_planner ready: mode {'PLS' if self.core.pls is not None else 'RRTConnect fallback'}, "
             f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
@@ -206,26 +222,30 @@ class PlsPlannerNode(Node):
             self.get_logger().error(f"ignoring {what}: {exc}")
 
     # -- callbacks ------------------------------------------------------------------------------
-    # messages are converted here (pls_msgs_py.to_core); the core gets arrays and core types
-    def _on_joint_state(self, msg: JointState) -> None:
+    # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized) and read in
+    # place; the core notes the clock's epoch and reads the receipt time itself
+    def _on_joint_state(self, msg: bytes) -> None:
         try:
-            pm.deliver_joint_state(self.core, Arm.OWN, msg, self.now_s())
+            self.feed.deliver(Arm.OWN, msg)
         except PlsError as exc:
             self._bad_input(self.core.settings.joint_states_topic, exc)
 
-    def _on_other(self, msg: JointState) -> None:
+    def _on_other(self, msg: bytes) -> None:
         try:
-            pm.deliver_joint_state(self.core, Arm.OTHER, msg, self.now_s())
+            self.feed.deliver(Arm.OTHER, msg)
         except PlsError as exc:
             self._bad_input(self.core.settings.other_arm_joint_states_topic, exc)
 
-    def _on_both(self, msg: JointState) -> None:
-        t = self.now_s()
+    def _on_both(self, msg: bytes) -> None:
         for arm in (Arm.OWN, Arm.OTHER):
             try:
-                pm.deliver_joint_state(self.core, arm, msg, t)
+                self.feed.deliver(arm, msg)
             except PlsError as exc:
                 self._bad_input(f"joint_states ({arm} arm)", exc)
+
+    def _on_time_jump(self, jump: TimeJump) -> None:
+        if self.core.on_time_jump(self.now_s(), jump.delta.nanoseconds * 1e-9) is not None:
+            self._bad_input_logged.clear()  # their times are on the old timeline
 
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self.core.submit_goal(pm.goal_request("pose", msg, self.robot))
@@ -236,7 +256,13 @@ class PlsPlannerNode(Node):
         self._cycle_now()
 
     def _cycle_now(self) -> None:
-        """Run a cycle now (a new goal), and restart the timer's period from here."""
+        """Run a cycle now (a new goal), and restart the timer's period from here. Goals in a
+        burst start at most one cycle per period; the timer's next cycle takes the latest of the
+        others (the cycle validates only the latest pending goal)."""
+        t = time.monotonic()
+        if t - self._goal_cycle_s < self.core.settings.cycle_period_s:
+            return
+        self._goal_cycle_s = t
         self.timer.reset()
         self._on_timer()
 
