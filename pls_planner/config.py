@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -23,10 +24,14 @@ NODE_NAME = "pls_planner"
 
 
 def share_dir() -> Path:
-    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, or the
-    installed ``share/pls_planner`` of a colcon workspace."""
+    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, the
+    ``share/pls_planner`` of a pip install (a venv's prefix), or the installed
+    ``share/pls_planner`` of a colcon workspace."""
     if (PACKAGE_ROOT / "urdf").is_dir():
         return PACKAGE_ROOT
+    prefix_share = Path(sys.prefix) / "share" / "pls_planner"
+    if (prefix_share / "urdf").is_dir():
+        return prefix_share
     try:  # installed by colcon: data files live in the ament share directory
         from ament_index_python.packages import get_package_share_directory
 

@@ -8,6 +8,8 @@ comparable (the log-normal density includes its 1/t Jacobian).
 
 t_q, the q-quantile (paper III-D: t95 with c(t95) = 0.95), from the analytic inverse CDF:
 normal ``max(0, mu + z_q sigma)``, log-normal ``exp(mu + z_q sigma)``, z_q = Phi^-1(q).
+
+The losses need torch (imported when called); the quantiles work on numpy arrays without it.
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ import math
 from statistics import NormalDist
 
 import numpy as np
-import torch
 
 from ..errors import ConfigError
 
@@ -40,6 +41,8 @@ def z_of(confidence: float) -> float:
 
 
 def _log_sf_std(z: torch.Tensor) -> torch.Tensor:
+    import torch
+
     return torch.special.log_ndtr(-z)
 
 
@@ -48,6 +51,8 @@ def nll(values: torch.Tensor, censored: torch.Tensor, mu: torch.Tensor, sigma: t
     """Per-run negative log-likelihood. ``values``, ``censored``: (B, N); ``mu``, ``sigma``: (B,)
     or (B, 1) in the family's parameter space (log-space for log-normal). Censored runs: the
     value is the censoring point and -log S(value) is returned. -> (B, N)."""
+    import torch
+
     mu = mu.reshape(-1, 1)
     sigma = sigma.reshape(-1, 1)
     if family == "lognormal":
@@ -91,9 +96,9 @@ def quantile_from_z(mu, sigma, z, family: str):
     torch: normal ``max(0, mu + z sigma)``; log-normal ``exp(mu + z sigma)``."""
     x = mu + z * sigma
     if family == "lognormal":
-        return np.exp(x) if isinstance(x, np.ndarray) else torch.exp(x)
+        return np.exp(x) if isinstance(x, (np.ndarray, float)) else x.exp()
     if family == "normal":
-        return np.maximum(x, 0.0) if isinstance(x, np.ndarray) else x.clamp_min(0.0)
+        return np.maximum(x, 0.0) if isinstance(x, (np.ndarray, float)) else x.clamp_min(0.0)
     raise ConfigError(f"unknown distribution {family!r}; known: {list(FAMILIES)}")
 
 

@@ -12,6 +12,10 @@ Typical use per planning cycle::
 The goal-to-sample metric queries the estimator with ``from_q = goal``, ``to_q = candidate``,
 the orientation of the dataset's "goal" labels. :meth:`SubgoalModel.propose` does the three
 calls at once (one decoder pass, one estimator pass over 2n pairs).
+
+The networks run in onnxruntime from the model's ONNX export (``onnx/``, written by ``pls
+train``), or in torch from ``weights.pt`` when there is no export (:mod:`.runtime`,
+``backend``). Nothing here imports torch.
 """
 
 from __future__ import annotations
@@ -21,13 +25,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from ..errors import NonFiniteError, ShapeError
 from ..scene import Scene
 from . import distributions as dist
+from .calibration import ConformalCorrection
 from .encoding import VoxelEncoder
-from .model_file import load_net
+from .model_file import check_robot, read_meta, read_model_config
+from .runtime import open_backend
 
 NDOF = 6
 
@@ -63,13 +68,13 @@ class Proposal:
 class SubgoalModel:
     """A loaded ``models/NAME/`` directory. Not thread-safe (one voxel encoder / robot)."""
 
-    def __init__(self, loaded, robot):
-        self._loaded = loaded
-        self.net = loaded.net
-        self.cfg = loaded.cfg
-        self.conformal = loaded.conformal
-        self.meta: dict[str, Any] = loaded.meta
-        self.path: Path = loaded.path
+    def __init__(self, path: Path, meta: dict[str, Any], cfg, conformal: ConformalCorrection, net, robot):
+        self.path = path
+        self.meta = meta
+        self.cfg = cfg
+        self.conformal = conformal
+        self.net = net  # a runtime backend: OnnxNet or TorchNet
+        self.backend: str = net.name
         self.robot = robot
         self.lower = np.asarray(robot.lower, dtype=float)
         self.upper = np.asarray(robot.upper, dtype=float)
@@ -78,23 +83,26 @@ class SubgoalModel:
         self.embedding_dim = self.cfg.model.env_dim
 
     @classmethod
-    def load(cls, path: str | Path, robot=None) -> "SubgoalModel":
-        """Load and check ``path`` (raises ModelFileError); ``robot``: default the shipped UR10e."""
+    def load(cls, path: str | Path, robot=None, backend: str = "auto") -> "SubgoalModel":
+        """Load and check ``path`` (raises ModelFileError); ``robot``: default the shipped UR10e;
+        ``backend``: ``auto`` (the ONNX export when it is there and onnxruntime is installed,
+        else torch), ``onnx`` or ``torch``."""
         if robot is None:
             from ..robot import Robot
 
             robot = Robot()
-        return cls(load_net(path, robot), robot)
+        d = Path(path)
+        meta = read_meta(d)
+        check_robot(d, meta, robot)
+        cfg = read_model_config(d, meta)
+        net = open_backend(d, meta, robot, backend)
+        return cls(d, meta, cfg, ConformalCorrection.from_json(meta.get("conformal") or {}), net, robot)
 
-    @staticmethod
-    def set_threads(n: int) -> None:
-        """torch's intra-op threads (process-wide). One thread: on a loaded machine more threads
-        wait for each other, and one scene encoding took 85-110 ms with 2 on 2 busy cores
-        against 0.7 ms with 1 (``pls.inference_threads``)."""
-        if n < 1:
-            raise ValueError(f"threads must be >= 1, got {n}")
-        if torch.get_num_threads() != n:
-            torch.set_num_threads(n)
+    def set_threads(self, n: int) -> None:
+        """Intra-op threads of the backend. One thread: on a loaded machine more threads wait for
+        each other, and one scene encoding took 85-110 ms with 2 on 2 busy cores against 0.7 ms
+        with 1 (``pls.inference_threads``)."""
+        self.net.set_threads(n)
 
     # -- environment -----------------------------------------------------------------------
     def voxelize(self, scene: Scene) -> np.ndarray:
@@ -103,34 +111,32 @@ class SubgoalModel:
 
     def encode_voxels(self, voxels: np.ndarray) -> np.ndarray:
         """(nx, ny, nz) occupancy -> (E,) float32 embedding."""
-        v = torch.from_numpy(np.ascontiguousarray(voxels, dtype=np.float32))[None]
-        with torch.inference_mode():
-            return self.net.env(v)[0].numpy().copy()
+        v = np.ascontiguousarray(voxels, dtype=np.float32)[None]
+        return np.array(self.net.embed(v)[0], dtype=np.float32)
 
     def encode(self, scene: Scene) -> np.ndarray:
         """Scene -> (E,) float32 environment embedding."""
         return self.encode_voxels(self.voxelize(scene))
 
-    def _emb(self, embedding) -> torch.Tensor:
+    def _emb(self, embedding) -> np.ndarray:
         e = np.asarray(embedding, dtype=np.float32)
         if e.shape != (self.embedding_dim,):
             raise ShapeError(f"embedding: expected ({self.embedding_dim},) from encode(), got shape {e.shape}")
-        return torch.from_numpy(e)[None]
+        return np.ascontiguousarray(e[None])
 
     # -- CVAE ------------------------------------------------------------------------------
-    def _sample_t(self, emb: torch.Tensor, start: np.ndarray, goal: np.ndarray, n: int, rng) -> np.ndarray:
+    def _sample_t(self, emb: np.ndarray, start: np.ndarray, goal: np.ndarray, n: int, rng) -> np.ndarray:
         if int(n) < 1:
             raise ShapeError(f"n must be >= 1, got {n}")
-        z = torch.from_numpy(_rng(rng).standard_normal((int(n), self.latent_dim)).astype(np.float32))
-        x = self.net.sample(emb, torch.from_numpy(start)[None], torch.from_numpy(goal)[None], z)
-        return np.clip(x.numpy().astype(np.float64), self.lower, self.upper)
+        z = _rng(rng).standard_normal((int(n), self.latent_dim)).astype(np.float32)
+        x = self.net.sample(emb, start[None], goal[None], z)
+        return np.clip(x.astype(np.float64), self.lower, self.upper)
 
     def sample(self, embedding, start, goal, n: int, rng=None) -> np.ndarray:
         """n subgoal candidates f(z, c), z ~ N(0, I): (n, 6) [rad] clipped to the joint limits.
         ``rng``: a numpy Generator, a seed, or None (fresh entropy)."""
         s, g = _q(start, "start", False), _q(goal, "goal", False)
-        with torch.inference_mode():
-            return self._sample_t(self._emb(embedding), s, g, n, rng)
+        return self._sample_t(self._emb(embedding), s, g, n, rng)
 
     # -- temporal estimates --------------------------------------------------------------
     def _z(self, quantity: str, family: str, confidence: float, conformal: bool) -> float:
@@ -138,7 +144,7 @@ class SubgoalModel:
             return self.conformal.z_for(quantity, family, confidence)
         return dist.z_of(confidence)
 
-    def _pairs(self, from_q, to_q) -> tuple[torch.Tensor, torch.Tensor]:
+    def _pairs(self, from_q, to_q) -> tuple[np.ndarray, np.ndarray]:
         f, t = _q(from_q, "from_q", True), _q(to_q, "to_q", True)
         if f.shape[0] != t.shape[0]:
             if f.shape[0] == 1:
@@ -147,16 +153,16 @@ class SubgoalModel:
                 t = np.broadcast_to(t, f.shape)
             else:
                 raise ShapeError(f"from_q has {f.shape[0]} rows and to_q {t.shape[0]}; give equal B or one row")
-        return torch.from_numpy(np.ascontiguousarray(f)), torch.from_numpy(np.ascontiguousarray(t))
+        return np.ascontiguousarray(f), np.ascontiguousarray(t)
 
     def distribution(self, embedding, from_q, to_q, quantity: str = "time", dist_name: str = "lognormal"
                      ) -> tuple[np.ndarray, np.ndarray]:
         """(mu, sigma) (B,) of the estimated distribution (log-space for log-normal; seconds or
         checks for normal)."""
         f, t = self._pairs(from_q, to_q)
-        with torch.inference_mode():
-            mu, sigma = self.net.distribution(self._emb(embedding), f, t, quantity, dist_name)
-        return mu.numpy().astype(np.float64), sigma.numpy().astype(np.float64)
+        dist.check_family(dist_name)
+        mu, sigma = self.net.distribution(self._emb(embedding), f, t, quantity, dist_name)
+        return mu.astype(np.float64), sigma.astype(np.float64)
 
     def quantile(self, embedding, from_q, to_q, quantity: str = "time", dist: str = "lognormal",
                  confidence: float = 0.95, conformal: bool = True) -> np.ndarray:
@@ -180,13 +186,12 @@ class SubgoalModel:
         """n candidates and both metrics of III-D in one pass."""
         s, g = _q(start, "start", False), _q(goal, "goal", False)
         z = self._z(quantity, dist, confidence, conformal)
-        with torch.inference_mode():
-            emb = self._emb(embedding)
-            cand = self._sample_t(emb, s, g, n, rng)
-            c32 = torch.from_numpy(cand.astype(np.float32))
-            origins = torch.from_numpy(np.repeat(np.stack([s, g]), len(cand), axis=0))
-            mu, sigma = self.net.distribution(emb, origins, torch.cat((c32, c32)), quantity, dist)
-            tq = dist_quantile(mu.numpy().astype(np.float64), sigma.numpy().astype(np.float64), z, dist)
+        emb = self._emb(embedding)
+        cand = self._sample_t(emb, s, g, n, rng)
+        c32 = cand.astype(np.float32)
+        origins = np.repeat(np.stack([s, g]), len(cand), axis=0)
+        mu, sigma = self.net.distribution(emb, origins, np.concatenate((c32, c32)), quantity, dist)
+        tq = dist_quantile(mu.astype(np.float64), sigma.astype(np.float64), z, dist)
         return Proposal(cand, tq[: len(cand)], tq[len(cand):])
 
 

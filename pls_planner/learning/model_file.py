@@ -7,6 +7,10 @@ tensor of ``weights.pt`` and its sha256; the conformal correction; training fact
 metrics. :func:`load_net` checks all of that and raises :class:`~pls_planner.errors.ModelFileError`
 naming the file and the reason for a missing, corrupt or mismatched model. Other files in the
 directory (``checkpoint.pt``, ``metrics.csv``, ``loss_curves.png``) are not read by the loader.
+``onnx/`` is the export the node runs without torch (:mod:`.export`, :mod:`.runtime`).
+
+torch is imported only by :func:`save_model` and :func:`load_net`: reading and checking
+``model.json`` (:func:`read_meta`, :func:`check_robot`, :func:`read_model_config`) needs none.
 """
 
 from __future__ import annotations
@@ -20,12 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from ..errors import ConfigError, ModelFileError
 from .calibration import ConformalCorrection
 from .config import LearningConfig, learning_config_from_mapping
-from .models import PLSNet
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +59,7 @@ def robot_fingerprint(robot) -> dict[str, Any]:
     return {"name": str(model.name), "urdf_sha256": sha256_file(Path(robot.urdf_path)), "kinematics_sha256": kin}
 
 
-def state_shapes(net: torch.nn.Module) -> dict[str, list[int]]:
+def state_shapes(net: "torch.nn.Module") -> dict[str, list[int]]:
     return {k: list(v.shape) for k, v in net.state_dict().items()}
 
 
@@ -67,9 +69,11 @@ def _write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def save_model(out_dir: str | Path, net: PLSNet, cfg: LearningConfig, robot, conformal: ConformalCorrection,
+def save_model(out_dir: str | Path, net: "PLSNet", cfg: LearningConfig, robot, conformal: ConformalCorrection,
                training: dict[str, Any], metrics: dict[str, Any]) -> Path:
     """Write ``weights.pt`` then ``model.json`` (which names the weights' sha256) into ``out_dir``."""
+    import torch
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / (WEIGHTS + ".tmp")
@@ -93,7 +97,7 @@ def save_model(out_dir: str | Path, net: PLSNet, cfg: LearningConfig, robot, con
 
 @dataclass
 class LoadedModel:
-    net: PLSNet
+    net: Any  # a PLSNet
     cfg: LearningConfig
     conformal: ConformalCorrection
     meta: dict[str, Any]
@@ -136,9 +140,25 @@ def check_robot(path: Path, meta: dict[str, Any], robot) -> None:
                     path, str(want.get("urdf_sha256"))[:12], have["urdf_sha256"][:12])
 
 
+def read_model_config(d: Path, meta: dict[str, Any]) -> LearningConfig:
+    """The learning config stored in ``model.json``, checked against its grid and pe_levels."""
+    try:
+        cfg = learning_config_from_mapping(meta.get("config"), where=f"{d / META}: config")
+    except ConfigError as exc:
+        raise _fail(d, f"stored config is invalid: {exc}") from exc
+    if list(cfg.grid.shape) != list(meta.get("grid", {}).get("shape", [])) or cfg.model.pe_levels != meta.get("pe_levels"):
+        raise _fail(d, "grid/pe_levels in model.json disagree with its stored config")
+    return cfg
+
+
 def load_net(path: str | Path, robot=None) -> LoadedModel:
-    """Load and check a model directory. ``robot``: the arm it must match (default: the shipped
-    UR10e). Raises :class:`ModelFileError` for anything missing, corrupt or mismatched."""
+    """Load and check a model directory with its torch network. ``robot``: the arm it must
+    match (default: the shipped UR10e). Raises :class:`ModelFileError` for anything missing,
+    corrupt or mismatched."""
+    import torch
+
+    from .models import PLSNet
+
     d = Path(path)
     meta = read_meta(d)
     if robot is None:
@@ -146,12 +166,7 @@ def load_net(path: str | Path, robot=None) -> LoadedModel:
 
         robot = Robot()
     check_robot(d, meta, robot)
-    try:
-        cfg = learning_config_from_mapping(meta.get("config"), where=f"{d / META}: config")
-    except ConfigError as exc:
-        raise _fail(d, f"stored config is invalid: {exc}") from exc
-    if list(cfg.grid.shape) != list(meta.get("grid", {}).get("shape", [])) or cfg.model.pe_levels != meta.get("pe_levels"):
-        raise _fail(d, "grid/pe_levels in model.json disagree with its stored config")
+    cfg = read_model_config(d, meta)
     try:
         net = PLSNet(cfg, robot)
     except (ConfigError, ValueError, RuntimeError) as exc:
