@@ -1,6 +1,6 @@
 # pls_planner parameters: read by the ROS 2 node (--ros-args --params-file) and by every `pls`
 # command (--config). Units are in the names.
-pls_planner:
+/**:                     # every node name (a remapped __node keeps these values)
   ros__parameters:
     robot:
       urdf_path: ""            # empty: the shipped urdf/ur10e.urdf

@@ -1,7 +1,7 @@
 """Configuration: frozen dataclasses loaded from ``config/*.yaml``.
 
 One file serves the node and the CLIs: ``config/pls_planner.yaml`` is a ROS 2 parameter file
-(``pls_planner: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
+(``/**: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
 block, so ``ros2 run ... --params-file`` and ``pls plan --config`` see the same values. A plain
 mapping without the ROS wrapper is accepted too. Units are in the names.
 """

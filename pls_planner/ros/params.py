@@ -1,7 +1,7 @@
 """The node's parameters without ROS: names, defaults, ranges, descriptions and validation.
 
 Two groups, both ROS parameters of the ``pls_planner`` node and both read from
-``config/pls_planner.yaml`` (``pls_planner: ros__parameters:``):
+``config/pls_planner.yaml`` (``/**: ros__parameters:``):
 
 - the core configuration (``robot.*``, ``collision.*``, ``planning.*``, ``trajectory.*``, ``ik.*``,
   ``pls.*``, ``range_shaping.*``): flattened with dots, defaults from the shipped file, validated by
