@@ -17,6 +17,64 @@ from .errors import PlsError
 log = logging.getLogger("pls")
 
 
+class _Parser(argparse.ArgumentParser):
+    """A bad argument is one line, ``pls SUBCOMMAND: error: ...`` (naming the valid values),
+    and exit status 2; ``--help`` shows the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {v}")
+        return v
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def _variants(text: str) -> list[str]:
+    """``--variants``: comma-separated variant names, each checked by :meth:`Variant.parse`."""
+    from .pls import Variant
+
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    for n in names:
+        try:
+            Variant.parse(n)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return names
+
+
+def _family(text: str) -> str:
+    from .scene_families import FAMILIES
+
+    known = (*FAMILIES, "hard")
+    if text not in known:
+        raise argparse.ArgumentTypeError(f"unknown family {text!r}; choose from {', '.join(known)}")
+    return text
+
+
+COUNT = _int_at_least(1)
+COUNT0 = _int_at_least(0)
+
+
 def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help=f"parameter file (default {default_config_path()})")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -54,6 +112,7 @@ def _cmd_plan(args) -> int:
     shaping = None if args.no_range_shaping else cfg.range_shaping
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
+    records = solved = 0
     try:
         for item in iter_problems(args.problems):
             if isinstance(item, RecordError):
@@ -63,12 +122,14 @@ def _cmd_plan(args) -> int:
                 continue
             world = CollisionWorld(robot, item.scene, cfg.collision)
             v = validate_problem(world, item)
+            records += 1
             for run in range(args.runs):
                 if not v.ok:
                     rec = {"id": item.id, "run": run, "status": "invalid", "reason": v.reason, "time_s": 0.0,
                            "checks": 0, "path_length_rad": 0.0, "path": []}
                 else:
                     res = plan(world, item.start, item.goal, pcfg, shaping=shaping)
+                    solved += int(res.solved)
                     rec = {"id": item.id, "run": run, "status": res.status.value, "time_s": round(res.time_s, 6),
                            "checks": res.checks, "path_length_rad": round(res.path_length_rad, 6),
                            "planner": res.planner, "path": [[round(float(x), 6) for x in q] for q in res.path]}
@@ -77,38 +138,52 @@ def _cmd_plan(args) -> int:
     finally:
         if out is not sys.stdout:
             out.close()
+    if not solved:
+        log.error("no record could be planned (%d readable, none solved)", records)
+        return 1
     return 0
 
 
-def _cmd_bench(args) -> int:
-    if args.what == "models":
-        return _cmd_bench_models(args)
-    if args.what == "two-arm":
-        return _cmd_bench_two_arm(args)
-    if args.what == "soak":
-        from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
+def _write_json(path: str | None, r: dict) -> None:
+    if path:
+        Path(path).write_text(json.dumps(r, indent=2))
 
-        r = run_soak(600.0 if args.duration_s is None else args.duration_s, fallback=args.fallback, config=args.config)
-        print(format_soak(r))
-        main_json(r, args.json)
-        return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
+
+def _cmd_bench_collision(args) -> int:
+    """``pls bench collision``: state checks per second (pls_planner/bench.py)."""
+    from . import bench
+
+    r = bench.bench_collision(load_config(args.config), n_states=args.states)
+    print(bench.format_collision(r))
+    _write_json(args.json, r)
+    return 0
+
+
+def _cmd_bench_plan(args) -> int:
+    """``pls bench plan``: RRTConnect with and without range shaping on a problem file."""
     from . import bench
     from .scene import load_problems
 
     cfg = load_config(args.config)
-    if args.what == "collision":
-        print(bench.format_collision(bench.bench_collision(cfg, n_states=args.states)))
-    else:
-        problems, errors = load_problems(args.problems)
-        for e in errors:
-            log.error("%s", e)
-        if args.limit:
-            problems = problems[: args.limit]
-        r = bench.bench_plan(problems, cfg, runs=args.runs or 3)
-        print(bench.format_plan(r))
-        if args.json:
-            Path(args.json).write_text(json.dumps(r, indent=2))
-    return 0
+    problems, errors = load_problems(args.problems)
+    for e in errors:
+        log.error("%s", e)
+    if args.limit:
+        problems = problems[: args.limit]
+    r = bench.bench_plan(problems, cfg, runs=args.runs)
+    print(bench.format_plan(r))
+    _write_json(args.json, r)
+    return 0 if r["problems"] else 1
+
+
+def _cmd_bench_soak(args) -> int:
+    """``pls bench soak``: the node over DDS for a long run (pls_planner/ros/soak.py)."""
+    from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
+
+    r = run_soak(args.duration_s, fallback=args.fallback, config=args.config)
+    print(format_soak(r))
+    main_json(r, args.json)
+    return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
 
 
 def _cmd_problems(args) -> int:
@@ -203,7 +278,7 @@ def _cmd_eval(args) -> int:
     if args.quick:
         problems, runs = problems[: args.quick_problems], min(runs, 2)
     model = SubgoalModel.load(_resolve_model_dir(args.model or cfg.pls.model_dir))
-    variants = [v for v in args.variants.split(",") if v] if args.variants else list(DEFAULT_VARIANTS)
+    variants = args.variants or list(DEFAULT_VARIANTS)
     summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
                        seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s)
     Path(args.out, "command.txt").write_text("pls " + " ".join(sys.argv[1:] if args.argv is None else args.argv) + "\n")
@@ -250,6 +325,9 @@ def _cmd_train(args) -> int:
     r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
     print(f"{r.model_dir}: {r.stopped}")
     print(format_metrics(r.metrics))
+    from .learning.export import export_onnx
+
+    print(f"ONNX export for the node's runtime: {export_onnx(r.model_dir).parent}")
     return 0
 
 
@@ -270,12 +348,11 @@ def _cmd_bench_two_arm(args) -> int:
 
         model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(_resolve_model_dir(args.model)))))
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
-                            duration_s=30.0 if args.duration_s is None else args.duration_s)
+                            duration_s=args.duration_s)
     print(format_two_arm(summary))
     if args.out:
         print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
-    if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=2))
+    _write_json(args.json, summary)
     return 0
 
 
@@ -286,13 +363,18 @@ def _cmd_bench_models(args) -> int:
     model = args.model or str(share_dir() / "models" / "pls_v0")
     r = bench_models(model, n=args.candidates, repeats=args.repeats)
     print(format_bench(r))
-    if args.json:
-        Path(args.json).write_text(json.dumps(r, indent=2))
+    _write_json(args.json, r)
     return 0
 
 
 def _cmd_models(args) -> int:
-    """``pls models evaluate``: held-out quality of the generated candidates (model card)."""
+    """``pls models evaluate``: held-out quality of the generated candidates (model card);
+    ``pls models export``: (re)write the ONNX export that the node runs (learning/export.py)."""
+    if args.what == "export":
+        from .learning.export import export_onnx
+
+        print(f"wrote {export_onnx(_resolve_model_dir(args.model or 'models/pls_v0')).parent}")
+        return 0
     from .learning.candidates import evaluate_candidates, format_candidates
     from .learning.inference import SubgoalModel
     from .robot import Robot
@@ -312,8 +394,51 @@ def _cmd_models(args) -> int:
     return 0
 
 
+def _add_bench(sub) -> None:
+    """``pls bench NAME``: one subcommand per benchmark, each with its own options. A new one is
+    a ``_cmd_bench_NAME(args)`` and a ``bench(...)`` call here."""
+    b = sub.add_parser("bench", help="benchmarks, one subcommand each (pls bench NAME --help)",
+                       description="Benchmarks: each prints figures and ratios against a baseline measured in the same run.")
+    bs = b.add_subparsers(dest="benchmark", required=True, metavar="NAME")
+
+    def bench(name: str, fn, text: str) -> argparse.ArgumentParser:
+        p = bs.add_parser(name, help=text, description=text)
+        p.add_argument("--json", help="also write the figures as JSON here")
+        _add_config(p)
+        p.set_defaults(fn=fn)
+        return p
+
+    p = bench("collision", _cmd_bench_collision, "collision checks per second: broad phase vs every pair, single vs batch")
+    p.add_argument("--states", type=COUNT, default=20000, help="random states checked (20000)")
+
+    p = bench("plan", _cmd_bench_plan, "RRTConnect on a problem file, with and without range shaping")
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
+    p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
+    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+
+    p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
+    p.add_argument("--model", help="model directory (default models/pls_v0)")
+    p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
+    p.add_argument("--repeats", type=COUNT, default=200, help="timed calls per figure (200)")
+
+    p = bench("two-arm", _cmd_bench_two_arm, "the node's cycle in closed loop on randomized two-arm scenarios, "
+              "PLS against the RRTConnect fallback on the same scenarios")
+    p.add_argument("--runs", type=COUNT, default=None, help="scenarios (100; 3 with --quick)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first scenario (run i: seed + i)")
+    p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
+                   help="PLS, the RRTConnect fallback, or both on the same scenarios (default)")
+    p.add_argument("--model", help="model directory (default pls.model_dir of the config)")
+    p.add_argument("--duration-s", type=_positive_float, default=30.0, help="give up a run after this, simulated (30)")
+    p.add_argument("--out", help="write summary.json, runs.csv, cycles.csv and two_arm.png here")
+    p.add_argument("--quick", action="store_true", help="3 runs unless --runs")
+
+    p = bench("soak", _cmd_bench_soak, "the node over DDS beside the simulated driver and other arm, for a long run")
+    p.add_argument("--duration-s", type=_positive_float, default=600.0, help="how long [s] (600)")
+    p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pls", description="PLS planner tools for the UR10e")
+    ap = _Parser(prog="pls", description="PLS planner tools for the UR10e")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("check", help="validate a problem file: one line per problem")
@@ -324,48 +449,29 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="plan every problem of a file; JSON Lines, one per run")
     p.add_argument("problems")
     p.add_argument("--planner", choices=["rrtconnect", "bitstar"])
-    p.add_argument("--time-limit-s", type=float)
-    p.add_argument("--runs", type=int, default=1)
+    p.add_argument("--time-limit-s", type=_positive_float)
+    p.add_argument("--runs", type=COUNT, default=1)
     p.add_argument("--seed", type=int, help="OMPL's process-wide seed (0: OMPL picks)")
     p.add_argument("--no-range-shaping", action="store_true", help="plan over the full joint range")
     p.add_argument("--out", help="output file (default stdout)")
     _add_config(p)
     p.set_defaults(fn=_cmd_plan)
 
-    p = sub.add_parser("bench", help="benchmarks: collision checking, planning, models, two-arm closed loop, the node's soak")
-    p.add_argument("what", choices=["collision", "plan", "models", "two-arm", "soak"])
-    p.add_argument("--duration-s", type=float, default=None,
-                   help="soak: how long [s] (600); two-arm: give up a run after this, simulated (30)")
-    p.add_argument("--fallback", action="store_true", help="soak: RRTConnect fallback instead of PLS")
-    p.add_argument("--model", help="models: model directory (default models/pls_v0)")
-    p.add_argument("--candidates", type=int, default=64, help="models: candidates per batch")
-    p.add_argument("--repeats", type=int, default=200, help="models: timed calls per figure")
-    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
-    p.add_argument("--runs", type=int, default=None, help="plan: runs per problem (3); two-arm: scenarios (100)")
-    p.add_argument("--seed", type=int, default=0, help="two-arm: seed of the first scenario (run i: seed + i)")
-    p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
-                   help="two-arm: PLS, the RRTConnect fallback, or both on the same scenarios (default)")
-    p.add_argument("--out", help="two-arm: write summary.json, runs.csv, cycles.csv and two_arm.png here")
-    p.add_argument("--quick", action="store_true", help="two-arm: 3 runs unless --runs")
-    p.add_argument("--limit", type=int, default=0, help="first N problems only")
-    p.add_argument("--states", type=int, default=20000)
-    p.add_argument("--json", help="also write the figures as JSON here")
-    _add_config(p)
-    p.set_defaults(fn=_cmd_bench)
+    _add_bench(sub)
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
-    p.add_argument("--family", default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
+    p.add_argument("--family", type=_family, default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
                    "problems whose RRTConnect runs all take >= --min-time-s")
-    p.add_argument("--runs", type=int, default=5, help="hard: RRTConnect runs that must all be slow")
-    p.add_argument("--min-time-s", type=float, default=0.05, help="hard: the slowness threshold")
-    p.add_argument("--count", type=int, default=50)
+    p.add_argument("--runs", type=COUNT, default=5, help="hard: RRTConnect runs that must all be slow")
+    p.add_argument("--min-time-s", type=_positive_float, default=0.05, help="hard: the slowness threshold")
+    p.add_argument("--count", type=COUNT, default=50)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--prefix", default="p")
-    p.add_argument("--solve-time-limit-s", type=float, default=2.0)
+    p.add_argument("--solve-time-limit-s", type=_positive_float, default=2.0)
     p.add_argument("--add-reference", metavar="FILE", help="instead: store a reference path length in every "
                    "problem of FILE (best of --reference-runs BIT* runs), written to --out (may be FILE)")
-    p.add_argument("--reference-time-limit-s", type=float, default=10.0)
-    p.add_argument("--reference-runs", type=int, default=3)
+    p.add_argument("--reference-time-limit-s", type=_positive_float, default=10.0)
+    p.add_argument("--reference-runs", type=COUNT, default=3)
     p.add_argument("--out", required=True)
     _add_config(p)
     p.set_defaults(fn=_cmd_problems)
@@ -374,12 +480,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=["generate", "stats"])
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
-    p.add_argument("--requests", type=int, default=100)
+    p.add_argument("--requests", type=COUNT, default=100)
     p.add_argument("--dataset-config", default=None, help="default config/dataset.yaml")
     p.add_argument("--seed", type=int, help="override the dataset seed")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    p.add_argument("--workers", type=COUNT, default=None, help="local processes (default: all cores)")
     p.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local': start one here)")
-    p.add_argument("--max-shards", type=int, default=None, help="stop after this many new shards")
+    p.add_argument("--max-shards", type=COUNT, default=None, help="stop after this many new shards")
     p.add_argument("--png", help="histogram path (stats; default DIR/planning_times.png)")
     _add_config(p)
     p.set_defaults(fn=_cmd_dataset)
@@ -396,15 +502,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.set_defaults(fn=_cmd_train)
 
-    p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time)")
-    p.add_argument("what", choices=["evaluate"])
+    p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time); "
+                       "export: the ONNX graphs the node runs")
+    p.add_argument("what", choices=["evaluate", "export"])
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")
     p.add_argument("--split", default="test")
-    p.add_argument("--requests", type=int, default=40, help="held-out requests per dataset")
-    p.add_argument("--candidates", type=int, default=64)
-    p.add_argument("--measured", type=int, default=4, help="random collision-free candidates planned to, per request")
-    p.add_argument("--runs", type=int, default=3, help="RRTConnect runs per measured candidate")
+    p.add_argument("--requests", type=COUNT, default=40, help="held-out requests per dataset")
+    p.add_argument("--candidates", type=COUNT, default=64)
+    p.add_argument("--measured", type=COUNT0, default=4, help="random collision-free candidates planned to, per request")
+    p.add_argument("--runs", type=COUNT, default=3, help="RRTConnect runs per measured candidate")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="output JSON (default MODEL/candidates.json)")
     _add_config(p)
@@ -412,14 +519,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="Tables I and II of the paper: PLS variants vs RRTConnect")
     p.add_argument("problems")
-    p.add_argument("--variants", default="", help="comma-separated, e.g. RRTConnect,Random,B-L,B-N,B-L-S,B-N-S,G-L-S,G-N-S")
-    p.add_argument("--runs", type=int, default=10)
+    p.add_argument("--variants", type=_variants, default=None, help="comma-separated, e.g. RRTConnect,Random,B-L,B-N,B-L-S,B-N-S,G-L-S,G-N-S")
+    p.add_argument("--runs", type=COUNT, default=10)
     p.add_argument("--out", required=True)
     p.add_argument("--model", help="model directory (default: pls.model_dir of the config)")
     p.add_argument("--select-hard", action="store_true", help="keep problems whose RRTConnect runs all take >= 0.05 s")
     p.add_argument("--quick", action="store_true", help="few problems, 2 runs: finishes in a few minutes")
-    p.add_argument("--quick-problems", type=int, default=3)
-    p.add_argument("--baseline-time-limit-s", type=float, default=None,
+    p.add_argument("--quick-problems", type=COUNT, default=3)
+    p.add_argument("--baseline-time-limit-s", type=_positive_float, default=None,
                    help="RRTConnect baselines' limit per plan (default planning.time_limit_s; the paper's ran to success)")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a parameter of --config, e.g. --set pls.t_d_s=0.02 (repeatable)")

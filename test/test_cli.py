@@ -66,3 +66,56 @@ def test_demo_plans_the_bundled_problem(capsys):
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
     assert "example [full range]: solved" in out and "trajectory:" in out
+
+
+BAD_ARGS = [
+    (["eval", "x.jsonl", "--out", "o", "--variants", "B-L,Bogus"], "--variants", "RRTConnect, Random or B|G-L|N"),
+    (["problems", "--family", "bogus", "--out", "o"], "--family", "tabletop, shelf, two_arm, cage, mixed, hard"),
+    (["plan", "x.jsonl", "--runs", "0"], "--runs", "integer >= 1"),
+    (["plan", "x.jsonl", "--planner", "foo"], "--planner", "'rrtconnect', 'bitstar'"),
+    (["plan", "x.jsonl", "--time-limit-s", "-1"], "--time-limit-s", "number > 0"),
+    (["eval", "x.jsonl", "--out", "o", "--runs", "0"], "--runs", "integer >= 1"),
+    (["problems", "--count", "abc", "--out", "o"], "--count", "integer >= 1"),
+    (["dataset", "generate", "--out", "o", "--requests", "0"], "--requests", "integer >= 1"),
+    (["models", "evaluate", "--measured", "-1"], "--measured", "integer >= 0"),
+    (["bench", "nope"], "NAME", "'collision', 'plan', 'models', 'two-arm', 'soak'"),
+    (["bench", "plan", "--runs", "0"], "--runs", "integer >= 1"),
+    (["bench", "collision", "--states", "0"], "--states", "integer >= 1"),
+    (["bench", "two-arm", "--duration-s", "0"], "--duration-s", "number > 0"),
+    (["bench", "soak", "--duration-s", "nan"], "--duration-s", "number > 0"),
+]
+
+
+@pytest.mark.parametrize("argv,option,valid", BAD_ARGS, ids=[" ".join(a[:3]) for a, _, _ in BAD_ARGS])
+def test_a_bad_argument_is_one_error_line_naming_the_valid_values(argv, option, valid, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pls ") and option in err[0] and valid in err[0], err
+
+
+def test_plan_fails_when_no_record_could_be_planned(mixed_file, tmp_path, caplog):
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("\n".join(mixed_file.read_text().splitlines()[1:3]) + "\n")  # below the table; truncated
+    assert main(["plan", str(bad), "--out", str(tmp_path / "o.jsonl")]) == 1
+    assert "no record could be planned" in caplog.text
+    assert [json.loads(x)["status"] for x in (tmp_path / "o.jsonl").read_text().splitlines()] == ["invalid", "invalid"]
+
+
+def test_each_benchmark_is_a_subcommand_with_its_own_options(capsys):
+    from pls_planner.cli import build_parser
+
+    sub = next(a for a in build_parser()._subparsers._group_actions if a.dest == "command").choices["bench"]
+    names = next(a for a in sub._subparsers._group_actions if a.dest == "benchmark").choices
+    assert {"collision", "plan", "models", "two-arm", "soak"} <= set(names)
+    with pytest.raises(SystemExit):
+        main(["bench", "plan", "--help"])
+    text = capsys.readouterr().out
+    assert "--runs" in text and "--problems" in text and "--states" not in text and "--fallback" not in text
+
+
+def test_bench_plan_runs_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["bench", "plan", "--limit", "1", "--runs", "1", "--json", str(out)]) == 0
+    assert "range shaping" in capsys.readouterr().out and json.loads(out.read_text())["problems"] == 1

@@ -512,6 +512,10 @@ def test_cli_train_and_bench_models(tiny_ds, tmp_path, capsys):
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "coverage@0.95" in text and (out / "model.json").is_file()
+    assert "ONNX export" in text and (out / "onnx" / "manifest.json").is_file()  # what the node runs
+    from pls_planner.learning.inference import SubgoalModel
+
+    assert SubgoalModel.load(out).backend == "onnxruntime"
     assert main(["bench", "models", "--model", str(out), "--repeats", "3", "--candidates", "8"]) == 0
     text = capsys.readouterr().out
     assert "scene encoding" in text and "8 candidates" in text

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +83,20 @@ def _graphs(net) -> dict[str, tuple[torch.nn.Module, tuple, list[str], list[str]
     return out
 
 
+def _export_graphs(net, out: Path) -> dict[str, Any]:
+    graphs: dict[str, Any] = {}
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore", UserWarning)
+        for name, (module, args, inputs, outputs, dynamic) in _graphs(net).items():
+            path = out / f"{name}.onnx"
+            tmp = out / f"{name}.onnx.tmp"
+            torch.onnx.export(module.eval(), args, str(tmp), input_names=inputs, output_names=outputs,
+                              dynamic_shapes=dynamic, dynamo=True, external_data=False, verbose=False)
+            os.replace(tmp, path)
+            graphs[name] = {"file": path.name, "sha256": sha256_file(path), "inputs": inputs, "outputs": outputs}
+    return graphs
+
+
 def export_onnx(model_dir: str | Path, net=None) -> Path:
     """Write ``model_dir/onnx/`` from the model's ``weights.pt`` (or from ``net``, the network
     just saved there). Returns the manifest's path."""
@@ -91,17 +106,17 @@ def export_onnx(model_dir: str | Path, net=None) -> Path:
     net.eval()
     out = d / ONNX_DIR
     out.mkdir(parents=True, exist_ok=True)
-    graphs: dict[str, Any] = {}
-    with torch.no_grad():
-        for name, (module, args, inputs, outputs, dynamic) in _graphs(net).items():
-            path = out / f"{name}.onnx"
-            tmp = out / f"{name}.onnx.tmp"
-            torch.onnx.export(module.eval(), args, str(tmp), input_names=inputs, output_names=outputs,
-                              dynamic_shapes=dynamic, dynamo=True, external_data=False,
-                              verbose=False)
-            os.replace(tmp, path)
-            graphs[name] = {"file": path.name, "sha256": sha256_file(path), "inputs": inputs, "outputs": outputs}
-    manifest = {"format": ONNX_FORMAT, "format_version": ONNX_FORMAT_VERSION, "torch": torch.__version__, "weights_sha256": sha256_file(d / WEIGHTS), "graphs": graphs}
+    quiet = [logging.getLogger(n) for n in ("torch.onnx", "onnx_ir", "onnxscript")]
+    levels = [q.level for q in quiet]
+    for q in quiet:  # the exporter's per-pass INFO lines and optional-dependency notes
+        q.setLevel(logging.ERROR)
+    try:
+        graphs = _export_graphs(net, out)
+    finally:
+        for q, lvl in zip(quiet, levels):
+            q.setLevel(lvl)
+    manifest = {"format": ONNX_FORMAT, "format_version": ONNX_FORMAT_VERSION, "torch": torch.__version__,
+                "weights_sha256": sha256_file(d / WEIGHTS), "graphs": graphs}
     path = out / MANIFEST
     tmp = out / (MANIFEST + ".tmp")
     tmp.write_text(json.dumps(manifest, indent=1))
