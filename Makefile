@@ -15,6 +15,16 @@ $(STAMP): $(REQUIREMENTS) setup.py
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
+# colcon for the install check (test/test_install.py), in a venv of its own
+COLCON_VENV := .venv-colcon
+COLCON_STAMP := $(COLCON_VENV)/.installed-$(shell cat requirements/colcon.txt | sha1sum | cut -c1-12)
+
+$(COLCON_STAMP): requirements/colcon.txt
+	test -x $(COLCON_VENV)/bin/python || $(PYTHON) -m venv $(COLCON_VENV)
+	$(COLCON_VENV)/bin/python -m pip install -q -r requirements/colcon.txt
+	rm -f $(COLCON_VENV)/.installed-*
+	touch $(COLCON_STAMP)
+
 ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py
 RELIABILITY_TESTS := test/test_reliability.py
 
@@ -25,17 +35,20 @@ RELIABILITY_TESTS := test/test_reliability.py
 # in the summary (R), and a test that keeps failing still fails. The reliability tests get a process
 # of their own, as they did when some failed after test_node.py in the same process (before the
 # pinning and the settle rule for holds; not retried together since).
-test: $(STAMP)
-	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
+test: $(STAMP) $(COLCON_STAMP)
+	PLS_COLCON=$(COLCON_VENV)/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(RELIABILITY_TESTS)
 
 demo: $(STAMP)
 	$(PY) -m pls_planner.ros.demo --out out/demo
 
+# one line per benchmark; `pls bench NAME --help` lists each one's options
 bench: $(STAMP)
 	$(VENV)/bin/pls bench collision
 	$(VENV)/bin/pls bench plan
+	$(VENV)/bin/pls bench models --backend onnx
+	$(VENV)/bin/pls bench models --backend torch
 
 clean-venv:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(COLCON_VENV)

@@ -24,7 +24,8 @@ setup(
     packages=find_packages(exclude=["test", "test.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}", ["package.xml", "LICENSE"]),
+        *tree("launch", "*.launch.py"),
         *tree("config", "*.yaml"),
         *tree("urdf", "*.urdf"),
         *tree("models"),
@@ -32,11 +33,11 @@ setup(
     ],
     install_requires=["setuptools"],
     zip_safe=True,
-    maintainer="pls_planner maintainers",
-    maintainer_email="pls-planner@example.com",
+    maintainer="pls_planner project maintainers",
+    maintainer_email="pls-planner-maintainers@project.invalid",  # a project address, not a person's
     description="Planning with Learned Subgoals (PLS) for a UR10e beside a moving arm",
     license="BSD-3-Clause",
-    tests_require=["pytest"],
+    license_files=["LICENSE"],
     entry_points={
         "console_scripts": [
             "pls = pls_planner.cli:main",

@@ -361,7 +361,7 @@ def _cmd_bench_models(args) -> int:
     from .learning.bench import bench_models, format_bench
 
     model = args.model or str(share_dir() / "models" / "pls_v0")
-    r = bench_models(model, n=args.candidates, repeats=args.repeats)
+    r = bench_models(model, n=args.candidates, repeats=args.repeats, backend=args.backend)
     print(format_bench(r))
     _write_json(args.json, r)
     return 0
@@ -420,6 +420,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
     p.add_argument("--repeats", type=COUNT, default=200, help="timed calls per figure (200)")
+    p.add_argument("--backend", choices=["auto", "onnx", "torch"], default="auto",
+                   help="onnxruntime on the ONNX export (the node's; auto when there is one) or torch on weights.pt")
 
     p = bench("two-arm", _cmd_bench_two_arm, "the node's cycle in closed loop on randomized two-arm scenarios, "
               "PLS against the RRTConnect fallback on the same scenarios")

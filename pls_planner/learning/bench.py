@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import torch
 
 from .inference import SubgoalModel
 
@@ -33,19 +32,20 @@ def _median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 5) -> float:
     return float(np.median(ts) * 1e3)
 
 
-def bench_models(model_dir: str | Path, n: int = 64, repeats: int = 200, threads: int = 1, seed: int = 0) -> dict[str, Any]:
+def bench_models(model_dir: str | Path, n: int = 64, repeats: int = 200, threads: int = 1, seed: int = 0,
+                 backend: str = "auto") -> dict[str, Any]:
     """Median milliseconds: ``voxelize_ms`` (benchmark scene), ``voxelize_families_ms`` (mean and
     max over seeded scenes of each family), ``embed_ms``, ``encode_ms`` (both), and
-    ``propose_ms`` (n candidates + 2n t95)."""
+    ``propose_ms`` (n candidates + 2n t95). ``backend``: see :meth:`SubgoalModel.load`."""
     from ..bench import bench_scene
     from ..scene_families import FAMILIES, make_scene
 
-    torch.set_num_threads(threads)
-    model = SubgoalModel.load(model_dir)
+    model = SubgoalModel.load(model_dir, backend=backend)
+    model.set_threads(threads)
     scene = bench_scene(seed)
     vox = model.voxelize(scene)
-    r: dict[str, Any] = {"model": str(model_dir), "threads": threads, "n": n, "repeats": repeats,
-                         "cpu": os.cpu_count()}
+    r: dict[str, Any] = {"model": str(model_dir), "backend": model.backend, "threads": threads, "n": n,
+                         "repeats": repeats, "cpu": os.cpu_count()}
     r["voxelize_ms"] = _median_ms(lambda: model.voxelize(scene), repeats)
     r["embed_ms"] = _median_ms(lambda: model.encode_voxels(vox), repeats)
     r["encode_ms"] = _median_ms(lambda: model.encode(scene), repeats)
@@ -70,7 +70,7 @@ def bench_models(model_dir: str | Path, n: int = 64, repeats: int = 200, threads
 def format_bench(r: dict[str, Any]) -> str:
     fam = ", ".join(f"{k} {v['mean_ms']:.2f} (max {v['max_ms']:.2f})" for k, v in r["voxelize_families_ms"].items())
     return "\n".join([
-        f"model {r['model']}, torch threads {r['threads']}, {r['cpu']} cores, median of {r['repeats']} calls",
+        f"model {r['model']} in {r['backend']}, {r['threads']} thread(s), {r['cpu']} cores, median of {r['repeats']} calls",
         f"scene encoding:   {r['encode_ms']:.3f} ms  (voxelize {r['voxelize_ms']:.3f} ms + embedding net "
         f"{r['embed_ms']:.3f} ms; benchmark scene, 10 obstacles + 1 other arm)",
         f"  voxelize by family [ms]: {fam}",
