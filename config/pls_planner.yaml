@@ -59,7 +59,7 @@
       avoid_failed_rad: 0.0    # beyond the paper: candidates this near [rad] a subgoal that failed from the same state are not chosen again (0: off; 0.5 made no difference in session 4)
       line_check: false        # beyond the paper (variant suffix -V): straight segments to the goal and the best candidates first
       line_check_candidates: 16
-      inference_threads: 1     # torch threads for the model; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: torch's default)
+      inference_threads: 1     # threads of the model backend; more threads on a loaded 2-core machine made one encoding 85-110 ms instead of 0.7 ms (0: the backend's default)
     node:                      # the ROS node (pls_planner/ros/params.py lists every node.* parameter)
       cycle_period_s: 0.1      # replanning timer
       joint_states_topic: /joint_states

@@ -135,7 +135,7 @@ class SubgoalConfig:
     shortcut_path: bool = False  # ours: solve() shortens the whole path by greedy vertex skipping; its time counts in the path time
     line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
     line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
-    inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
+    inference_threads: int = 1  # intra-op threads of the model backend (onnxruntime or torch); 0: the backend's default
 
 
 @dataclass(frozen=True)

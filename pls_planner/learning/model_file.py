@@ -71,11 +71,15 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 def save_model(out_dir: str | Path, net: "PLSNet", cfg: LearningConfig, robot, conformal: ConformalCorrection,
                training: dict[str, Any], metrics: dict[str, Any]) -> Path:
-    """Write ``weights.pt`` then ``model.json`` (which names the weights' sha256) into ``out_dir``."""
+    """Write ``weights.pt`` then ``model.json`` (which names the weights' sha256) into ``out_dir``,
+    and remove its ``onnx/`` export of older weights (:func:`~.export.export_onnx` writes anew)."""
+    import shutil
+
     import torch
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(out / "onnx", ignore_errors=True)  # an export of the old weights; pls train writes the new one
     tmp = out / (WEIGHTS + ".tmp")
     torch.save(net.state_dict(), tmp)
     os.replace(tmp, out / WEIGHTS)

@@ -13,6 +13,9 @@ Topics (names are parameters, see :mod:`pls_planner.ros.params`):
   reliable), ``~/markers`` (visualization_msgs/MarkerArray), ``/diagnostics``
   (diagnostic_msgs/DiagnosticArray: cycle time, predicted and measured planning time, status).
 
+The model runs in onnxruntime from its ONNX export, without torch (docs/install.md). A bad
+parameter or parameter file stops the node at start with one FATAL line and exit status 2.
+
 Bad or stale input (NaN, missing or misnamed joints, no states, a stale other arm, rejected
 goals, a missing model) never crashes the node: it holds, publishes nothing unchecked and says
 why on ``/diagnostics`` (ERROR, or STALE for stale states); see README, *Reliability*.
