@@ -543,13 +543,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0), or a bad argument (2) after its one error line
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     if getattr(args, "command", "") == "eval":
         args.argv = list(argv) if argv is not None else None
     if getattr(args, "command", "") == "dataset":
         args.out = args.out_opt or args.out
         if not args.out:
-            build_parser().error("dataset: give the directory (stats DIR, or generate --out DIR)")
+            log.error("dataset: give the directory (stats DIR, or generate --out DIR)")
+            return 2
     logging.basicConfig(level=logging.DEBUG if getattr(args, "verbose", False) else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     try:

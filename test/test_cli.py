@@ -88,9 +88,7 @@ BAD_ARGS = [
 
 @pytest.mark.parametrize("argv,option,valid", BAD_ARGS, ids=[" ".join(a[:3]) for a, _, _ in BAD_ARGS])
 def test_a_bad_argument_is_one_error_line_naming_the_valid_values(argv, option, valid, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pls ") and option in err[0] and valid in err[0], err
 
@@ -109,8 +107,7 @@ def test_each_benchmark_is_a_subcommand_with_its_own_options(capsys):
     sub = next(a for a in build_parser()._subparsers._group_actions if a.dest == "command").choices["bench"]
     names = next(a for a in sub._subparsers._group_actions if a.dest == "benchmark").choices
     assert {"collision", "plan", "models", "two-arm", "soak"} <= set(names)
-    with pytest.raises(SystemExit):
-        main(["bench", "plan", "--help"])
+    assert main(["bench", "plan", "--help"]) == 0
     text = capsys.readouterr().out
     assert "--runs" in text and "--problems" in text and "--states" not in text and "--fallback" not in text
 
