@@ -180,7 +180,7 @@ def _cmd_bench_soak(args) -> int:
     """``pls bench soak``: the node over DDS for a long run (pls_planner/ros/soak.py)."""
     from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
 
-    r = run_soak(args.duration_s, fallback=args.fallback, config=args.config)
+    r = run_soak(args.duration_s, fallback=args.fallback, config=args.config, in_process=args.in_process, logs=args.out)
     print(format_soak(r))
     main_json(r, args.json)
     return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
@@ -356,6 +356,26 @@ def _cmd_bench_two_arm(args) -> int:
     return 0
 
 
+def _cmd_bench_latency(args) -> int:
+    """``pls bench latency``: the node's reaction times as its own process, unpinned and pinned."""
+    from .errors import ConfigError
+    from .ros.latency_bench import format_table, run  # rclpy only here
+
+    from .ros.latency_bench import MODES
+
+    if args.events < 1:
+        raise ConfigError(f"--events must be >= 1, got {args.events}")
+    bad = [m for m in args.modes.split(",") if m not in MODES]
+    if bad:
+        raise ConfigError(f"--modes: {bad} not among {list(MODES)}")
+    report = run(Path(args.out or "out/bench_latency"), events=args.events, config=args.config,
+                 modes=tuple(args.modes.split(",")), cpu=args.cpu)
+    print(format_table(report))
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
 def _cmd_bench_models(args) -> int:
     """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
     from .learning.bench import bench_models, format_bench
@@ -437,6 +457,17 @@ def _add_bench(sub) -> None:
     p = bench("soak", _cmd_bench_soak, "the node over DDS beside the simulated driver and other arm, for a long run")
     p.add_argument("--duration-s", type=_positive_float, default=600.0, help="how long [s] (600)")
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
+    p.add_argument("--in-process", action="store_true", help="the node, driver and other arm in the soak's "
+                   "own (pinned) process instead of each as its own unpinned process")
+    p.add_argument("--out", help="the processes' logs")
+
+    p = bench("latency", _cmd_bench_latency, "the node's reaction times as its own process, unpinned and pinned")
+    p.add_argument("--events", type=COUNT, default=20, help="events of each kind per way of starting the node (20)")
+    p.add_argument("--cpu", type=COUNT0, default=1, help="the CPU the pinned node runs on (1)")
+    p.add_argument("--modes", default="unpinned,pinned", help="ways of starting the node, comma-separated: "
+                   "unpinned (its console script), pinned (under taskset -c CPU), multi-thread (unpinned, "
+                   "node.executor multi)")
+    p.add_argument("--out", help="latency.json and the logs (default out/bench_latency)")
 
 
 def build_parser() -> argparse.ArgumentParser:
