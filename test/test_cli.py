@@ -78,7 +78,8 @@ BAD_ARGS = [
     (["problems", "--count", "abc", "--out", "o"], "--count", "integer >= 1"),
     (["dataset", "generate", "--out", "o", "--requests", "0"], "--requests", "integer >= 1"),
     (["models", "evaluate", "--measured", "-1"], "--measured", "integer >= 0"),
-    (["bench", "nope"], "NAME", "'collision', 'plan', 'models', 'two-arm', 'soak'"),
+    (["bench", "nope"], "NAME", "'collision', 'plan', 'models', 'two-arm', 'soak', 'latency'"),
+    (["bench", "latency", "--events", "0"], "--events", "integer >= 1"),
     (["bench", "plan", "--runs", "0"], "--runs", "integer >= 1"),
     (["bench", "collision", "--states", "0"], "--states", "integer >= 1"),
     (["bench", "two-arm", "--duration-s", "0"], "--duration-s", "number > 0"),
@@ -106,7 +107,7 @@ def test_each_benchmark_is_a_subcommand_with_its_own_options(capsys):
 
     sub = next(a for a in build_parser()._subparsers._group_actions if a.dest == "command").choices["bench"]
     names = next(a for a in sub._subparsers._group_actions if a.dest == "benchmark").choices
-    assert {"collision", "plan", "models", "two-arm", "soak"} <= set(names)
+    assert {"collision", "plan", "models", "two-arm", "soak", "latency"} <= set(names)
     assert main(["bench", "plan", "--help"]) == 0
     text = capsys.readouterr().out
     assert "--runs" in text and "--problems" in text and "--states" not in text and "--fallback" not in text
