@@ -72,3 +72,31 @@ def test_the_installed_package_finds_its_share_directory(installed):
     assert out.returncode == 0, out.stderr[-2000:]
     share, cfg = out.stdout.split()
     assert Path(share) == installed / "share" / PACKAGE and Path(cfg).is_file()
+
+
+# each runtime requirement and the rosdep key(s) package.xml declares for it
+ROSDEP_KEYS = {
+    "ros-jazzy-rclpy": ["rclpy", "rcl_interfaces", "builtin_interfaces"],
+    "ros-jazzy-common-interfaces": ["std_msgs", "sensor_msgs", "geometry_msgs", "trajectory_msgs",
+                                    "visualization_msgs", "diagnostic_msgs"],
+    "ompl": ["ompl"], "pin": ["pinocchio"], "coal": ["coal"], "ruckig": ["ruckig"],
+    "numpy": ["python3-numpy"], "pyyaml": ["python3-yaml"], "onnxruntime": ["python3-onnxruntime-pip"],
+}
+
+
+def test_package_xml_declares_every_runtime_requirement_and_the_license():
+    import re
+    import xml.etree.ElementTree as ET
+
+    pkg = ET.parse(ROOT / "package.xml").getroot()
+    exec_deps = {e.text for e in pkg.iter("exec_depend")}
+    reqs = [re.split(r"[\[=<>]", line)[0].strip() for line in (ROOT / "requirements" / "runtime.txt").read_text().splitlines()
+            if line.strip() and not line.startswith("#")]
+    assert reqs and set(reqs) <= set(ROSDEP_KEYS), f"map {sorted(set(reqs) - set(ROSDEP_KEYS))} to rosdep keys"
+    for r in reqs:
+        assert set(ROSDEP_KEYS[r]) <= exec_deps, (r, ROSDEP_KEYS[r])
+    assert "ament_index_python" in exec_deps  # share_dir() of an installed package
+    lic = pkg.find("license")
+    assert lic.text == "BSD-3-Clause" and lic.get("file") == "LICENSE" and (ROOT / "LICENSE").is_file()
+    assert "BSD 3-Clause License" in (ROOT / "LICENSE").read_text()
+    assert 'license="BSD-3-Clause"' in (ROOT / "setup.py").read_text()
