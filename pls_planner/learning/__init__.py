@@ -11,7 +11,9 @@ Modules, one concern each:
 - :mod:`.data`: the Parquet dataset as training tensors (voxels cached per request);
 - :mod:`.train`: ``train(cfg, data_dir, out_dir)``, the one path to a shipped model;
 - :mod:`.model_file`: ``models/NAME/`` (``weights.pt`` + ``model.json``) save / load;
-- :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class;
+- :mod:`.export`: the ONNX export of a model directory (``onnx/``, needs torch);
+- :mod:`.runtime`: the networks behind one numpy interface, in onnxruntime or torch;
+- :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class (no torch import);
 - :mod:`.bench`: timing of the scene encoding and of a 64-candidate batch.
 
 Importing this package imports nothing heavy; torch is imported by the modules that need it.
