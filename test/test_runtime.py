@@ -74,6 +74,13 @@ def test_a_stale_or_broken_export_is_refused(tmp_path, robot):
     f.write_bytes(f.read_bytes()[:1000])
     with pytest.raises(ModelFileError, match="sample.onnx sha256 differs"):
         SubgoalModel.load(d, robot)
+    d = _copy(src, tmp_path / "bad_weights")
+    w = d / "weights.pt"
+    w.write_bytes(w.read_bytes()[:1000])
+    with pytest.raises(ModelFileError, match="weights.pt sha256 differs"):
+        SubgoalModel.load(d, robot, backend="onnx")
+    (d / "weights.pt").unlink()  # a runtime install may ship the export alone
+    assert SubgoalModel.load(d, robot, backend="onnx").backend == "onnxruntime"
     d = _copy(src, tmp_path / "none")
     shutil.rmtree(d / ONNX_DIR)
     with pytest.raises(ModelFileError, match="manifest.json is missing"):

@@ -48,7 +48,9 @@ def onnxruntime_available() -> bool:
 
 
 class OnnxNet:
-    """The graphs of ``model_dir/onnx/`` in onnxruntime sessions (CPU)."""
+    """The graphs of ``model_dir/onnx/`` in onnxruntime sessions (CPU). The export must be of the
+    weights that ``model.json`` names; a ``weights.pt`` beside it must be those weights too (a
+    corrupt model directory is refused whichever file the runtime reads)."""
 
     name = "onnxruntime"
 
@@ -64,6 +66,9 @@ class OnnxNet:
             raise _fail(d, f"{ONNX_DIR}/{MANIFEST} is not valid JSON (corrupt?): {exc}") from exc
         if not isinstance(m, dict) or m.get("format") != ONNX_FORMAT or m.get("format_version") != ONNX_FORMAT_VERSION:
             raise _fail(d, f"{ONNX_DIR}/{MANIFEST} is not a {ONNX_FORMAT} version {ONNX_FORMAT_VERSION} manifest")
+        wpath = d / WEIGHTS
+        if weights_sha256 and wpath.is_file() and sha256_file(wpath) != weights_sha256:
+            raise _fail(d, f"{WEIGHTS} sha256 differs from model.json (corrupt or truncated file)")
         if weights_sha256 and m.get("weights_sha256") != weights_sha256:
             raise _fail(d, f"the ONNX export is of other weights than {WEIGHTS} (stale: re-export it with "
                            f"pls models export --model {d})")
