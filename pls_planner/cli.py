@@ -595,6 +595,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         log.error("%s", exc)
         return 2
+    except ModuleNotFoundError as exc:  # a runtime-only install (docs/install.md) lacks the training set
+        log.error("pls %s needs %s: install requirements/training.txt", args.command, exc.name or exc)
+        return 2
 
 
 if __name__ == "__main__":

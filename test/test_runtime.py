@@ -151,3 +151,10 @@ def test_a_bad_configuration_is_one_fatal_line_and_exit_2(tmp_path, ros_args, re
     assert out.returncode == 2, out.stderr[-3000:]
     assert len(fatal) == 1 and reason in fatal[0], out.stderr[-3000:]
     assert "Traceback" not in out.stderr
+
+
+def test_a_training_command_without_the_training_set_is_one_line_and_exit_2(tmp_path):
+    out = _run(["-m", "pls_planner.cli", "train", "--data", str(tmp_path), "--out", str(tmp_path / "m")], tmp_path,
+               timeout=60)
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and "needs torch" in lines[0], out.stderr[-2000:]
