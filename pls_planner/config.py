@@ -3,7 +3,7 @@
 Each field is declared once with :func:`param`: its default, a sentence, its unit and its range.
 
 One file serves the node and the CLIs: ``config/pls_planner.yaml`` is a ROS 2 parameter file
-(``pls_planner: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
+(``/**: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
 block, so ``ros2 run ... --params-file`` and ``pls plan --config`` see the same values. A plain
 mapping without the ROS wrapper is accepted too. Units are in the names.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -25,10 +26,14 @@ NODE_NAME = "pls_planner"
 
 
 def share_dir() -> Path:
-    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, or the
-    installed ``share/pls_planner`` of a colcon workspace."""
+    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, the
+    ``share/pls_planner`` of a pip install (a venv's prefix), or the installed
+    ``share/pls_planner`` of a colcon workspace."""
     if (PACKAGE_ROOT / "urdf").is_dir():
         return PACKAGE_ROOT
+    prefix_share = Path(sys.prefix) / "share" / "pls_planner"
+    if (prefix_share / "urdf").is_dir():
+        return prefix_share
     try:  # installed by colcon: data files live in the ament share directory
         from ament_index_python.packages import get_package_share_directory
 
@@ -190,8 +195,8 @@ class SubgoalConfig:
                                     "candidates (the -V variants).")
     line_check_candidates: int = param(16, "Candidates whose straight segment from the current state is checked, "
                                            "best first.", low=0, high=100000)
-    inference_threads: int = param(1, "Torch intra-op threads of the model (process-wide); 0: torch's default.",
-                                   low=0, high=256)
+    inference_threads: int = param(1, "Intra-op threads of the model backend (onnxruntime or torch); 0: the "
+                                      "backend's default.", low=0, high=256)
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,11 @@ Modules, one concern each:
 - :mod:`.models`: the CVAE (encoder q(z|x,c), decoder f(z,c)) and the time/check estimators;
 - :mod:`.calibration`: coverage of t95 and the split-conformal correction;
 - :mod:`.model_file`: ``models/NAME/`` (``weights.pt`` + ``model.json``) save / load;
-- :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class;
-- :mod:`.training`: the training code, never loaded by the node (the dataset as tensors,
-  ``train(cfg, data_dir, out_dir)``, held-out metrics, candidate evaluation, the model bench).
+- :mod:`.runtime`: the networks behind one numpy interface, in onnxruntime or torch;
+- :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class (no torch import);
+- :mod:`.training`: the code the node never loads: the dataset as tensors,
+  ``train(cfg, data_dir, out_dir)``, held-out metrics, candidate evaluation, the model bench and
+  the ONNX export of a model directory (``onnx/``, needs torch).
 
 Importing this package imports nothing heavy; torch is imported by the modules that need it.
 """
