@@ -4,12 +4,12 @@ rosbags message objects alike, and never import rclpy.
 - :mod:`.convert`: messages -> numpy (joint states by name with tf_prefix, goal poses in the base
   frame, goal joints, trajectories);
 - :mod:`.build`: numpy / core types -> messages through a factory (JointTrajectory segments and
-  holds, MarkerArray, DiagnosticArray, JointState, PoseStamped);
+  holds, MarkerArray, DiagnosticArray, GoalStatusArray, JointState, PoseStamped);
 - :mod:`.factory`: the factories (rosidl-generated classes or a rosbags typestore).
 """
 
 from .build import (ERROR, OK, STALE, WARN, diagnostic_array, diagnostic_status, diagnostic_values,
-                    hold_trajectory, joint_state, joint_trajectory, markers, planner_diagnostics,
+                    goal_status_array, goal_statuses, hold_trajectory, joint_state, joint_trajectory, markers, planner_diagnostics,
                     pose_stamped)
 from .convert import (JointSample, misnamed_arm_joints, joint_goal_to_q, joint_state_sample, joint_state_to_q,
                       pose_stamped_to_matrix, pose_stamped_to_se3, pose_to_matrix, prefixed, stamp_to_s,
@@ -19,7 +19,7 @@ from .factory import GeneratedFactory, RosbagsFactory, as_factory, byte_value, m
 
 __all__ = [
     "OK", "WARN", "ERROR", "STALE", "diagnostic_array", "diagnostic_status", "diagnostic_values",
-    "hold_trajectory", "joint_state", "joint_trajectory", "markers", "planner_diagnostics", "pose_stamped",
+    "goal_status_array", "goal_statuses", "hold_trajectory", "joint_state", "joint_trajectory", "markers", "planner_diagnostics", "pose_stamped",
     "JointSample", "misnamed_arm_joints", "joint_goal_to_q", "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
     "pose_stamped_to_se3", "pose_to_matrix", "prefixed", "stamp_to_s", "trajectory_points",
     "FrameError", "MessageError", "GeneratedFactory", "RosbagsFactory", "as_factory", "byte_value", "msgtype_of",

@@ -17,7 +17,7 @@ from .factory import as_factory
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "time_msg", "duration_msg", "header", "joint_state",
            "joint_trajectory", "hold_trajectory", "pose_stamped", "markers", "diagnostic_status",
-           "diagnostic_array", "planner_diagnostics", "diagnostic_values", "COLORS"]
+           "diagnostic_array", "planner_diagnostics", "diagnostic_values", "goal_status_array", "goal_statuses", "COLORS"]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3  # diagnostic_msgs/DiagnosticStatus levels
 
@@ -239,6 +239,26 @@ def planner_diagnostics(factory: Any, level: int, message: str, *, cycle_ms: flo
     values.update(extra or {})
     st = diagnostic_status(factory, level, name, message, values, hardware_id)
     return diagnostic_array(factory, [st], stamp_s)
+
+
+def goal_status_array(factory: Any, goals: Iterable[tuple[bytes, float, int]], stamp_s: float = 0.0) -> Any:
+    """action_msgs/GoalStatusArray from ``(uuid (16 bytes), accepted at [s], status code)`` per
+    goal (codes of action_msgs/GoalStatus)."""
+    f = as_factory(factory)
+    out = []
+    for uid, t_s, status in goals:
+        b = bytes(uid)
+        if len(b) != 16:
+            raise ShapeError(f"goal uuid: expected 16 bytes, got {len(b)}")
+        info = f("action_msgs/msg/GoalInfo", goal_id=f("unique_identifier_msgs/msg/UUID", uuid=np.frombuffer(b, np.uint8).copy()),
+                 stamp=time_msg(f, t_s))
+        out.append(f("action_msgs/msg/GoalStatus", goal_info=info, status=int(status)))
+    return f("action_msgs/msg/GoalStatusArray", status_list=out)
+
+
+def goal_statuses(msg: Any) -> list[tuple[str, int]]:
+    """(uuid as hex, status code) per goal of an action_msgs/GoalStatusArray (either flavour)."""
+    return [(bytes(bytearray(int(x) for x in st.goal_info.goal_id.uuid)).hex(), int(st.status)) for st in msg.status_list]
 
 
 def diagnostic_values(status: Any) -> dict[str, str]:

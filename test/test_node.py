@@ -331,16 +331,18 @@ def ros():
 class Stack:
     """Planner node + simulated driver + a probe publishing the other arm's states (a function
     of time set by the test; None: nothing sent) and goals, and collecting what the node
-    publishes."""
+    publishes (``diag``: every cycle's report on ~/cycle; ``diagnostics``: /diagnostics;
+    ``goal_status``: ~/goal_status)."""
 
-    def __init__(self, ros, overrides=(), model=None, other=lambda t: sc.P_RIGHT):
+    def __init__(self, ros, overrides=(), model=None, other=lambda t: sc.P_RIGHT, sim_params=()):
+        from action_msgs.msg import GoalStatusArray
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.parameter import Parameter
         from sensor_msgs.msg import JointState
         from geometry_msgs.msg import PoseStamped
         from trajectory_msgs.msg import JointTrajectory
 
-        from pls_planner.ros.node import PlsPlannerNode
+        from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, PlsPlannerNode
         from pls_planner.ros.sim import SimDriver
         from pls_planner.ros.testing import Collector
 
@@ -349,10 +351,13 @@ class Stack:
         params = [Parameter("node.fallback_rrtconnect", value=model is None)]
         params += [Parameter(k, value=v) for k, v in overrides]
         self.node = ros.add(PlsPlannerNode(parameter_overrides=params, model=model, context=ros.context))
-        self.sim = ros.add(SimDriver(context=ros.context))
+        self.sim = ros.add(SimDriver(parameter_overrides=[Parameter(k, value=v) for k, v in sim_params],
+                                     context=ros.context))
         self.probe = ros.node("probe")
         self.traj = Collector(self.probe, JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory")
-        self.diag = Collector(self.probe, DiagnosticArray, "/diagnostics")
+        self.diag = Collector(self.probe, DiagnosticArray, CYCLE_TOPIC)
+        self.diagnostics = Collector(self.probe, DiagnosticArray, "/diagnostics")
+        self.goal_status = Collector(self.probe, GoalStatusArray, GOAL_STATUS_TOPIC)
         self.states = Collector(self.probe, JointState, "/joint_states", reliable=False, depth=500)
         self.goal_joints = self.probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
         self.goal_pose = self.probe.create_publisher(PoseStamped, "/pls_planner/goal_pose", 10)
@@ -676,3 +681,263 @@ def test_node_pls_mode_plans_through_a_subgoal(stack):
     t95 = [float(v["predicted_t95_s"]) for v in vals if v.get("target_kind") == "subgoal"]
     assert t95 and all(0 < x <= 0.05 for x in t95)
     assert len(s.traj.since(t0)) >= 2
+
+
+# -- goal outcomes, goal frames, speed scaling and following ----------------------------------------
+def test_goal_frames_speed_scaling_and_following_without_ros(robot):
+    """ROS-free parts: UR's `base` frame is base_link turned by pi about z, an extra fixed frame,
+    other frames rejected naming the accepted ones; the controller's timeline under speed
+    scaling; the following monitor; goal outcomes; the /diagnostics rate."""
+    from pls_planner.ros.following import FollowingMonitor, SpeedScaling, scaled_trajectory
+    from pls_planner.ros.frames import GoalFrames
+    from pls_planner.ros.goal_status import ABORTED, ACCEPTED, CANCELED, EXECUTING, SUCCEEDED, GoalTracker
+    from pls_planner.ros.reporting import DiagnosticsRate
+
+    fr = GoalFrames("", "world", [1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0])  # base_link at (1, 2, 0) in world
+    p = np.eye(4)
+    p[:3, 3] = [0.5, 0.2, 0.3]
+    assert np.allclose(fr.pose_in_base_link("base", p)[:3, 3], [-0.5, -0.2, 0.3])
+    assert np.allclose(fr.pose_in_base_link("/world", p)[:3, 3], [-0.5, -1.8, 0.3])
+    with pytest.raises(pm.FrameError, match=r"\['base', 'base_link', 'world'\]"):
+        fr.to_base_link("tool0")
+    assert GoalFrames("ur_").accepted == ["ur_base", "ur_base_link"]
+    # the timeline: 1.0 until 10 s, 0.3 until 12 s, paused after
+    sc_ = SpeedScaling()
+    assert sc_.progress(0.0, 2.0) == 2.0 and not sc_.scaled
+    sc_.update(10.0, 0.3)
+    sc_.update(12.0, 0.0)
+    assert sc_.progress(9.0, 11.0) == pytest.approx(1.3) and sc_.progress(9.0, 20.0) == pytest.approx(1.6)
+    assert sc_.factor(11.0) == 0.3 and sc_.factor() == 0.0 and sc_.scaled
+    with pytest.raises(ValueError):
+        sc_.update(13.0, math.nan)
+    line = time_parameterize(np.stack([sc.G_START, sc.G_GOAL]), robot.velocity_limits, load_config().trajectory)
+    slow, start = scaled_trajectory(line, 0.5, 0.3, 100.0)
+    assert slow.duration_s == pytest.approx(line.duration_s / 0.3) and start == pytest.approx(100.0 - 0.5 / 0.3)
+    assert np.allclose(slow.sample(100.0 - start)[0], line.sample(0.5)[0])
+    # following: within the tolerance of the last lag_s of the timeline; stuck at the start: not
+    mon = FollowingMonitor(tolerance_rad=0.1, timeout_s=0.3, lag_s=0.25)
+    assert mon.check(line, 0.6, line.sample(0.45)[0], 0.0).following  # lagging 0.15 s
+    assert mon.check(line, 0.6, sc.G_START, 0.0).following  # off, not yet for timeout_s
+    v = mon.check(line, 0.9, sc.G_START, 0.35)
+    assert not v.following and v.error_rad > 0.1 and v.off_for_s == pytest.approx(0.35)
+    # goal outcomes
+    seen = []
+    tr = GoalTracker(keep=3, sink=lambda recs: seen.append([(r.seq, r.status) for r in recs]))
+    a = tr.add(1, 0.0, True)
+    tr.set_active(EXECUTING)
+    tr.set_active(CANCELED, "preempted")
+    tr.add(2, 1.0, True)
+    tr.add(3, 2.0, False, "rejected: IK")
+    assert tr.active().seq == 2 and len(a.uuid) == 16
+    tr.set_active(SUCCEEDED)
+    assert seen[:3] == [[(1, ACCEPTED)], [(1, EXECUTING)], [(1, CANCELED)]] and len(seen) == 6
+    assert seen[-1] == [(1, CANCELED), (2, SUCCEEDED), (3, ABORTED)]
+    assert tr.active() is None and len(tr.records()) == 3
+    rate = DiagnosticsRate(1.0)
+    assert [rate.due(t, lv) for t, lv in ((0.0, 0), (0.5, 0), (0.6, 1), (0.7, 1), (1.7, 1))] == [True, False, True,
+                                                                                                 False, True]
+
+
+def _goal_history(s):
+    """{uuid hex: its statuses in the order ~/goal_status showed them}, goals in order of appearance."""
+    hist = {}
+    for m in s.goal_status.messages():
+        for u, st in pm.goal_statuses(m):
+            h = hist.setdefault(u, [])
+            if not h or h[-1] != st:
+                h.append(st)
+    return hist
+
+
+def _new_goal(s, known, timeout_s=5.0):
+    """The uuid of the first goal on ~/goal_status not in ``known``."""
+    got = s.ros.wait_for(lambda: [u for u in _goal_history(s) if u not in known], timeout_s)
+    assert got, _goal_history(s)
+    return got[0]
+
+
+def _ended(s, uid, timeout_s):
+    from pls_planner.ros.goal_status import TERMINAL
+
+    return s.ros.wait_for(lambda: _goal_history(s).get(uid, [0])[-1] in TERMINAL and _goal_history(s)[uid], timeout_s)
+
+
+def _pose_msg(frame, T):
+    import pinocchio as pin
+
+    quat = pin.Quaternion(T[:3, :3])
+    return pm.pose_stamped(F, frame, T[:3, 3], [quat.x, quat.y, quat.z, quat.w])
+
+
+def test_node_goal_outcomes_pose_in_base_frame_then_preempted(stack, robot):
+    """A pose goal in UR's `base` frame: ACCEPTED -> EXECUTING -> SUCCEEDED on ~/goal_status (a
+    transient-local topic: what a late subscriber sees too); a second goal preempts a third's
+    predecessor: CANCELED, then the new one SUCCEEDED."""
+    from pls_planner.ros.goal_status import ACCEPTED, CANCELED, EXECUTING, SUCCEEDED
+    from pls_planner.ros.frames import BASE_TO_BASE_LINK
+
+    s = stack()
+    T = robot.fk(sc.G_GOAL)
+    s.goal_pose.publish(_pose_msg("base", np.linalg.inv(BASE_TO_BASE_LINK) @ T))
+    g1 = _new_goal(s, set())
+    assert _ended(s, g1, 15.0) == [ACCEPTED, EXECUTING, SUCCEEDED], [d.message for _t, d in s.diag.items[-5:]]
+    assert np.allclose(robot.fk(pm.joint_state_to_q(s.states.last(), UR_JOINTS)), T, atol=0.02)
+    # preemption: goal 2 while its segment runs, then goal 3
+    goal_b = np.array([0.0, -1.4, 1.6, -1.8, -1.571, -1.5])
+    s.send_joint_goal(goal_b)
+    g2 = _new_goal(s, {g1})
+    assert s.ros.wait_for(lambda: _goal_history(s)[g2][-1] == EXECUTING, 10.0)
+    q0 = pm.joint_state_to_q(s.states.last(), UR_JOINTS)
+    assert s.ros.wait_for(lambda: np.max(np.abs(pm.joint_state_to_q(s.states.last(), UR_JOINTS) - q0)) > 0.05, 10.0)
+    s.send_joint_goal(sc.G_START)
+    g3 = _new_goal(s, {g1, g2})
+    assert _ended(s, g3, 20.0) == [ACCEPTED, EXECUTING, SUCCEEDED]
+    assert _goal_history(s)[g2] == [ACCEPTED, EXECUTING, CANCELED]
+    assert np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), sc.G_START, atol=0.011)
+    # a late subscriber gets the latest array at once (transient-local), all three goals in it
+    from action_msgs.msg import GoalStatusArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    late = []
+    s.probe.create_subscription(GoalStatusArray, "/pls_planner/goal_status", late.append,
+                                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                           durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert s.ros.wait_for(lambda: late, 5.0)
+    assert pm.goal_statuses(late[-1])[-3:] == [(g1, SUCCEEDED), (g2, CANCELED), (g3, SUCCEEDED)]
+
+
+def test_node_cancel_holds_the_arm_and_cancels_the_goal(stack):
+    from std_srvs.srv import Trigger
+
+    from pls_planner.ros.goal_status import ACCEPTED, CANCELED, EXECUTING
+
+    s = stack()
+    client = s.probe.create_client(Trigger, "/pls_planner/cancel")
+    assert client.wait_for_service(timeout_sec=5.0)
+    s.send_joint_goal(sc.G_GOAL)
+    g = _new_goal(s, set())
+    assert s.ros.wait_for(lambda: _goal_history(s)[g][-1] == EXECUTING, 10.0)
+    assert s.ros.wait_for(lambda: np.max(np.abs(pm.joint_state_to_q(s.states.last(), UR_JOINTS) - sc.G_START)) > 0.1,
+                          10.0)
+    t_cancel = s.now()
+    fut = client.call_async(Trigger.Request())
+    assert s.ros.wait_for(fut.done, 5.0)
+    assert fut.result().success and g in fut.result().message, fut.result().message
+    assert _ended(s, g, 2.0) == [ACCEPTED, EXECUTING, CANCELED]
+    held = s.traj.since(t_cancel)
+    assert held and len(held[0][1].points) == 1  # a hold, and nothing after it
+    s.ros.wait_for(lambda: False, 1.0)
+    assert all(len(m.points) == 1 for _t, m in s.traj.since(t_cancel))
+    q = pm.joint_state_to_q(s.states.last(), UR_JOINTS)
+    assert np.max(np.abs(np.asarray(s.states.last().velocity))) < 1e-3  # at rest ...
+    assert np.max(np.abs(q - sc.G_GOAL)) > 0.1  # ... short of the goal
+    assert np.allclose(q, np.asarray(held[0][1].points[0].positions), atol=0.05)
+    # nothing to cancel now
+    fut = client.call_async(Trigger.Request())
+    assert s.ros.wait_for(fut.done, 5.0) and not fut.result().success
+
+
+def test_node_unreachable_pose_ends_aborted_and_diagnostics_at_one_hertz(stack):
+    """An unreachable pose: ABORTED, the reason on /diagnostics (ERROR at once: a level change)
+    and in the cycle report; /diagnostics comes about once a second, ~/cycle every cycle."""
+    from pls_planner.ros.goal_status import ABORTED
+
+    s = stack()
+    t0 = s.now()
+    s.ros.wait_for(lambda: False, 2.0)
+    n_diag, n_cycle = len(s.diagnostics.since(t0)), len(s.diag.since(t0))
+    assert 1 <= n_diag <= 4 and n_cycle >= 12, (n_diag, n_cycle)
+    t1 = s.now()
+    s.goal_pose.publish(pm.pose_stamped(F, "base_link", [3.0, 0.0, 0.5], [0, 0, 0, 1]))
+    g = _new_goal(s, set())
+    assert _ended(s, g, 3.0) == [ABORTED]
+    err = s.ros.wait_for(lambda: [(t, d.status[0]) for t, d in s.diagnostics.since(t1)
+                                  if pm.byte_value(d.status[0].level) == pm.ERROR], 3.0)
+    assert err and "rejected" in err[0][1].message and "IK" in err[0][1].message
+    cyc = [t for t, d in s.diag.since(t1) if pm.byte_value(d.status[0].level) == pm.ERROR]
+    assert err[0][0] - cyc[0] < 0.5  # not held back until the next second
+    vals = pm.diagnostic_values(err[0][1])
+    assert vals["goal_id"] == g and vals["goal_state"] == "ABORTED" and "IK" in vals["goal_reason"]
+    # another frame: rejected, naming the accepted ones
+    s.goal_pose.publish(pm.pose_stamped(F, "world", [0.5, 0.2, 0.4], [1, 0, 0, 0]))
+    g2 = _new_goal(s, {g})
+    assert _ended(s, g2, 3.0) == [ABORTED]
+    assert s.ros.wait_for(lambda: [d for _t, d in s.diag.since(t1) if "accepted frames: ['base', 'base_link']"
+                                   in d.status[0].message], 3.0)
+
+
+def _on_timeline(msg, t_seg, factor):
+    """Segment ``msg`` (received at ``t_seg``) as the controller runs it at speed scaling ``factor``."""
+    times, pos, vel = pm.trajectory_points(msg, UR_JOINTS)
+    slow = msg.__class__(joint_names=list(msg.joint_names), points=[])
+    for t, p in zip(times / factor, pos):
+        slow.points.append(pm.build._point(F, p, None, None, float(t)))
+    return slow
+
+
+def test_node_checks_the_running_segment_on_the_speed_scaled_timeline(stack, robot, cfg):
+    """With the speed scaling at 0.3 the other arm starts, once the first segment is out (and
+    after it would have ended at full speed), across the middle of that segment: there the arm
+    is on the slowed timeline, not on the nominal one (it would be resting at the goal). The
+    node holds before they would meet."""
+    holder = {}
+    t0 = _first_segment_trigger(holder)
+
+    def other(t):
+        start = t0()
+        if start is None or t < start + 1.6:
+            return sc.P_RIGHT
+        return p_at(max(0.0, 1.2 - 1.2 * (t - start - 1.6)))
+
+    s = stack(other=other, sim_params=[("speed_scaling", 0.3)])
+    holder["stack"] = s
+    assert s.ros.wait_for(lambda: s.node.core.scaling.factor() == pytest.approx(0.3), 5.0)
+    t_goal = s.send_joint_goal(sc.G_GOAL)
+    first = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_goal) if len(m.points) > 2], 10.0)
+    assert first, [d.message for _t, d in s.diags_since(t_goal)]
+    t_seg, seg = first[0]
+    assert s.ros.wait_for(t0, 2.0) == t_seg
+    assert _collision_time(robot, cfg, t_seg, seg, other) is None  # nominal timeline: clear
+    t_meet = _collision_time(robot, cfg, t_seg, _on_timeline(seg, t_seg, 0.3), other)
+    assert t_meet is not None and t_meet > t_seg + 1.6  # slowed timeline: they would meet
+    hold = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_seg + 1e-6) if len(m.points) == 1], 10.0)
+    assert hold, [d.message for _t, d in s.diags_since(t_seg)]
+    t_hold, msg = hold[0]
+    assert t_seg + 1.6 < t_hold < t_meet
+    warn = s.ros.wait_for(lambda: [d for t, d in s.diags_since(t_seg) if "predicted collision" in d.message], 5.0)
+    assert warn and pm.byte_value(warn[0].level) == pm.WARN
+    assert float(pm.diagnostic_values(warn[0])["speed_scaling"]) == pytest.approx(0.3)
+    s.ros.wait_for(lambda: False, 1.0)
+    _assert_no_contact(s, robot, t_goal)
+
+
+def test_node_reports_an_arm_that_does_not_follow_and_holds(stack):
+    """The controller refuses every trajectory (inactive): within 1 s of the first segment the
+    node reports that the arm does not follow (ERROR, on /diagnostics at once) and holds; it
+    plans again from the measured state later, and once the controller is active the goal
+    succeeds."""
+    from rclpy.parameter import Parameter
+
+    from pls_planner.ros.goal_status import SUCCEEDED
+
+    s = stack(sim_params=[("controller_active", False)])
+    t_goal = s.send_joint_goal(sc.G_GOAL)
+    g = _new_goal(s, set())
+    first = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_goal) if len(m.points) > 2], 10.0)
+    assert first
+    t_seg = first[0][0]
+    err = s.ros.wait_for(lambda: [(t, d) for t, d in s.diags_since(t_seg) if "does not follow" in d.message], 3.0)
+    assert err, [d.message for _t, d in s.diags_since(t_seg)]
+    t_err, d = err[0]
+    assert t_err - t_seg <= 1.0 and pm.byte_value(d.level) == pm.ERROR
+    held = [(t, m) for t, m in s.traj.since(t_seg + 1e-6) if len(m.points) == 1]
+    assert held and held[0][0] - t_seg <= 1.0
+    assert np.allclose(np.asarray(held[0][1].points[0].positions), sc.G_START, atol=1e-3)  # where it stands
+    assert s.ros.wait_for(lambda: [x for t, x in s.diagnostics.since(t_seg) if "does not follow" in x.status[0].message],
+                          2.0)
+    assert s.sim.refused >= 2
+    # planned again from the measured state after following.retry_s; with the controller active it follows
+    s.sim.set_parameters([Parameter("controller_active", value=True)])
+    assert _ended(s, g, 20.0)[-1] == SUCCEEDED
+    again = [m for t, m in s.traj.since(t_err) if len(m.points) > 2]
+    assert again and np.allclose(pm.trajectory_points(again[0], UR_JOINTS)[1][0], sc.G_START, atol=0.01)

@@ -45,6 +45,9 @@ from ..pls import PlsPlanner, Step
 from ..robot import Robot, pose_to_se3
 from ..scene import Obstacle, OtherArm, Scene
 from ..trajectory import Trajectory, time_parameterize
+from .following import MIN_SCALING, FollowingMonitor, SpeedScaling, scaled_trajectory
+from .frames import GoalFrames
+from .goal_status import ABORTED, CANCELED, EXECUTING, SUCCEEDED, GoalTracker
 from .goals import GoalDecision, joint_goal, pose_goal
 from .motion import (ArmStateEstimator, MotionCheck, Prediction, arm_capsule_kinematics, capsule_distances,
                      check_segment, hold_trajectory)
@@ -177,8 +180,14 @@ class PlannerCore:
         self._pending: list[tuple[str, Any, float]] = []
         self._lock = threading.Lock()
         self.command_sink: Callable[[Command], None] | None = None  # called as each command is issued
+        self.goals = GoalTracker()  # goal outcomes (its sink: the node publishes them)
+        self.frames = GoalFrames(robot.tf_prefix, settings.goal_frame_extra_name, settings.goal_frame_extra_pose)
+        self.scaling = SpeedScaling()  # the controller's speed scaling: the segments' timeline
+        self.following = FollowingMonitor(settings.following_tolerance_rad, settings.following_timeout_s,
+                                          settings.following_lag_s)
+        self._not_following: tuple[float, np.ndarray, float] | None = None  # (held at, where, scaling then)
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
-                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0}
+                      "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "not_following": 0}
 
     @property
     def world(self) -> CollisionWorld:
@@ -210,6 +219,8 @@ class PlannerCore:
         self.cfg = cfg
         self.settings = settings
         self.other.window_s = settings.other_arm_velocity_window_s
+        self.following = FollowingMonitor(settings.following_tolerance_rad, settings.following_timeout_s,
+                                          settings.following_lag_s)
         if model is not None:
             self.model = model
         self.pls = PlsPlanner(self.robot, self.model, cfg) if self.model is not None and not settings.fallback_rrtconnect else None
@@ -254,6 +265,14 @@ class PlannerCore:
             return None
         return f
 
+    def on_speed_scaling(self, value: float, recv_s: float | None = None) -> None:
+        """The controller's speed scaling (``node.speed_scaling.unit``: percent or fraction);
+        raises ValueError on a value that is not finite or negative."""
+        f = float(value)
+        if self.settings.speed_scaling_unit == "percent":
+            f /= 100.0
+        self.scaling.update(self.clock() if recv_s is None else recv_s, f)
+
     def submit_goal(self, kind: str, msg: Any) -> None:
         """A goal message, ``kind`` 'joints' (JointState) or 'pose' (PoseStamped); handled at
         the next cycle, where it preempts the current goal."""
@@ -274,6 +293,11 @@ class PlannerCore:
     def _apply_goal(self, d: GoalDecision) -> None:
         self.goal_seq += 1
         if d.accepted:
+            prev = self.goals.set_active(CANCELED, f"preempted by goal {self.goal_seq}")
+            if prev is not None:
+                self.log.info(f"goal {prev.seq} ({prev.hex}) canceled: preempted by goal {self.goal_seq}")
+            self.goals.add(self.goal_seq, self.clock(), True)
+            self._not_following = None
             self.goal = d.q.copy()
             self.goal_source = d.source
             self.goal_reached = False
@@ -281,6 +305,50 @@ class PlannerCore:
             self.goal_status = (OK, f"goal {self.goal_seq} accepted ({d.source})" + (f": {d.note}" if d.note else ""))
         else:
             self.goal_status = (ERROR, f"goal {self.goal_seq} rejected: {d.reason}")
+            self.goals.add(self.goal_seq, self.clock(), False, f"rejected: {d.reason}")
+
+    def cancel(self) -> tuple[bool, str]:
+        """Cancel the goal (``~/cancel``): hold the arm at its measured state, drop the goal,
+        its status CANCELED. Returns (whether a goal was active, what was done)."""
+        latest = self.own.latest()
+        held = ""
+        if latest is not None:
+            out = CycleOutput()
+            self._hold(out, latest[1], "goal canceled")
+            held = ", arm held"
+        rec = self.goals.set_active(CANCELED, "canceled on request")
+        self.goal, self.goal_source, self._not_following = None, "", None
+        if rec is None:
+            return False, "no active goal" + held
+        self.goal_status = (OK, f"goal {rec.seq} canceled")
+        self.log.info(f"goal {rec.seq} ({rec.hex}) canceled on request{held}")
+        return True, f"goal {rec.seq} ({rec.hex}) canceled{held}"
+
+    def progress(self, seg: ActiveSegment, now: float) -> float:
+        """How far [s of segment time] the controller has got along ``seg`` at ``now`` (the
+        speed scaling integrated since it started)."""
+        return self.scaling.progress(seg.start_s, now)
+
+    def remaining_s(self, seg: ActiveSegment, now: float) -> float:
+        """Wall time [s] until ``seg`` ends at the present speed scaling (inf while paused)."""
+        left = seg.trajectory.duration_s - self.progress(seg, now)
+        f = self.scaling.factor()
+        return max(0.0, left) / f if f >= MIN_SCALING else (math.inf if left > 0 else 0.0)
+
+    def _check_running(self, seg: ActiveSegment, now: float, pred: Prediction | None) -> MotionCheck:
+        """Re-check the rest of the running ``seg`` against the other arm on the timeline the
+        speed scaling implies (paused: the arm standing where it got to)."""
+        if not self.scaling.scaled:
+            return self._check(seg.trajectory, seg.start_s, now, pred, check_static=False)
+        tau = self.progress(seg, now)
+        f = self.scaling.factor()
+        if f < MIN_SCALING:
+            left = max(0.0, seg.trajectory.duration_s - tau)
+            q = seg.trajectory.sample(tau)[0]
+            return self._check(hold_trajectory(q), now, now, pred, tail_s=self.settings.check_tail_s + left,
+                               check_static=False)
+        traj, start = scaled_trajectory(seg.trajectory, tau, f, now)
+        return self._check(traj, start, now, pred, check_static=False)
 
     def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         latest = self.own.latest()
@@ -345,7 +413,7 @@ class PlannerCore:
     def _running(self, now: float) -> bool:
         """A segment (not a hold) of ours is being executed."""
         seg = self.segment
-        return seg is not None and not seg.is_hold and now < seg.end_s
+        return seg is not None and not seg.is_hold and self.progress(seg, now) < seg.trajectory.duration_s
 
     def _latest_prediction(self, pred: Prediction | None) -> Prediction | None:
         """The other arm's prediction from its latest state (states may have arrived while
@@ -414,7 +482,7 @@ class PlannerCore:
                 d = joint_goal(msg, self.robot, self.static_world, self.world)
             else:
                 d = pose_goal(msg, self.robot, self.static_world, own[0] if own else None, self.cfg.ik,
-                              self.cfg.robot.tool_frame, self.world, seed=s.seed)
+                              self.cfg.robot.tool_frame, self.world, seed=s.seed, frames=self.frames)
             self._apply_goal(d)
             out.events.append(self.goal_status[1])
             if d.accepted:  # separate call sites: rclpy loggers keep one severity per site
@@ -425,6 +493,8 @@ class PlannerCore:
                 self._notes.append((ERROR, self.goal_status[1]))
                 if s.on_rejected_goal == "hold" and self.goal is not None:
                     self.goal = None  # hold: the previous goal is dropped too
+                    self.goals.set_active(CANCELED, f"dropped: goal {self.goal_seq} was rejected "
+                                                    "(node.on_rejected_goal: hold)")
                     self.goal_source = ""
                     if own is not None and self._running(now):
                         self._hold(out, own[0], "goal rejected (node.on_rejected_goal: hold)")
@@ -491,30 +561,39 @@ class PlannerCore:
         seg = self.segment
         need_plan = preempt or seg is None
         if seg is not None and not seg.is_hold and not preempt:
-            # checked against the static scene when it was published: only the other arm changes
-            chk = self._check(seg.trajectory, seg.start_s, now, pred, check_static=False)
+            # checked against the static scene when it was published: only the other arm changes;
+            # on the controller's (speed-scaled) timeline
+            chk = self._check_running(seg, now, pred)
             out.values["segment_check_states"] = chk.states
+            tau = self.progress(seg, now)
+            out.values["speed_scaling"] = self.scaling.factor()
             if not chk.ok:
                 why = chk.describe(now)
                 self.log.warning(f"{why}: hold and replan")
                 self._hold(out, q_now, why)
                 out.level, out.message = WARN, why
                 need_plan = True
-            elif now < seg.end_s:
-                out.level, out.message = OK, f"executing {seg.kind} segment ({seg.end_s - now:.2f} s left)"
-                out.values["segment_left_s"] = seg.end_s - now
-                expected = seg.trajectory.sample(now - seg.start_s)[0]
-                out.values["tracking_error_rad"] = float(np.max(np.abs(expected - q_now)))
+            elif tau < seg.trajectory.duration_s:
+                verdict = self.following.check(seg.trajectory, tau, q_now, now)
+                out.values["tracking_error_rad"] = verdict.error_rad
+                if not verdict.following:
+                    self._arm_not_following(out, q_now, verdict.error_rad, verdict.off_for_s, now)
+                    return
+                left = self.remaining_s(seg, now)
+                out.level, out.message = OK, f"executing {seg.kind} segment ({left:.2f} s left)"
+                out.values["segment_left_s"] = left
                 return
             else:
                 need_plan = True
         elif preempt:
-            if seg is not None and not seg.is_hold and now < seg.end_s:
+            if seg is not None and not seg.is_hold and self._running(now):
                 self._hold(out, q_now, "new goal: preempting the running segment")
             need_plan = True
         elif seg is not None and seg.is_hold:
             need_plan = True
         if not need_plan:
+            return
+        if self._not_following is not None and self._wait_after_not_following(out, q_now, now):
             return
         if self.segment is None and float(np.max(np.abs(v_now))) > 0.05:
             # moving, but not on a segment of ours (the node restarted mid-motion): stop first,
@@ -548,6 +627,8 @@ class PlannerCore:
             if not self.goal_reached:
                 out.events.append("goal reached")
                 self.log.info("goal reached")
+                self.goals.set_active(EXECUTING)  # (a goal reached without moving passes through it)
+                self.goals.set_active(SUCCEEDED, "goal reached")
             self.goal_reached = True
             self.segment = None
             out.level, out.message = OK, "goal reached"
@@ -556,6 +637,40 @@ class PlannerCore:
                 self.goal_reached = False
             return
         self._plan(out, q_start, pred)
+
+    def _arm_not_following(self, out: CycleOutput, q_now: np.ndarray, err: float, off_s: float, now: float) -> None:
+        """The measured state left the commanded segment's timeline: hold where the arm is,
+        report ERROR, plan again once it moves (:meth:`_wait_after_not_following`)."""
+        why = (f"the arm does not follow the commanded segment: {err:.3f} rad off its timeline for {off_s:.2f} s "
+               "(controller not active, protective stop, or program not running?): holding")
+        self.log.error(why)
+        self.stats["not_following"] += 1
+        self._hold(out, q_now, "the arm does not follow the commanded segment")
+        self._not_following = (now, q_now.copy(), self.scaling.factor())
+        out.level, out.message = ERROR, why
+        out.values["following"] = False
+
+    def _wait_after_not_following(self, out: CycleOutput, q_now: np.ndarray, now: float) -> bool:
+        """After a not-following hold: True (keep waiting, ERROR) until the arm moves away from
+        where it was held, the speed scaling comes back from 0, or ``following.retry_s`` passes;
+        then False (plan from the measured state)."""
+        t_hold, q_hold, f_then = self._not_following
+        s = self.settings
+        moved = float(np.max(np.abs(q_now - q_hold))) > s.start_tolerance_rad
+        resumed = f_then < MIN_SCALING <= self.scaling.factor()
+        if moved or resumed or now - t_hold >= s.following_retry_s:
+            self._not_following = None
+            why = "moved" if moved else ("speed scaling back" if resumed else f"{s.following_retry_s:.1f} s passed")
+            out.events.append(f"planning again from the measured state after not following ({why})")
+            if moved:  # it moved on its own: stop it where it is now, then plan from there
+                self._hold(out, q_now, "the arm moved after not following")
+                return True
+            return False
+        out.level = ERROR
+        out.message = ("the arm did not follow the last segment: held, planning again from the measured state "
+                       f"when it moves or in {s.following_retry_s - (now - t_hold):.1f} s")
+        out.values["following"] = False
+        return True
 
     def swept_world(self, pred: Prediction | None, q_start: np.ndarray) -> CollisionWorld | None:
         """The scene with the other arm at ``plan_sweep_samples`` predicted states over the next
@@ -681,6 +796,8 @@ class PlannerCore:
             return
         self._emit(out, Command("trajectory", q_start.copy(), traj))
         self.segment = ActiveSegment(traj, self.clock(), np.asarray(target, dtype=float).copy(), kind)
+        self.following.start()
+        self.goals.set_active(EXECUTING)
         self.stats["segments"] += 1
         if kind not in ("retreat", "escape") and (not self.rest_states or np.max(np.abs(self.rest_states[-1] - q_start)) > 1e-3):
             self.rest_states.append(q_start.copy())

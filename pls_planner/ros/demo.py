@@ -65,10 +65,13 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
         fallback: bool = False, config: str | None = None, ready_timeout_s: float = 90.0) -> dict[str, Any]:
     """Run the demo into ``out``; returns the summary."""
     import pls_msgs_py as pm
+    from action_msgs.msg import GoalStatusArray
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Empty
 
+    from .goal_status import SUCCEEDED, TERMINAL
+    from .node import CYCLE_TOPIC, GOAL_STATUS_TOPIC
     from .testing import Collector, RosHarness, isolated_ros_env
 
     out.mkdir(parents=True, exist_ok=True)
@@ -90,7 +93,8 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
     recorder = None
     with RosHarness(domain_id=int(ros_env["ROS_DOMAIN_ID"]), threads=2) as ros:
         node = ros.node("pls_demo")
-        diag = Collector(node, DiagnosticArray, "/diagnostics")
+        diag = Collector(node, DiagnosticArray, CYCLE_TOPIC)
+        goal_status = Collector(node, GoalStatusArray, GOAL_STATUS_TOPIC)
         start_pub = node.create_publisher(Empty, "/other_arm_sim/start", 10)
         goal_pub = node.create_publisher(JointState, "/pls_planner/goal_joints", 10)
         try:
@@ -103,7 +107,7 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
                                                "autostart:=false", "-p", "start_delay_s:=0.0", "-p",
                                                f"duration_s:={float(other_duration_s)}"], env, logs))
             log.info("domain %s: started the recorder, the node, the simulated driver and the other arm", ros.domain_id)
-            recorded = {"/joint_states": 2, sc.OTHER_TOPIC: 2, TRAJ_TOPIC: 2, "/diagnostics": 2,
+            recorded = {"/joint_states": 2, sc.OTHER_TOPIC: 2, TRAJ_TOPIC: 2, "/diagnostics": 2, CYCLE_TOPIC: 2,
                         "/other_arm_sim/start": 2, "/pls_planner/goal_joints": 2}
             ready = ros.wait_for(lambda: any("idle" in d.status[0].message for d in diag.messages()) and all(
                 node.count_subscribers(t) >= n for t, n in recorded.items()), ready_timeout_s)
@@ -115,7 +119,16 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
             ros.wait_for(lambda: time.monotonic() - t_start >= goal_after_s, goal_after_s + 1.0)
             goal_pub.publish(pm.joint_state(pm.as_factory(None), UR_JOINTS, sc.G_GOAL))
             log.info("goal sent %.1f s into the other arm's move", time.monotonic() - t_start)
-            ros.wait_for(lambda: any(d.status[0].message == "goal reached" for d in diag.messages()), timeout_s)
+            # the goal's outcome from ~/goal_status: the goal that appeared after sending, ended
+            known = {u for m in goal_status.messages() for u, _st in pm.goal_statuses(m)}
+
+            def outcome() -> int | None:
+                last = goal_status.last()
+                ended = [st for u, st in (pm.goal_statuses(last) if last is not None else []) if u not in known]
+                return ended[-1] if ended and ended[-1] in TERMINAL else None
+
+            ended = ros.wait_for(outcome, timeout_s)
+            log.info("goal %s", "succeeded" if ended == SUCCEEDED else f"ended with status {ended}")
             # keep recording until the other arm has finished its move
             ros.wait_for(lambda: time.monotonic() - t_start > other_duration_s + 0.5, other_duration_s + 1.0)
         finally:
@@ -163,7 +176,10 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
     goals = data.get("/pls_planner/goal_joints", [])
     t_goal = goals[0][0] * 1e-9 if goals else t_own[0]
     trajs = [(t * 1e-9, m) for t, m in data.get(TRAJ_TOPIC, [])]
-    diags = [(t * 1e-9, m.status[0]) for t, m in data.get("/diagnostics", []) if len(m.status)]
+    from .node import CYCLE_TOPIC
+
+    cycles = data.get(CYCLE_TOPIC) or data.get("/diagnostics", [])  # (bags recorded before the cycle topic)
+    diags = [(t * 1e-9, m.status[0]) for t, m in cycles if len(m.status)]
     cycle_ms = np.array([float(pm.diagnostic_values(s).get("cycle_ms", "nan")) for _t, s in diags])
     cycle_ms = cycle_ms[np.isfinite(cycle_ms)]
     # our arm's states while the other arm's states are known (interpolated at our stamps)

@@ -2,7 +2,8 @@
 -> a validated goal configuration, or a rejection with its reason.
 
 A goal is rejected when a joint is missing, a value is not finite, a joint lies outside its
-limits, the pose is in another frame than the robot base, IK finds no solution, or the goal
+limits, the pose is in a frame other than those of :class:`~pls_planner.ros.frames.GoalFrames`
+(``base_link``, UR's ``base``, one configured extra frame), IK finds no solution, or the goal
 collides with the static scene or the robot itself. A goal that only collides with the other arm
 at its present state is accepted (the other arm moves), with a note.
 """
@@ -14,13 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from pls_msgs_py import joint_goal_to_q, pose_stamped_to_matrix
+from pls_msgs_py import joint_goal_to_q, pose_to_matrix
 
 from ..collision import CollisionWorld
 from ..config import IkConfig
 from ..errors import PlsError
 from ..ik import solve_ik
 from ..robot import Robot
+from .frames import GoalFrames
 
 __all__ = ["GoalDecision", "joint_goal", "pose_goal", "validate_goal_q"]
 
@@ -66,11 +68,13 @@ def joint_goal(msg: Any, robot: Robot, static_world: CollisionWorld, world: Coll
 
 
 def pose_goal(msg: Any, robot: Robot, static_world: CollisionWorld, current: np.ndarray | None, ik_cfg: IkConfig,
-              tool_frame: str = "tool0", world: CollisionWorld | None = None, seed: int = 0) -> GoalDecision:
-    """geometry_msgs/PoseStamped goal of ``tool_frame`` in the robot base frame -> the
-    collision-free IK solution nearest ``current``."""
+              tool_frame: str = "tool0", world: CollisionWorld | None = None, seed: int = 0,
+              frames: GoalFrames | None = None) -> GoalDecision:
+    """geometry_msgs/PoseStamped goal of ``tool_frame`` in one of ``frames`` (default: the
+    robot's ``base_link`` and ``base``) -> the collision-free IK solution nearest ``current``."""
+    frames = frames or GoalFrames(robot.tf_prefix)
     try:
-        target = pose_stamped_to_matrix(msg, robot.base_frame, accept=("base_link",) if not robot.tf_prefix else ())
+        target = frames.to_base_link(msg.header.frame_id) @ pose_to_matrix(msg.pose)
     except PlsError as exc:
         return GoalDecision(False, None, str(exc), "pose")
     if current is None:

@@ -8,10 +8,14 @@ Topics (names are parameters, see :mod:`pls_planner.ros.params`):
 - in: ``/joint_states`` (sensor_msgs/JointState; other joints in it are ignored), the other arm's
   ``/other_arm/joint_states`` (names with ``node.other_arm.tf_prefix``), ``~/goal_pose``
   (geometry_msgs/PoseStamped of the tool in the robot base frame, solved by IK) and
-  ``~/goal_joints`` (sensor_msgs/JointState); a new goal preempts the old one;
+  ``~/goal_joints`` (sensor_msgs/JointState); a new goal preempts the old one; the controller's
+  speed scaling ``/speed_scaling_state_broadcaster/speed_scaling`` (std_msgs/Float64, percent);
 - out: ``/scaled_joint_trajectory_controller/joint_trajectory`` (trajectory_msgs/JointTrajectory,
-  reliable), ``~/markers`` (visualization_msgs/MarkerArray), ``/diagnostics``
-  (diagnostic_msgs/DiagnosticArray: cycle time, predicted and measured planning time, status).
+  reliable), ``~/markers`` (visualization_msgs/MarkerArray), ``~/goal_status``
+  (action_msgs/GoalStatusArray, reliable, transient-local: each goal's UUID and outcome),
+  ``~/cycle`` (diagnostic_msgs/DiagnosticArray of every cycle: status, cycle time, predicted and
+  measured planning time), ``/diagnostics`` (the latest status at ~1 Hz and on a level change);
+- service: ``~/cancel`` (std_srvs/Trigger): hold the arm, cancel the goal.
 
 Bad or stale input (NaN, missing or misnamed joints, no states, a stale other arm, rejected
 goals, a missing model) never crashes the node: it holds, publishes nothing unchecked and says
@@ -34,7 +38,10 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from action_msgs.msg import GoalStatusArray
 from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
@@ -49,10 +56,14 @@ from ..config import share_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
 from .core import Command, CycleOutput, PlannerCore
+from .goal_status import STATUS_NAMES, GoalRecord
+from .reporting import DiagnosticsRate
 from .spin import spin_node
 from .params import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
 
 NODE_NAME = "pls_planner"
+CYCLE_TOPIC = f"/{NODE_NAME}/cycle"  # node.cycle_topic's default, resolved
+GOAL_STATUS_TOPIC = f"/{NODE_NAME}/goal_status"
 
 _TYPES = {"bool": ParameterType.PARAMETER_BOOL, "integer": ParameterType.PARAMETER_INTEGER,
           "double": ParameterType.PARAMETER_DOUBLE, "string": ParameterType.PARAMETER_STRING,
@@ -60,6 +71,8 @@ _TYPES = {"bool": ParameterType.PARAMETER_BOOL, "integer": ParameterType.PARAMET
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                       history=HistoryPolicy.KEEP_LAST, depth=10)
+LATCHED = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     history=HistoryPolicy.KEEP_LAST, depth=1)
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -168,6 +181,15 @@ class PlsPlannerNode(Node):
         self.trajectory_pub = self.create_publisher(JointTrajectory, s.trajectory_topic, RELIABLE)
         self.markers_pub = self.create_publisher(MarkerArray, s.markers_topic, RELIABLE)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, s.diagnostics_topic, RELIABLE)
+        self.cycle_pub = self.create_publisher(DiagnosticArray, s.cycle_topic, RELIABLE)
+        self._diagnostics_rate = DiagnosticsRate(s.diagnostics_period_s)
+        self.goal_status_pub = self.create_publisher(GoalStatusArray, "~/goal_status", LATCHED)
+        self.core.goals.sink = self._publish_goal_status
+        self._publish_goal_status([])
+        self.create_subscription(Float64, s.speed_scaling_topic, self._on_speed_scaling, qos_profile_sensor_data,
+                                 callback_group=self._sub_group)
+        # in the timer's group: a cancel never runs in the middle of a cycle
+        self.create_service(Trigger, "~/cancel", self._on_cancel, callback_group=self._timer_group)
         self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._bad_input_logged: dict[str, float] = {}  # kind -> when last logged
@@ -218,6 +240,16 @@ class PlsPlannerNode(Node):
             except PlsError as exc:
                 self._bad_input(f"joint_states ({what} arm)", exc)
 
+    def _on_speed_scaling(self, msg: Float64) -> None:
+        try:
+            self.core.on_speed_scaling(msg.data, self.now_s())
+        except ValueError as exc:
+            self._bad_input(self.core.settings.speed_scaling_topic, exc)
+
+    def _on_cancel(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self.core.cancel()
+        return response
+
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         self.core.submit_goal("pose", msg)
 
@@ -248,6 +280,7 @@ class PlsPlannerNode(Node):
         if self.core.model is None and not settings.fallback_rrtconnect and old.fallback_rrtconnect:
             model = self._injected_model or load_model(cfg, self.get_logger(), fallback=True)
         self.core.reconfigure(cfg, settings, model)
+        self._diagnostics_rate.period_s = settings.diagnostics_period_s
         if settings.cycle_period_s != old.cycle_period_s:
             self.timer.timer_period_ns = int(settings.cycle_period_s * 1e9)
         self.get_logger().info("parameters applied")
@@ -283,9 +316,20 @@ class PlsPlannerNode(Node):
         if out.events:
             extra["events"] = " | ".join(out.events)
         extra["commands"] = ",".join(c.kind for c in out.commands) or "none"
-        self.diagnostics_pub.publish(pm.planner_diagnostics(
-            f, out.level, out.message, cycle_ms=cycle_ms, predicted_t95_s=out.predicted_t95_s,
-            planning_time_s=out.planning_time_s, stamp_s=now, extra=extra))
+        goals = self.core.goals.records()
+        if goals:
+            g = goals[-1]
+            extra.update({"goal_id": g.hex, "goal_state": STATUS_NAMES[g.status]})
+            if g.reason:
+                extra["goal_reason"] = g.reason
+        msg = pm.planner_diagnostics(f, out.level, out.message, cycle_ms=cycle_ms, predicted_t95_s=out.predicted_t95_s,
+                                     planning_time_s=out.planning_time_s, stamp_s=now, extra=extra)
+        self.cycle_pub.publish(msg)
+        if self._diagnostics_rate.due(now, out.level):
+            self.diagnostics_pub.publish(msg)
+
+    def _publish_goal_status(self, goals: list[GoalRecord]) -> None:
+        self.goal_status_pub.publish(pm.goal_status_array(self._factory, [(g.uuid, g.accepted_s, g.status) for g in goals]))
 
     def _send_command(self, cmd: Command) -> None:
         self.trajectory_pub.publish(self._command_msg(cmd))

@@ -84,7 +84,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("node.trajectory_topic", "/scaled_joint_trajectory_controller/joint_trajectory",
               "JointTrajectory command topic of the controller (reliable QoS)", "string", read_only=True, check=_check_topic),
     ParamSpec("node.markers_topic", "~/markers", "MarkerArray of the cycle", "string", read_only=True, check=_check_topic),
-    ParamSpec("node.diagnostics_topic", "/diagnostics", "DiagnosticArray of the cycle", "string", read_only=True,
+    ParamSpec("node.diagnostics_topic", "/diagnostics", "DiagnosticArray: the latest status about every "
+              "node.diagnostics_period_s, and at once when its level changes", "string", read_only=True,
               check=_check_topic),
     ParamSpec("node.controller_joint_names", [], "joint names the controller expects, in the robot's joint "
               "order (empty: the robot's, with robot.tf_prefix)", "string_array", read_only=True),
@@ -325,6 +326,43 @@ class NodeSettings:
     other_arm_velocity_window_s: float = 0.1
     other_arm_horizon_s: float = 0.0
     other_arm_max_acceleration_rad_s2: float = 2.0
+    cycle_topic: str = "~/cycle"
+    diagnostics_period_s: float = 1.0
+    speed_scaling_topic: str = "/speed_scaling_state_broadcaster/speed_scaling"
+    speed_scaling_unit: str = "percent"
+    following_tolerance_rad: float = 0.1
+    following_timeout_s: float = 0.3
+    following_lag_s: float = 0.25
+    following_retry_s: float = 1.0
+    goal_frame_extra_name: str = ""
+    goal_frame_extra_pose: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+
+
+_D = NodeSettings()  # the defaults of the parameters below are written once, in NodeSettings
+NODE_PARAMS = NODE_PARAMS + (
+    ParamSpec("node.cycle_topic", _D.cycle_topic, "DiagnosticArray of every cycle: its status, cycle_ms, "
+              "predicted and measured planning time", "string", read_only=True, check=_check_topic),
+    ParamSpec("node.diagnostics_period_s", _D.diagnostics_period_s, "period of /diagnostics; a change of level "
+              "is published at once [s]", "double", 0.05, 60.0),
+    ParamSpec("node.speed_scaling.topic", _D.speed_scaling_topic, "the controller's speed scaling (std_msgs/Float64): "
+              "segments are checked on the timeline it implies", "string", read_only=True, check=_check_topic),
+    ParamSpec("node.speed_scaling.unit", _D.speed_scaling_unit, "its unit: percent (0-100, ur_robot_driver's "
+              "speed_scaling_state_broadcaster) or fraction (0-1)", "string", choices=("percent", "fraction")),
+    ParamSpec("node.following.tolerance_rad", _D.following_tolerance_rad, "the arm follows a segment while its "
+              "measured state is within this of the segment's states over the last following.lag_s of the "
+              "(scaled) timeline [rad]", "double", 0.005, 3.0),
+    ParamSpec("node.following.timeout_s", _D.following_timeout_s, "off by more than the tolerance this long: not "
+              "following (ERROR, hold) [s]", "double", 0.0, 10.0),
+    ParamSpec("node.following.lag_s", _D.following_lag_s, "how far the arm may lag the commanded timeline "
+              "(command latency, controller tracking) [s]", "double", 0.0, 2.0),
+    ParamSpec("node.following.retry_s", _D.following_retry_s, "after a not-following hold, plan again from the "
+              "measured state once the arm moves, the speed scaling comes back from 0, or after this long [s]",
+              "double", 0.05, 60.0),
+    ParamSpec("node.goal_frame.extra_name", _D.goal_frame_extra_name, "one more frame goal poses may be given in "
+              "(e.g. world; empty: only base_link and base)", "string", read_only=True),
+    ParamSpec("node.goal_frame.extra_pose", list(_D.goal_frame_extra_pose), "pose of base_link in that frame "
+              "[x, y, z, qx, qy, qz, qw]", "double_array", read_only=True, check=_check_pose),
+)
 
 
 def settings_from(flat: Mapping[str, Any]) -> NodeSettings:

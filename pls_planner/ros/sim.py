@@ -4,7 +4,11 @@
   ``/scaled_joint_trajectory_controller/joint_trajectory`` like joint_trajectory_controller
   (zero stamp: start now; a new trajectory replaces the old one; cubic interpolation between
   points) and publishes ``/joint_states`` (positions and velocities) at ``rate_hz`` (default 150,
-  at least 125).
+  at least 125). Like UR's scaled_joint_trajectory_controller it runs trajectories at the speed
+  scaling factor (parameter ``speed_scaling`` in [0, 1]; ``paused`` true: 0, as a paused program),
+  published in percent on ``/speed_scaling_state_broadcaster/speed_scaling``; with
+  ``controller_active`` false it refuses every trajectory (an inactive controller). All three
+  can be changed at run time.
 - ``other_arm``: the second UR10e following a fixed trajectory from right to left across the
   table (:class:`pls_planner.ros.scenario.OtherArmScript`), published on
   ``/other_arm/joint_states`` with joint names prefixed ``other_``. It starts ``start_delay_s``
@@ -25,7 +29,8 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Empty
+from rcl_interfaces.msg import SetParametersResult
+from std_msgs.msg import Empty, Float64
 from trajectory_msgs.msg import JointTrajectory
 
 import pls_msgs_py as pm
@@ -55,6 +60,14 @@ class SimDriver(Node):
         self.declare_parameter("rate_hz", 150.0)
         self.declare_parameter("trajectory_topic", "/scaled_joint_trajectory_controller/joint_trajectory")
         self.declare_parameter("joint_states_topic", "/joint_states")
+        self.declare_parameter("speed_scaling", 1.0)
+        self.declare_parameter("paused", False)
+        self.declare_parameter("controller_active", True)
+        self.declare_parameter("speed_scaling_topic", "/speed_scaling_state_broadcaster/speed_scaling")
+        self.speed_scaling = float(self.get_parameter("speed_scaling").value)
+        self.paused = bool(self.get_parameter("paused").value)
+        self.controller_active = bool(self.get_parameter("controller_active").value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         prefix = self.get_parameter("tf_prefix").value
         self.joint_names = tuple(prefix + n for n in UR_JOINTS)
         q0 = np.asarray(self.get_parameter("initial_positions").value, dtype=float)
@@ -66,26 +79,61 @@ class SimDriver(Node):
         self.pub = self.create_publisher(JointState, self.get_parameter("joint_states_topic").value, STATES_QOS)
         self.create_subscription(JointTrajectory, self.get_parameter("trajectory_topic").value, self._on_trajectory,
                                  RELIABLE)
+        self.scaling_pub = self.create_publisher(Float64, self.get_parameter("speed_scaling_topic").value, RELIABLE)
         self.create_timer(1.0 / rate, self._tick)
+        self.create_timer(0.04, lambda: self.scaling_pub.publish(Float64(data=100.0 * self.factor())))  # 25 Hz
         self.received = 0
+        self.refused = 0
+        self._t_wall = _now_s(self)
+        self._t_traj = self._t_wall  # the controller's trajectory clock: advances at the speed scaling
         self.get_logger().info(f"simulated UR10e at {q0.round(3).tolist()}, joint states at {rate:.0f} Hz")
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
+    def factor(self) -> float:
+        return 0.0 if self.paused else min(1.0, max(0.0, self.speed_scaling))
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        for p in params:
+            if p.name == "speed_scaling":
+                if not 0.0 <= float(p.value) <= 1.0:
+                    return SetParametersResult(successful=False, reason="speed_scaling must be in [0, 1]")
+                self.speed_scaling = float(p.value)
+            elif p.name == "paused":
+                self.paused = bool(p.value)
+            elif p.name == "controller_active":
+                self.controller_active = bool(p.value)
+        return SetParametersResult(successful=True)
+
+    def _advance(self) -> float:
+        """Advance the trajectory clock to now at the present factor; returns it."""
         now = _now_s(self)
+        self._t_traj += self.factor() * max(0.0, now - self._t_wall)
+        self._t_wall = now
+        return self._t_traj
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
         self.received += 1
+        if not self.controller_active:
+            self.refused += 1
+            self.get_logger().error("trajectory refused: the controller is not active", throttle_duration_sec=1.0)
+            return
+        now = self._advance()
         try:
             times, pos, vel = pm.trajectory_points(msg)
         except Exception as exc:  # noqa: BLE001 - reject like the controller, keep running
             self.get_logger().error(f"trajectory rejected: {exc}")
             return
-        reason = self.follower.set_trajectory(now, list(msg.joint_names), times, pos, vel, pm.stamp_to_s(msg.header.stamp))
+        stamp = pm.stamp_to_s(msg.header.stamp)
+        if stamp > 0:  # a start time on the wall clock, onto the trajectory clock
+            stamp = now + (stamp - self._t_wall) * self.factor()
+        reason = self.follower.set_trajectory(now, list(msg.joint_names), times, pos, vel, stamp)
         if reason:
             self.get_logger().error(f"trajectory rejected: {reason}")
 
     def _tick(self) -> None:
-        now = _now_s(self)
-        q, v = self.follower.state(now)
-        self.pub.publish(pm.joint_state(self._factory, self.joint_names, q, v, stamp_s=now))
+        t = self._advance()
+        q, v = self.follower.state(t)
+        f = self.factor()
+        self.pub.publish(pm.joint_state(self._factory, self.joint_names, q, v * f, stamp_s=self._t_wall))
 
 
 class OtherArmSim(Node):

@@ -7,7 +7,7 @@ time one is reached (or after ``goal_timeout_s``), so the node replans at its 10
 a moving arm for the whole run.
 
 Every second it samples the process's resident memory (RSS, /proc/self/status) and, every cycle,
-the cycle time from ``/diagnostics``; every 0.1 s it checks the two arms' latest measured states
+the cycle time from the node's cycle topic; every 0.1 s it checks the two arms' latest measured states
 for contact (no padding). Per minute: RSS at its end, cycle p50/p95/max, segments, holds, goals
 reached, diagnostic levels. At the end: RSS at the start (after the first minute, the warm-up,
 and before it), at the end, the growth in percent against the 10 % target, and the totals.
@@ -106,9 +106,9 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
         from rclpy.qos import qos_profile_sensor_data
 
-        from .node import RELIABLE
+        from .node import CYCLE_TOPIC, RELIABLE
 
-        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE)
+        probe.create_subscription(DiagnosticArray, CYCLE_TOPIC, on_diag, RELIABLE)
         probe.create_subscription(JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory", on_traj,
                                   RELIABLE)
         probe.create_subscription(JointState, "/joint_states", on_own, qos_profile_sensor_data)
