@@ -26,6 +26,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         *tree("config", "*.yaml"),
+        *tree("launch", "*.launch.py"),
         *tree("urdf", "*.urdf"),
         *tree("models"),
         *tree("data/problems", "*.jsonl"),

@@ -57,7 +57,8 @@ def p_at(pan):
 
 # -- ROS-free logic ----------------------------------------------------------------------------------
 def test_helper_modules_do_not_import_rclpy():
-    mods = ["motion", "goals", "params", "core", "follower", "scenario", "closed_loop"]
+    mods = ["motion", "goals", "params", "core", "follower", "scenario", "closed_loop", "following", "frames",
+            "goal_status", "reporting"]
     code = ("import sys, importlib\n"
             f"for m in {mods!r}: importlib.import_module('pls_planner.ros.' + m)\n"
             "print('RCLPY', sorted(k for k in sys.modules if k == 'rclpy' or k.startswith('rclpy.')))\n")
