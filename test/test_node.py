@@ -942,3 +942,45 @@ def test_node_reports_an_arm_that_does_not_follow_and_holds(stack):
     assert _ended(s, g, 20.0)[-1] == SUCCEEDED
     again = [m for t, m in s.traj.since(t_err) if len(m.points) > 2]
     assert again and np.allclose(pm.trajectory_points(again[0], UR_JOINTS)[1][0], sc.G_START, atol=0.01)
+
+
+def test_closed_loop_goal_given_up_after_its_timeout_without_ros(robot, cfg):
+    """node.goal_timeout_s: a goal not reached in time ends ABORTED, the arm held short of it."""
+    from pls_planner.ros.closed_loop import run_closed_loop
+    from pls_planner.ros.goal_status import ABORTED, EXECUTING
+
+    core = PlannerCore(robot, cfg, NodeSettings(other_arm_enabled=False, fallback_rrtconnect=True, goal_timeout_s=0.5),
+                       (sc.TABLE,), clock=time.monotonic)
+    seen = []
+    core.goals.sink = lambda recs: seen.append(recs[-1].status)
+    log = run_closed_loop(core, sc.G_START, sc.G_GOAL, None, 2.0)
+    rec = core.goals.records()[-1]
+    assert rec.status == ABORTED and "given up" in rec.reason and EXECUTING in seen, (rec, log.messages[-3:])
+    assert not core.goal_reached and core.goal is None and core.segment.is_hold
+    assert np.max(np.abs(log.own_q[-1] - sc.G_GOAL)) > 0.05
+
+
+def test_node_waits_through_a_paused_program_and_goes_on(stack):
+    """Speed scaling 0 (the program paused on the pendant) mid-segment: the arm stands, the
+    node neither holds nor reports it as not following; resumed, the segment runs on to the goal."""
+    from rclpy.parameter import Parameter
+
+    from pls_planner.ros.goal_status import ACCEPTED, EXECUTING, SUCCEEDED
+
+    s = stack()
+    s.send_joint_goal(sc.G_GOAL)
+    g = _new_goal(s, set())
+    assert s.ros.wait_for(lambda: np.max(np.abs(pm.joint_state_to_q(s.states.last(), UR_JOINTS) - sc.G_START)) > 0.1,
+                          10.0)
+    s.sim.set_parameters([Parameter("paused", value=True)])
+    assert s.ros.wait_for(lambda: s.node.core.scaling.factor() == 0.0, 2.0)
+    t_pause = s.now()
+    s.ros.wait_for(lambda: False, 1.5)
+    q = [pm.joint_state_to_q(m, UR_JOINTS) for t, m in s.states.since(t_pause + 0.2)]
+    assert np.max(np.abs(np.array(q) - q[0])) < 1e-6  # stood still
+    assert not s.traj.since(t_pause)  # no hold, no new segment
+    msgs = [d.message for _t, d in s.diags_since(t_pause)]
+    assert not [m for m in msgs if "follow" in m] and any("paused (speed scaling 0)" in m for m in msgs), msgs
+    s.sim.set_parameters([Parameter("paused", value=False)])
+    assert _ended(s, g, 10.0) == [ACCEPTED, EXECUTING, SUCCEEDED]
+    assert np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), sc.G_GOAL, atol=0.011)

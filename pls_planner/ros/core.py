@@ -499,6 +499,7 @@ class PlannerCore:
                     if own is not None and self._running(now):
                         self._hold(out, own[0], "goal rejected (node.on_rejected_goal: hold)")
             preempt |= d.accepted
+        self._give_up_late_goal(out, own, now)
         # inputs good and fresh?
         own_fault = self.recent_fault("own", now)
         if own is None:
@@ -580,7 +581,8 @@ class PlannerCore:
                     self._arm_not_following(out, q_now, verdict.error_rad, verdict.off_for_s, now)
                     return
                 left = self.remaining_s(seg, now)
-                out.level, out.message = OK, f"executing {seg.kind} segment ({left:.2f} s left)"
+                out.level, out.message = OK, (f"executing {seg.kind} segment ({left:.2f} s left)" if math.isfinite(left)
+                                              else f"executing {seg.kind} segment, paused (speed scaling 0)")
                 out.values["segment_left_s"] = left
                 return
             else:
@@ -637,6 +639,22 @@ class PlannerCore:
                 self.goal_reached = False
             return
         self._plan(out, q_start, pred)
+
+    def _give_up_late_goal(self, out: CycleOutput, own: tuple[np.ndarray, np.ndarray] | None, now: float) -> None:
+        """A goal not reached ``goal_timeout_s`` after it was accepted is given up: ABORTED, the
+        arm held, the goal dropped."""
+        s = self.settings
+        rec = self.goals.active()
+        if s.goal_timeout_s <= 0 or rec is None or self.goal is None or now - rec.accepted_s <= s.goal_timeout_s:
+            return
+        why = f"goal {rec.seq} given up: not reached in {s.goal_timeout_s:.1f} s (node.goal_timeout_s)"
+        self.goals.set_active(ABORTED, why)
+        self.log.error(why)
+        self.goal, self.goal_source, self._not_following = None, "", None
+        self.goal_status = (ERROR, why)
+        self._notes.append((ERROR, why))
+        if own is not None:
+            self._hold(out, own[0], why)
 
     def _arm_not_following(self, out: CycleOutput, q_now: np.ndarray, err: float, off_s: float, now: float) -> None:
         """The measured state left the commanded segment's timeline: hold where the arm is,

@@ -334,6 +334,7 @@ class NodeSettings:
     following_timeout_s: float = 0.3
     following_lag_s: float = 0.25
     following_retry_s: float = 1.0
+    goal_timeout_s: float = 0.0
     goal_frame_extra_name: str = ""
     goal_frame_extra_pose: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 
@@ -358,6 +359,8 @@ NODE_PARAMS = NODE_PARAMS + (
     ParamSpec("node.following.retry_s", _D.following_retry_s, "after a not-following hold, plan again from the "
               "measured state once the arm moves, the speed scaling comes back from 0, or after this long [s]",
               "double", 0.05, 60.0),
+    ParamSpec("node.goal_timeout_s", _D.goal_timeout_s, "a goal not reached this long after it was accepted is "
+              "given up: hold, ABORTED (0: never) [s]", "double", 0.0, 3600.0),
     ParamSpec("node.goal_frame.extra_name", _D.goal_frame_extra_name, "one more frame goal poses may be given in "
               "(e.g. world; empty: only base_link and base)", "string", read_only=True),
     ParamSpec("node.goal_frame.extra_pose", list(_D.goal_frame_extra_pose), "pose of base_link in that frame "
