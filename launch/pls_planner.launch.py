@@ -16,13 +16,14 @@ from launch_ros.substitutions import FindPackageShare
 
 def _node(context, *args, **kwargs):
     value = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
-    cpu = int(value("cpu"))
     overrides = {
         "robot.tf_prefix": value("tf_prefix"),
         "node.other_arm.joint_states_topic": value("other_arm_topic"),
-        "node.cpu_affinity": [cpu] if cpu >= 0 else [],
         "use_sim_time": value("use_sim_time").lower() in ("true", "1"),
     }
+    cpu = int(value("cpu"))
+    if cpu >= 0:  # (an empty list has no parameter type: unpinned is the node's default)
+        overrides["node.cpu_affinity"] = [cpu]
     return [Node(package="pls_planner", executable="pls_planner", name="pls_planner", output="screen",
                  parameters=[value("params_file"), overrides])]
 
