@@ -388,6 +388,14 @@ class Stack:
         self.goal_joints.publish(pm.joint_state(F, UR_JOINTS, q))
         return t
 
+    def succeeded_since(self, t0):
+        """A goal turned SUCCEEDED on ~/goal_status at or after ``t0``."""
+        from pls_planner.ros.goal_status import SUCCEEDED
+
+        before = {u for t, m in self.goal_status.items if t < t0 for u, st in pm.goal_statuses(m) if st == SUCCEEDED}
+        return any(st == SUCCEEDED and u not in before
+                   for _t, m in self.goal_status.since(t0) for u, st in pm.goal_statuses(m))
+
     def diags_since(self, t0):
         return [(t, d.status[0]) for t, d in self.diag.since(t0)]
 
@@ -441,7 +449,7 @@ def test_node_publishes_a_valid_segment_after_a_goal(stack, robot):
     assert np.allclose(vel[0], 0.0) and np.allclose(vel[-1], 0.0)  # from rest, ends at rest
     assert np.allclose(pos[-1], sc.G_GOAL, atol=1e-9)
     # the sim follows it to the goal; the node reports it
-    assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t_goal)), 8.0)
+    assert s.ros.wait_for(lambda: s.succeeded_since(t_goal), 8.0)
     assert np.allclose(pm.joint_state_to_q(s.states.last(), UR_JOINTS), sc.G_GOAL, atol=0.01)
     st = [d for _t, d in s.diags_since(t_goal)][-1]
     vals = pm.diagnostic_values(st)
@@ -674,7 +682,7 @@ def test_node_without_a_model_falls_back_to_rrtconnect(ros, tmp_path):
 def test_node_pls_mode_plans_through_a_subgoal(stack):
     s = stack(model=FakeModel(), overrides=[("node.seed", 3)])
     t0 = s.send_joint_goal(sc.G_GOAL)
-    assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t0)), 10.0), \
+    assert s.ros.wait_for(lambda: s.succeeded_since(t0), 10.0), \
         [d.message for _t, d in s.diags_since(t0)][-5:]
     kinds = [pm.diagnostic_values(d).get("target_kind") for _t, d in s.diags_since(t0)]
     assert "subgoal" in kinds and "goal" in kinds

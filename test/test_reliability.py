@@ -545,7 +545,7 @@ def test_node_bad_joint_states_error_hold_and_recovery(stack, robot, cfg):
         assert again, (kind, [d.message for _t, d in s.diags_since(t_stop)][-3:])
         for t, m in [*during, *again]:
             checker.check(m, _sim_q_at(s, t), sc.P_RIGHT, _sim_q_at(s, t))
-        assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t_stop)), 15.0)
+        assert s.ros.wait_for(lambda: s.succeeded_since(t_stop), 15.0)
         assert pm.byte_value(s.diag.last().status[0].level) == pm.OK
     # legitimate: other arms' and a gripper's joints in our message
     t0 = s.now()
@@ -603,7 +603,7 @@ def test_node_stale_joint_states_report_stale_and_recover(ros, stack):
     assert again, [d.message for _t, d in s.diags_since(t_on)][-3:]
     _times, pos, _vel = pm.trajectory_points(again[0][1], UR_JOINTS)
     assert np.max(np.abs(pos[0] - q_last)) < 0.05  # from where the arm stood
-    assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t_on)), 15.0)
+    assert s.ros.wait_for(lambda: s.succeeded_since(t_on), 15.0)
 
 
 @pytest.mark.parametrize("policy", ["keep", "hold"])
@@ -636,7 +636,7 @@ def test_node_rejected_goal_keep_or_hold(stack, robot, policy):
             break
     if policy == "keep":
         assert not [m for _t, m in s.traj.since(t_bad) if len(m.points) == 1]  # never held
-        assert s.ros.wait_for(lambda: any(d.message == "goal reached" for _t, d in s.diags_since(t_bad)), 15.0)
+        assert s.ros.wait_for(lambda: s.succeeded_since(t_bad), 15.0)
         assert np.allclose(_sim_q(s), sc.G_GOAL, atol=0.011)
     else:
         held = s.ros.wait_for(lambda: [m for _t, m in s.traj.since(t_bad) if len(m.points) == 1], 3.0)
@@ -671,7 +671,7 @@ def test_node_other_arm_stale(stack, robot, cfg, mode):
         assert not [m for _t, m in s.traj.since(t_off) if len(m.points) > 1]
     else:
         assert "more padding" in warn[0][1]
-        assert s.ros.wait_for(lambda: any("goal reached" in d.message for _t, d in s.diags_since(t_off)), 15.0)
+        assert s.ros.wait_for(lambda: s.succeeded_since(t_off), 15.0)
         vals = [pm.diagnostic_values(d) for _t, d in s.diags_since(t_off)]
         assert any(float(v.get("other_arm_padding_m", 0)) == pytest.approx(cfg.collision.padding_m + 0.08) for v in vals)
     # bad other-arm states: ERROR naming them
