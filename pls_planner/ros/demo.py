@@ -107,7 +107,9 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
                                                "autostart:=false", "-p", "start_delay_s:=0.0", "-p",
                                                f"duration_s:={float(other_duration_s)}"], env, logs))
             log.info("domain %s: started the recorder, the node, the simulated driver and the other arm", ros.domain_id)
-            recorded = {"/joint_states": 2, sc.OTHER_TOPIC: 2, TRAJ_TOPIC: 2, "/diagnostics": 2, CYCLE_TOPIC: 2,
+            # subscribers expected per topic: the recorder, and the node, a simulator or this probe
+            recorded = {"/joint_states": 2, sc.OTHER_TOPIC: 2, TRAJ_TOPIC: 2, "/diagnostics": 1, CYCLE_TOPIC: 2,
+                        GOAL_STATUS_TOPIC: 2,
                         "/other_arm_sim/start": 2, "/pls_planner/goal_joints": 2}
             ready = ros.wait_for(lambda: any("idle" in d.status[0].message for d in diag.messages()) and all(
                 node.count_subscribers(t) >= n for t, n in recorded.items()), ready_timeout_s)
