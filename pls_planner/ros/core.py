@@ -335,21 +335,6 @@ class PlannerCore:
         f = self.scaling.factor()
         return max(0.0, left) / f if f >= MIN_SCALING else (math.inf if left > 0 else 0.0)
 
-    def _check_running(self, seg: ActiveSegment, now: float, pred: Prediction | None) -> MotionCheck:
-        """Re-check the rest of the running ``seg`` against the other arm on the timeline the
-        speed scaling implies (paused: the arm standing where it got to)."""
-        if not self.scaling.scaled:
-            return self._check(seg.trajectory, seg.start_s, now, pred, check_static=False)
-        tau = self.progress(seg, now)
-        f = self.scaling.factor()
-        if f < MIN_SCALING:
-            left = max(0.0, seg.trajectory.duration_s - tau)
-            q = seg.trajectory.sample(tau)[0]
-            return self._check(hold_trajectory(q), now, now, pred, tail_s=self.settings.check_tail_s + left,
-                               check_static=False)
-        traj, start = scaled_trajectory(seg.trajectory, tau, f, now)
-        return self._check(traj, start, now, pred, check_static=False)
-
     def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         latest = self.own.latest()
         if latest is None:
@@ -365,7 +350,19 @@ class PlannerCore:
 
     def _check(self, traj: Trajectory, start_s: float, from_s: float, pred: Prediction | None,
                tail_s: float | None = None, check_static: bool = True) -> MotionCheck:
+        """Check ``traj`` (started, or starting, at ``start_s``) from ``from_s`` on, on the timeline
+        the controller's speed scaling implies: slowed down by the present factor from where it
+        has got to; paused, the arm standing there (for the rest of the segment's nominal time
+        plus the tail)."""
         tail = self.settings.check_tail_s if tail_s is None else tail_s
+        if self.scaling.scaled:
+            tau = self.scaling.progress(start_s, from_s)
+            f = self.scaling.factor()
+            if f < MIN_SCALING:
+                tail += max(0.0, traj.duration_s - tau)
+                traj, start_s = hold_trajectory(traj.sample(tau)[0]), from_s
+            else:
+                traj, start_s = scaled_trajectory(traj, tau, f, from_s)
         return check_segment(self.world, traj, start_s, from_s, pred, tail_s=tail,
                              max_dt_s=self.settings.check_dt_s, resolution_rad=self.cfg.planning.resolution_rad,
                              time_margin_s=self.settings.check_time_margin_s,
@@ -564,7 +561,7 @@ class PlannerCore:
         if seg is not None and not seg.is_hold and not preempt:
             # checked against the static scene when it was published: only the other arm changes;
             # on the controller's (speed-scaled) timeline
-            chk = self._check_running(seg, now, pred)
+            chk = self._check(seg.trajectory, seg.start_s, now, pred, check_static=False)
             out.values["segment_check_states"] = chk.states
             tau = self.progress(seg, now)
             out.values["speed_scaling"] = self.scaling.factor()
