@@ -104,10 +104,12 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     """The bag's other-arm states and goal, with their original timing, into the node; our arm
     is the simulated driver (started at the bag's own-arm state). Recorded: what the node
     commands, what both arms did."""
+    from action_msgs.msg import GoalStatusArray
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
 
     from pls_planner.ros.bags import read_bag, replay_into_node
+    from pls_planner.ros.goal_status import SUCCEEDED
     from pls_planner.ros.closed_loop import check_segments_against, collisions_over_time
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.ros.sim import SimDriver
@@ -125,8 +127,11 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     recorded = {"/joint_states": "sensor_msgs/msg/JointState", sc.OTHER_TOPIC: "sensor_msgs/msg/JointState",
                 TRAJ_TOPIC: "trajectory_msgs/msg/JointTrajectory", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
 
+    goal_status = Collector(io, GoalStatusArray, "/pls_planner/goal_status")
+
     def reached_goal():
-        return any(d.status[0].message == "goal reached" for d in diag.messages())
+        last = goal_status.last()
+        return last is not None and any(st == SUCCEEDED for _u, st in pm.goal_statuses(last))
 
     player, recorder = replay_into_node(io, TWO_ARM, tmp_path / "replay", [sc.OTHER_TOPIC, "/pls_planner/goal_joints"],
                                         recorded, tail_s=20.0, until=reached_goal)  # 12 s, original timing
