@@ -90,7 +90,10 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
                     pass
                 levels[pm.byte_value(st.level)] = levels.get(pm.byte_value(st.level), 0) + 1
             latest["diag"] = (pm.byte_value(st.level), st.message, time.monotonic())
-            if "goal reached" in st.message:
+
+        def on_goal_status(msg: Any) -> None:  # one message per change: the latest goal SUCCEEDED
+            goals_now = pm.goal_statuses(msg)
+            if goals_now and goals_now[-1][1] == SUCCEEDED:
                 reached_flag.set()
 
         def on_traj(msg: Any) -> None:
@@ -106,9 +109,13 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
         from rclpy.qos import qos_profile_sensor_data
 
-        from .node import CYCLE_TOPIC, RELIABLE
+        from action_msgs.msg import GoalStatusArray
+
+        from .goal_status import SUCCEEDED
+        from .node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, RELIABLE
 
         probe.create_subscription(DiagnosticArray, CYCLE_TOPIC, on_diag, RELIABLE)
+        probe.create_subscription(GoalStatusArray, GOAL_STATUS_TOPIC, on_goal_status, RELIABLE)
         probe.create_subscription(JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory", on_traj,
                                   RELIABLE)
         probe.create_subscription(JointState, "/joint_states", on_own, qos_profile_sensor_data)
