@@ -73,5 +73,4 @@ def test_node_launch_arguments_and_parameters():
     names |= {n.slice.value for n in ast.walk(tree) if isinstance(n, ast.Subscript) and isinstance(n.slice, ast.Constant)
               and "." in str(n.slice.value)}
     assert names, "no parameter overrides found"
-    assert "node.cpu_affinity" in names  # the CPU to pin to: declared with the node's executor settings
-    assert not names - declared - {"node.cpu_affinity"}, names - declared
+    assert "node.cpu_affinity" in names and not names - declared, names - declared
