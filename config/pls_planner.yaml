@@ -68,10 +68,13 @@
       joint_states_topic: "/joint_states"  # Joint states of the planned arm.
       trajectory_topic: "/scaled_joint_trajectory_controller/joint_trajectory"  # JointTrajectory command topic of the controller (reliable QoS).
       markers_topic: "~/markers"  # MarkerArray of the cycle.
-      diagnostics_topic: "/diagnostics"  # DiagnosticArray of the cycle.
+      diagnostics_topic: "/diagnostics"  # DiagnosticArray: the latest status about every node.diagnostics_period_s, and at once when its level changes.
+      cycle_topic: "~/cycle"  # DiagnosticArray of every cycle: its status, cycle_ms, predicted and measured planning time.
+      diagnostics_period_s: 1.0  # Period of /diagnostics; a change of level is published at once. [s]
       joint_state_timeout_s: 0.2  # Joint states older than this are stale: hold, no new segment, diagnostic STALE. [s]
       input_fault_hold_s: 0.5  # After a bad joint state (NaN/inf, missing, duplicate or misnamed joints of the arm) the node holds, plans nothing and reports ERROR for this long. [s]
       on_rejected_goal: "keep"  # A rejected goal: keep the previous goal (keep) or hold and drop it (hold).
+      goal_timeout_s: 0.0  # A goal not reached this long after it was accepted is given up: hold, ABORTED (0: never). [s]
       model_fallback: true  # A PLS model that is missing, corrupt or for another robot: plan with range-shaped RRTConnect with a WARN (true), or refuse to start with a ModelFileError (false).
       start_tolerance_rad: 0.05  # A segment is published only if the measured state is within this of its first point (it starts at the current state). [rad]
       fallback_rrtconnect: false  # Plan straight to the goal with range-shaped RRTConnect instead of PLS (also used when the model is missing).
@@ -97,6 +100,17 @@
       scene_file: ""  # Problem file (JSON Lines) whose scene obstacles are the static obstacles (empty: node.obstacles).
       scene_id: ""  # Id of the record in node.scene_file (empty: the first).
       obstacles: ["{\"type\": \"box\", \"size\": [2.2, 1.6, 0.06], \"pose\": [0.7, 0.0, -0.031, 0.0, 0.0, 0.0, 1.0]}"]  # Static obstacles, one JSON object per entry in the problem file format (robot base frame).
+      speed_scaling:
+        topic: "/speed_scaling_state_broadcaster/speed_scaling"  # The controller's speed scaling (std_msgs/Float64): segments are checked on the timeline it implies.
+        unit: "percent"  # Its unit: percent (0-100, ur_robot_driver's speed_scaling_state_broadcaster) or fraction (0-1).
+      following:
+        tolerance_rad: 0.1  # The arm follows a segment while its measured state is within this of the segment's states over the last following.lag_s of the (scaled) timeline. [rad]
+        timeout_s: 0.3  # Off by more than the tolerance this long: not following (ERROR, hold). [s]
+        lag_s: 0.25  # How far the arm may lag the commanded timeline (command latency, controller tracking). [s]
+        retry_s: 1.0  # After a not-following hold, plan again from the measured state once the arm moves, the speed scaling comes back from 0, or after this long. [s]
+      goal_frame:
+        extra_name: ""  # One more frame goal poses may be given in (e.g. world; empty: only base_link and base).
+        extra_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # The pose of base_link in that frame [x, y, z, qx, qy, qz, qw]. [m, quaternion]
       other_arm:
         enabled: true  # A second UR10e is present.
         joint_states_topic: "/other_arm/joint_states"  # Joint states of the other arm.

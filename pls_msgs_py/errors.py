@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-from pls_planner.errors import NonFiniteError, PlsError, ShapeError, UnknownJointError
+from pls_planner.errors import FrameError, NonFiniteError, PlsError, ShapeError, UnknownJointError
 
 __all__ = ["FrameError", "MessageError", "NonFiniteError", "ShapeError", "UnknownJointError"]
-
-
-class FrameError(PlsError, ValueError):
-    """A stamped message is expressed in a frame other than the one required."""
 
 
 class MessageError(PlsError, ValueError):

@@ -15,7 +15,7 @@ from typing import Any, Callable
 from pls_planner.errors import PlsError
 from pls_planner.replan.goals import GoalKind, GoalRequest
 
-from .convert import joint_goal_to_q, pose_stamped_to_matrix
+from .convert import joint_goal_to_q, pose_to_matrix
 from .decoder import JointStateDecoder
 from .errors import MessageError
 
@@ -75,14 +75,15 @@ def deliver_joint_state(core: Any, arm: Any, msg: Any, recv_s: float | None = No
 def goal_request(kind: str, msg: Any, robot: Any) -> GoalRequest:
     """A goal message -> a goal request for ``robot`` (its ``joint_names``, ``base_frame`` and
     ``tf_prefix``): ``kind`` 'joints' (sensor_msgs/JointState, the robot's joints in any order,
-    other joints ignored) or 'pose' (geometry_msgs/PoseStamped of the tool in the robot's base
-    frame, or in ``base_link`` when the robot has no tf_prefix). A message that cannot be
-    converted becomes a request carrying the reason (the cycle rejects it and reports why)."""
+    other joints ignored) or 'pose' (geometry_msgs/PoseStamped of the tool, with its frame; the
+    core accepts the frames of :class:`pls_planner.replan.frames.GoalFrames`). A message that
+    cannot be converted becomes a request carrying the reason (the cycle rejects it and reports
+    why)."""
     k = GoalKind(kind)
+    frame = str(msg.header.frame_id) if k == GoalKind.POSE else ""
     try:
         if k == GoalKind.JOINTS:
             return GoalRequest(k, q=joint_goal_to_q(msg, robot.joint_names))
-        accept = ("base_link",) if not robot.tf_prefix else ()
-        return GoalRequest(k, pose=pose_stamped_to_matrix(msg, robot.base_frame, accept=accept))
+        return GoalRequest(k, pose=pose_to_matrix(msg.pose), frame=frame)
     except PlsError as exc:
-        return GoalRequest(k, error=str(exc))
+        return GoalRequest(k, frame=frame, error=str(exc))

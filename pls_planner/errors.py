@@ -46,3 +46,7 @@ class ProblemError(PlsError, ValueError):
         self.field = field
         self.reason = reason
         super().__init__(f"problem {problem_id!r}: field {field!r}: {reason}")
+
+
+class FrameError(PlsError, ValueError):
+    """A stamped message or a goal is expressed in a frame other than the ones accepted."""

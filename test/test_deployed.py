@@ -31,8 +31,11 @@ class Deployed:
     at rest) and goals, and collecting what the node and the driver publish."""
 
     def __init__(self, ros, logs: Path):
+        from action_msgs.msg import GoalStatusArray
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import qos_profile_sensor_data
+
+        from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
@@ -45,7 +48,8 @@ class Deployed:
         self.logs = logs
         self.probe = ros.node("deployed_probe")
         self.traj = Collector(self.probe, JointTrajectory, TRAJ_TOPIC, depth=500)
-        self.diag = Collector(self.probe, DiagnosticArray, "/diagnostics", depth=2000)
+        self.diag = Collector(self.probe, DiagnosticArray, CYCLE_TOPIC, depth=2000)  # every cycle's report
+        self.goal_status = Collector(self.probe, GoalStatusArray, GOAL_STATUS_TOPIC, depth=200)
         self.states = Collector(self.probe, JointState, "/joint_states", reliable=False, depth=50)
         self.goal_pub = self.probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
         self.other_pub = self.probe.create_publisher(JointState, sc.OTHER_TOPIC, 10)
@@ -126,7 +130,10 @@ def test_goal_reached_by_the_node_process(deployed):
     assert deployed.ros.wait_for(lambda: [m for _t, m in deployed.traj.since(t0) if len(m.points) > 1], 10.0), \
         [s.message for _t, s in deployed.diags_since(t0)][-5:]
     assert deployed.ros.wait_for(lambda: deployed.at_rest_near(goal), 20.0), deployed.q()
-    assert deployed.ros.wait_for(lambda: any(s.message == "goal reached" for _t, s in deployed.diags_since(t0)), 5.0)
+    from pls_planner.replan.goal_status import SUCCEEDED
+
+    assert deployed.ros.wait_for(lambda: any(st == SUCCEEDED for _t, m in deployed.goal_status.since(t0)
+                                             for _u, st in pm.goal_statuses(m)), 5.0)
     # and back to the start, for the next test
     deployed.send_goal(sc.G_START)
     assert deployed.ros.wait_for(lambda: deployed.at_rest_near(sc.G_START), 20.0), deployed.q()

@@ -44,7 +44,7 @@ def test_every_parameter_has_a_sentence_a_unit_where_it_has_one_and_a_range():
     for s in specs:
         assert s.description[:1].isupper() and s.description.endswith("."), s.name
         assert "core configuration" not in s.description, s.name
-        if s.kind in ("integer", "double", "double_array") and s.name != "node.other_arm.base_pose":
+        if s.kind in ("integer", "double", "double_array") and s.check is None:  # poses: checked by their own function
             assert s.low is not None and s.high is not None, s.name
             assert all(s.low <= x <= s.high for x in (s.default if isinstance(s.default, list) else [s.default])), s.name
         if s.name.endswith("_s"):
@@ -62,4 +62,4 @@ def test_the_markdown_lists_every_parameter_once():
     md = parameter_docs.markdown()
     for s in all_specs():
         assert md.count(f"| `{s.name}` |") == 1, s.name
-    assert yaml.safe_load(parameter_docs.yaml_text())["pls_planner"]["ros__parameters"]["pls"]["t_d_s"] == 0.05
+    assert yaml.safe_load(parameter_docs.yaml_text())["/**"]["ros__parameters"]["pls"]["t_d_s"] == 0.05

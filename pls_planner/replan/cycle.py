@@ -27,6 +27,7 @@ from rest at the current state.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from typing import Any, Callable
@@ -38,6 +39,9 @@ from ..errors import PlsError
 from ..pls import PlsPlanner, Step
 from ..robot import Robot
 from ..scene import Obstacle
+from .following import MIN_SCALING, FollowingMonitor, SpeedScaling
+from .frames import GoalFrames
+from .goal_status import CANCELED, GoalTracker
 from .goals import GoalDecision, GoalInbox, GoalRequest, GoalState, validate_goal_q
 from .inputs import Arm, InputFault, InputFaults
 from .prediction import ArmStateEstimator, Prediction
@@ -77,7 +81,13 @@ class PlannerCore:
         self.rng = np.random.default_rng(settings.seed or None)
         self.own = ArmStateEstimator(window_s=0.05, use_reported_velocity=True)
         self.other = ArmStateEstimator(window_s=settings.other_arm_velocity_window_s)
-        self.goals = GoalState()
+        self.goal_state = GoalState()  # the goal pursued
+        self.goals = GoalTracker()  # every goal's outcome (its sink: the node publishes them)
+        self.frames = GoalFrames(robot.tf_prefix, settings.goal_frame_extra_name, settings.goal_frame_extra_pose)
+        self.scaling = SpeedScaling()  # the controller's speed scaling: the segments' timeline
+        self.following = FollowingMonitor(settings.following_tolerance_rad, settings.following_timeout_s,
+                                          settings.following_lag_s)
+        self.not_following: tuple[float, np.ndarray, float] | None = None  # (held at, where, scaling then)
         self.inbox = GoalInbox()
         self.faults = InputFaults()
         # jumps of the clock (sim time): forward ones only where the node says the clock can jump
@@ -88,7 +98,7 @@ class PlannerCore:
         self.allow_direct = True  # False after a PLS step planned straight to the goal and failed
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
                       "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "time_jumps": 0,
-                      "dropped_across_jump": 0}
+                      "dropped_across_jump": 0, "not_following": 0}
 
     # -- state ------------------------------------------------------------------------------------
     @property
@@ -102,15 +112,15 @@ class PlannerCore:
 
     @property
     def goal(self) -> np.ndarray | None:
-        return self.goals.q
+        return self.goal_state.q
 
     @property
     def goal_reached(self) -> bool:
-        return self.goals.reached
+        return self.goal_state.reached
 
     @property
     def goal_status(self) -> tuple[Level, str]:
-        return self.goals.status
+        return self.goal_state.status
 
     def reconfigure(self, cfg: PlsConfig, settings: NodeSettings, model: Any = None) -> None:
         """Apply changed parameters between cycles (the robot, obstacles and other arm's base stay);
@@ -119,6 +129,8 @@ class PlannerCore:
         self.cfg = cfg
         self.settings = settings
         self.other.window_s = settings.other_arm_velocity_window_s
+        self.following = FollowingMonitor(settings.following_tolerance_rad, settings.following_timeout_s,
+                                          settings.following_lag_s)
         if model is not None:
             self.model = model
         self.pls = PlsPlanner(self.robot, self.model, cfg) if self.model is not None and not settings.fallback_rrtconnect else None
@@ -173,9 +185,60 @@ class PlannerCore:
     def set_goal_q(self, q: np.ndarray) -> GoalDecision:
         """Set a goal configuration directly (validated like a message goal)."""
         d = validate_goal_q(self.robot, self.static_world, q, "joints", self.world)
-        if self.goals.apply(d):
-            self.allow_direct = True
+        self.apply_goal(d)
         return d
+
+    def apply_goal(self, d: GoalDecision) -> bool:
+        """Take a goal decision: an accepted goal preempts the current one (CANCELED), a
+        rejected one is recorded. True when the goal changed."""
+        seq = self.goal_state.seq + 1
+        if d.accepted:
+            prev = self.goals.set_active(CANCELED, f"preempted by goal {seq}")
+            if prev is not None:
+                self.log.info(f"goal {prev.seq} ({prev.hex}) canceled: preempted by goal {seq}")
+            self.goals.add(seq, self.clock(), True)
+            self.not_following = None
+            self.allow_direct = True  # a new goal: the next PLS step may plan straight to it
+        else:
+            self.goals.add(seq, self.clock(), False, f"rejected: {d.reason}")
+        return self.goal_state.apply(d)
+
+    def cancel(self, send: Send | None = None) -> tuple[bool, str]:
+        """Cancel the goal (``~/cancel``): hold the arm at its measured state (the hold goes out
+        through ``send``), drop the goal, its status CANCELED. Returns (whether a goal was
+        active, what was done)."""
+        latest = self.own.latest()
+        held = ""
+        if latest is not None:
+            CycleRun(self, CycleOutput(), send).hold(latest[1], "goal canceled")
+            held = ", arm held"
+        rec = self.goals.set_active(CANCELED, "canceled on request")
+        self.goal_state.drop()
+        self.not_following = None
+        if rec is None:
+            return False, "no active goal" + held
+        self.goal_state.status = (OK, f"goal {rec.seq} canceled")
+        self.log.info(f"goal {rec.seq} ({rec.hex}) canceled on request{held}")
+        return True, f"goal {rec.seq} ({rec.hex}) canceled{held}"
+
+    def on_speed_scaling(self, value: float, recv_s: float | None = None) -> None:
+        """The controller's speed scaling (``node.speed_scaling.unit``: percent or fraction);
+        raises ValueError on a value that is not finite or negative."""
+        f = float(value)
+        if self.settings.speed_scaling_unit == "percent":
+            f /= 100.0
+        self.scaling.update(self.clock() if recv_s is None else recv_s, f)
+
+    def progress(self, seg: ActiveSegment, now: float) -> float:
+        """How far [s of segment time] the controller has got along ``seg`` at ``now`` (the
+        speed scaling integrated since it started)."""
+        return self.scaling.progress(seg.start_s, now)
+
+    def remaining_s(self, seg: ActiveSegment, now: float) -> float:
+        """Wall time [s] until ``seg`` ends at the present speed scaling (inf while paused)."""
+        left = seg.trajectory.duration_s - self.progress(seg, now)
+        f = self.scaling.factor()
+        return max(0.0, left) / f if f >= MIN_SCALING else (math.inf if left > 0 else 0.0)
 
     def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         latest = self.own.latest()
@@ -218,7 +281,7 @@ class PlannerCore:
             out.level = worse(out.level, level)
         out.cycle_s = time.perf_counter() - t_cycle
         faults = {a: f for a in Arm if (f := self.recent_fault(a)) is not None}
-        out.values.update(cycle_values(self.stats, faults, self.goals, "pls" if self.pls is not None else "rrtconnect"))
+        out.values.update(cycle_values(self.stats, faults, self.goal_state, "pls" if self.pls is not None else "rrtconnect"))
         return out
 
 

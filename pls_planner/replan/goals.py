@@ -3,7 +3,8 @@ base frame, converted from its message by the node) -> a validated goal configur
 rejection with its reason; and the goal the cycle pursues.
 
 A goal is rejected when a joint is missing, a value is not finite, a joint lies outside its
-limits, the pose is in another frame than the robot base, IK finds no solution, or the goal
+limits, the pose is in a frame other than those of :class:`~.frames.GoalFrames` (``base_link``,
+UR's ``base``, one configured extra frame), IK finds no solution, or the goal
 collides with the static scene or the robot itself. A goal that only collides with the other arm
 at its present state is accepted (the other arm moves), with a note.
 """
@@ -22,6 +23,7 @@ from ..config import IkConfig
 from ..errors import PlsError
 from ..ik import solve_ik
 from ..robot import Robot
+from .frames import GoalFrames
 from .report import Level
 
 __all__ = ["GoalKind", "GoalRequest", "GoalDecision", "GoalInbox", "GoalState", "decide_goal", "joint_goal",
@@ -38,12 +40,13 @@ class GoalKind(StrEnum):
 @dataclass(frozen=True)
 class GoalRequest:
     """A goal as the node converted it: ``q`` (6,) [rad] for a joints goal, ``pose`` (4, 4) of
-    the tool in the robot base frame for a pose goal; ``error``: why its message could not be
-    converted (the goal is then rejected with that reason)."""
+    the tool in ``frame`` for a pose goal; ``error``: why its message could not be converted (the
+    goal is then rejected with that reason)."""
 
     kind: GoalKind
     q: np.ndarray | None = None
     pose: np.ndarray | None = None
+    frame: str = ""
     error: str = ""
 
 
@@ -86,12 +89,19 @@ def joint_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld,
 
 
 def pose_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, current: np.ndarray | None, ik_cfg: IkConfig,
-              tool_frame: str = "tool0", world: CollisionWorld | None = None, seed: int = 0) -> GoalDecision:
-    """A pose goal request of ``tool_frame`` in the robot base frame (converted from
-    geometry_msgs/PoseStamped) -> the collision-free IK solution nearest ``current``."""
+              tool_frame: str = "tool0", world: CollisionWorld | None = None, seed: int = 0,
+              frames: GoalFrames | None = None) -> GoalDecision:
+    """A pose goal request of ``tool_frame`` in one of ``frames`` (default: the robot's
+    ``base_link`` and ``base``; converted from geometry_msgs/PoseStamped) -> the collision-free
+    IK solution nearest ``current``."""
+    frames = frames or GoalFrames(robot.tf_prefix)
+    try:
+        to_base_link = frames.to_base_link(req.frame)
+    except PlsError as exc:
+        return GoalDecision(False, None, str(exc), "pose")
     if req.error:
         return GoalDecision(False, None, req.error, "pose")
-    target = req.pose
+    target = to_base_link @ req.pose
     if current is None:
         return GoalDecision(False, None, "no joint state received yet: a pose goal needs the current state", "pose")
     try:
@@ -107,11 +117,12 @@ def pose_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, curr
 
 
 def decide_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, world: CollisionWorld,
-                current: np.ndarray | None, ik_cfg: IkConfig, tool_frame: str, seed: int = 0) -> GoalDecision:
+                current: np.ndarray | None, ik_cfg: IkConfig, tool_frame: str, seed: int = 0,
+                frames: GoalFrames | None = None) -> GoalDecision:
     """Accept or reject a goal request (:func:`joint_goal`, :func:`pose_goal`)."""
     if req.kind == GoalKind.JOINTS:
         return joint_goal(req, robot, static_world, world)
-    return pose_goal(req, robot, static_world, current, ik_cfg, tool_frame, world, seed=seed)
+    return pose_goal(req, robot, static_world, current, ik_cfg, tool_frame, world, seed=seed, frames=frames)
 
 
 class GoalInbox:

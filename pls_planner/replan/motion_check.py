@@ -12,6 +12,7 @@ import threading
 import weakref
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -19,6 +20,7 @@ import pinocchio as pin
 from ..collision import CollisionWorld
 from ..robot import pose_to_se3
 from ..trajectory import Trajectory
+from .following import MIN_SCALING, scaled_trajectory
 from .prediction import Prediction
 
 __all__ = ["Cause", "MotionCheck", "CheckParams", "check_segment", "sample_times", "hold_trajectory",
@@ -345,18 +347,32 @@ class CheckParams:
     """How the cycle checks a segment over time (the node's ``check.*`` parameters): the rest at
     the end ``tail_s`` [s], at most ``max_dt_s`` [s] between checked states, states at most
     ``resolution_rad`` [rad] apart, a time margin ``time_margin_s`` [s] growing by
-    ``margin_growth`` [s/s] of look-ahead."""
+    ``margin_growth`` [s/s] of look-ahead; ``scaling``: the controller's speed scaling
+    (:class:`~.following.SpeedScaling`), whose timeline the segments follow."""
 
     tail_s: float
     max_dt_s: float
     resolution_rad: float
     time_margin_s: float
     margin_growth: float
+    scaling: Any = None
 
     def check(self, world: CollisionWorld, traj: Trajectory, start_s: float, from_s: float,
               pred: Prediction | None, tail_s: float | None = None, check_static: bool = True) -> MotionCheck:
-        """:func:`check_segment` with these parameters (``tail_s``: instead of :attr:`tail_s`)."""
-        return check_segment(world, traj, start_s, from_s, pred, tail_s=self.tail_s if tail_s is None else tail_s,
-                             max_dt_s=self.max_dt_s, resolution_rad=self.resolution_rad,
-                             time_margin_s=self.time_margin_s, margin_growth=self.margin_growth,
-                             check_static=check_static)
+        """:func:`check_segment` with these parameters (``tail_s``: instead of :attr:`tail_s`) on
+        the timeline the speed scaling implies: slowed down by the present factor from where the
+        controller has got to; paused, the arm standing there (for the rest of the segment's
+        nominal time plus the tail)."""
+        tail = self.tail_s if tail_s is None else tail_s
+        sc = self.scaling
+        if sc is not None and sc.scaled:
+            tau = sc.progress(start_s, from_s)
+            f = sc.factor()
+            if f < MIN_SCALING:
+                tail += max(0.0, traj.duration_s - tau)
+                traj, start_s = hold_trajectory(traj.sample(tau)[0]), from_s
+            else:
+                traj, start_s = scaled_trajectory(traj, tau, f, from_s)
+        return check_segment(world, traj, start_s, from_s, pred, tail_s=tail, max_dt_s=self.max_dt_s,
+                             resolution_rad=self.resolution_rad, time_margin_s=self.time_margin_s,
+                             margin_growth=self.margin_growth, check_static=check_static)

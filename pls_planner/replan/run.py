@@ -7,12 +7,15 @@ report; its commands leave through ``send`` only (:meth:`CycleRun.emit`).
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from .attempt import Attempts, plan_segment
 from .gate import start_state, unsafe_reason
+from .following import MIN_SCALING
+from .goal_status import ABORTED, CANCELED, EXECUTING, SUCCEEDED
 from .goals import decide_goal
 from .inputs import Arm, age_s, assess_other, assess_own
 from .motion_check import CheckParams, hold_trajectory
@@ -43,7 +46,7 @@ class CycleRun:
     def check_params(self) -> CheckParams:
         s = self.core.settings
         return CheckParams(s.check_tail_s, s.check_dt_s, self.core.cfg.planning.resolution_rad, s.check_time_margin_s,
-                           s.check_margin_growth)
+                           s.check_margin_growth, self.core.scaling)
 
     def latest_prediction(self, pred: Prediction | None) -> Prediction | None:
         """The other arm's prediction from its latest state (states may have arrived while
@@ -62,7 +65,7 @@ class CycleRun:
     def running(self, now: float) -> bool:
         """A segment (not a hold) of ours is being executed."""
         seg = self.core.segment
-        return seg is not None and not seg.is_hold and now < seg.end_s
+        return seg is not None and not seg.is_hold and self.core.progress(seg, now) < seg.trajectory.duration_s
 
     def emit(self, cmd: Command) -> bool:
         """Send ``cmd``; a segment planned before a jump of the clock is not (False)."""
@@ -105,6 +108,8 @@ class CycleRun:
         if not self.emit(Command(CommandKind.TRAJECTORY, q_start.copy(), p.traj)):
             return
         self.core.segment = ActiveSegment(p.traj, self.core.clock(), np.asarray(p.target, dtype=float).copy(), p.kind)
+        self.core.following.start()
+        self.core.goals.set_active(EXECUTING)
         self.core.stats["segments"] += 1
         if p.kind not in (SegmentKind.RETREAT, SegmentKind.ESCAPE) and (
                 not self.core.rest_states or np.max(np.abs(self.core.rest_states[-1] - q_start)) > 1e-3):
@@ -129,17 +134,16 @@ class CycleRun:
         preempt = False
         pending = self.core.inbox.take()
         if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
-            out.events.append(self.core.goals.supersede(len(pending) - 1))
+            out.events.append(self.core.goal_state.supersede(len(pending) - 1))
             self.core.stats["superseded_goals"] = self.core.stats.get("superseded_goals", 0) + len(pending) - 1
             pending = pending[-1:]
         for req, _t in pending:
-            d = decide_goal(req, self.core.robot, self.core.static_world, self.core.world, own[0] if own else None, self.core.cfg.ik,
-                            self.core.cfg.robot.tool_frame, seed=s.seed)
-            if self.core.goals.same_again(d):  # the current goal re-sent: no preemption, the segment goes on
-                out.events.append(self.core.goals.status[1])
+            d = decide_goal(req, self.core.robot, self.core.static_world, self.core.world, own[0] if own else None,
+                            self.core.cfg.ik, self.core.cfg.robot.tool_frame, seed=s.seed, frames=self.core.frames)
+            if self.core.goal_state.same_again(d):  # the current goal re-sent: no preemption, the segment goes on
+                out.events.append(self.core.goal_state.status[1])
                 continue
-            if self.core.goals.apply(d):
-                self.core.allow_direct = True  # a new goal: the next PLS step may plan straight to it
+            self.core.apply_goal(d)
             out.events.append(self.core.goal_status[1])
             if d.accepted:  # separate call sites: rclpy loggers keep one severity per site
                 self.core.log.info(self.core.goal_status[1])
@@ -148,7 +152,9 @@ class CycleRun:
                 self.core.stats["rejected_goals"] += 1
                 self.notes.append((ERROR, self.core.goal_status[1]))
                 if s.on_rejected_goal == "hold" and self.core.goal is not None:
-                    self.core.goals.drop()  # hold: the previous goal is dropped too
+                    self.core.goal_state.drop()  # hold: the previous goal is dropped too
+                    self.core.goals.set_active(CANCELED, f"dropped: goal {self.core.goal_state.seq} was rejected "
+                                                         "(node.on_rejected_goal: hold)")
                     if own is not None and self.running(now):
                         self.hold(own[0], "goal rejected (node.on_rejected_goal: hold)")
             preempt |= d.accepted
@@ -206,6 +212,7 @@ class CycleRun:
             out.events.append("fresh joint states after the clock jump: planning again")
         own = self.core.own_state()
         preempt = self.take_goals(out, own, now)
+        self.give_up_late_goal(out, own, now)
         # inputs good and fresh?
         own_age = age_s(now, self.core.own.last_receipt_s, own is not None)
         if own is not None:
@@ -241,14 +248,16 @@ class CycleRun:
             if not self.core.goal_reached:
                 out.events.append("goal reached")
                 self.core.log.info("goal reached")
-            self.core.goals.reached = True
+                self.core.goals.set_active(EXECUTING)  # (a goal reached without moving passes through it)
+                self.core.goals.set_active(SUCCEEDED, "goal reached")
+            self.core.goal_state.reached = True
             self.core.segment = None
             out.level, out.message = OK, "goal reached"
             # resting at the goal is a hold too: out of the way of the other arm when it is coming
             away = self.recover(q_now, pred, s.plan_budget_s)
             if away is not None:
                 self.accept(q_now, away)
-                self.core.goals.reached = False
+                self.core.goal_state.reached = False
             return
         self.plan(out, q_start, pred)
 
@@ -258,30 +267,40 @@ class CycleRun:
         seg = self.core.segment
         need_plan = preempt or seg is None
         if seg is not None and not seg.is_hold and not preempt:
-            # checked against the static scene when it was published: only the other arm changes
+            # checked against the static scene when it was published: only the other arm changes;
+            # on the controller's (speed-scaled) timeline
             chk = self.check_params().check(self.core.world, seg.trajectory, seg.start_s, now, pred, check_static=False)
             out.values["segment_check_states"] = chk.states
+            tau = self.core.progress(seg, now)
+            out.values["speed_scaling"] = self.core.scaling.factor()
             if not chk.ok:
                 why = chk.describe(now)
                 self.core.log.warning(f"{why}: hold and replan")
                 self.hold(q_now, why)
                 out.level, out.message = WARN, why
                 need_plan = True
-            elif now < seg.end_s:
-                out.level, out.message = OK, f"executing {seg.kind} segment ({seg.end_s - now:.2f} s left)"
-                out.values["segment_left_s"] = seg.end_s - now
-                expected = seg.trajectory.sample(now - seg.start_s)[0]
-                out.values["tracking_error_rad"] = float(np.max(np.abs(expected - q_now)))
+            elif tau < seg.trajectory.duration_s:
+                verdict = self.core.following.check(seg.trajectory, tau, q_now, now)
+                out.values["tracking_error_rad"] = verdict.error_rad
+                if not verdict.following:
+                    self.arm_not_following(out, q_now, verdict.error_rad, verdict.off_for_s, now)
+                    return False
+                left = self.core.remaining_s(seg, now)
+                out.level, out.message = OK, (f"executing {seg.kind} segment ({left:.2f} s left)" if math.isfinite(left)
+                                              else f"executing {seg.kind} segment, paused (speed scaling 0)")
+                out.values["segment_left_s"] = left
                 return False
             else:
                 need_plan = True
         elif preempt:
-            if seg is not None and not seg.is_hold and now < seg.end_s:
+            if seg is not None and not seg.is_hold and self.running(now):
                 self.hold(q_now, "new goal: preempting the running segment")
             need_plan = True
         elif seg is not None and seg.is_hold:
             need_plan = True
         if not need_plan:
+            return False
+        if self.core.not_following is not None and self.wait_after_not_following(out, q_now, now):
             return False
         if self.core.segment is None and float(np.max(np.abs(v_now))) > 0.05:
             # moving, but not on a segment of ours (the node restarted mid-motion): stop first,
@@ -337,3 +356,55 @@ class CycleRun:
             if st is not None and float(np.max(np.abs(st[1]))) > 1e-3:
                 self.hold(st[0], "no collision-free segment")
 
+    # -- goals that run late, an arm that does not follow ----------------------------------------------
+    def give_up_late_goal(self, out: CycleOutput, own: tuple[np.ndarray, np.ndarray] | None, now: float) -> None:
+        """A goal not reached ``goal_timeout_s`` after it was accepted is given up: ABORTED, the
+        arm held, the goal dropped."""
+        c, s = self.core, self.core.settings
+        rec = c.goals.active()
+        if s.goal_timeout_s <= 0 or rec is None or c.goal is None or now - rec.accepted_s <= s.goal_timeout_s:
+            return
+        why = f"goal {rec.seq} given up: not reached in {s.goal_timeout_s:.1f} s (node.goal_timeout_s)"
+        c.goals.set_active(ABORTED, why)
+        c.log.error(why)
+        c.goal_state.drop()
+        c.not_following = None
+        c.goal_state.status = (ERROR, why)
+        self.notes.append((ERROR, why))
+        if own is not None:
+            self.hold(own[0], why)
+
+    def arm_not_following(self, out: CycleOutput, q_now: np.ndarray, err: float, off_s: float, now: float) -> None:
+        """The measured state left the commanded segment's timeline: hold where the arm is,
+        report ERROR, plan again once it moves (:meth:`wait_after_not_following`)."""
+        c = self.core
+        why = (f"the arm does not follow the commanded segment: {err:.3f} rad off its timeline for {off_s:.2f} s "
+               "(controller not active, protective stop, or program not running?): holding")
+        c.log.error(why)
+        c.stats["not_following"] += 1
+        self.hold(q_now, "the arm does not follow the commanded segment")
+        c.not_following = (now, q_now.copy(), c.scaling.factor())
+        out.level, out.message = ERROR, why
+        out.values["following"] = False
+
+    def wait_after_not_following(self, out: CycleOutput, q_now: np.ndarray, now: float) -> bool:
+        """After a not-following hold: True (keep waiting, ERROR) until the arm moves away from
+        where it was held, the speed scaling comes back from 0, or ``following.retry_s`` passes;
+        then False (plan from the measured state)."""
+        c, s = self.core, self.core.settings
+        t_hold, q_hold, f_then = c.not_following
+        moved = float(np.max(np.abs(q_now - q_hold))) > s.start_tolerance_rad
+        resumed = f_then < MIN_SCALING <= c.scaling.factor()
+        if moved or resumed or now - t_hold >= s.following_retry_s:
+            c.not_following = None
+            why = "moved" if moved else ("speed scaling back" if resumed else f"{s.following_retry_s:.1f} s passed")
+            out.events.append(f"planning again from the measured state after not following ({why})")
+            if moved:  # it moved on its own: stop it where it is now, then plan from there
+                self.hold(q_now, "the arm moved after not following")
+                return True
+            return False
+        out.level = ERROR
+        out.message = ("the arm did not follow the last segment: held, planning again from the measured state "
+                       f"when it moves or in {s.following_retry_s - (now - t_hold):.1f} s")
+        out.values["following"] = False
+        return True

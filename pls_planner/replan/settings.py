@@ -204,7 +204,7 @@ def config_from(flat: Mapping[str, Any]) -> PlsConfig:
 @dataclass(frozen=True)
 class NodeSettings:
     """The node's own ``node.*`` parameters as typed values; ``other_arm_x`` is the parameter
-    ``node.other_arm.x``."""
+    ``node.other_arm.x`` (also ``speed_scaling_``, ``following_`` and ``goal_frame_``)."""
 
     cycle_period_s: float = param(0.1, "Period of the replanning timer.", unit="s", low=0.01, high=5.0)
     executor: str = param("single", "How the node's callbacks are run: single (one thread, SingleThreadedExecutor) "
@@ -219,7 +219,13 @@ class NodeSettings:
                                   "JointTrajectory command topic of the controller (reliable QoS).", read_only=True,
                                   check=_check_topic)
     markers_topic: str = param("~/markers", "MarkerArray of the cycle.", read_only=True, check=_check_topic)
-    diagnostics_topic: str = param("/diagnostics", "DiagnosticArray of the cycle.", read_only=True, check=_check_topic)
+    diagnostics_topic: str = param("/diagnostics", "DiagnosticArray: the latest status about every "
+                                                   "node.diagnostics_period_s, and at once when its level changes.",
+                                   read_only=True, check=_check_topic)
+    cycle_topic: str = param("~/cycle", "DiagnosticArray of every cycle: its status, cycle_ms, predicted and measured "
+                                        "planning time.", read_only=True, check=_check_topic)
+    diagnostics_period_s: float = param(1.0, "Period of /diagnostics; a change of level is published at once.",
+                                        unit="s", low=0.05, high=60.0)
     controller_joint_names: tuple[str, ...] = param((), "Joint names the controller expects, in the robot's joint "
                                                         "order (empty: the robot's, with robot.tf_prefix).",
                                                     read_only=True)
@@ -230,6 +236,8 @@ class NodeSettings:
                                       unit="s", low=0.0, high=60.0)
     on_rejected_goal: str = param("keep", "A rejected goal: keep the previous goal (keep) or hold and drop it (hold).",
                                   choices=("keep", "hold"))
+    goal_timeout_s: float = param(0.0, "A goal not reached this long after it was accepted is given up: hold, "
+                                        "ABORTED (0: never).", unit="s", low=0.0, high=3600.0)
     model_fallback: bool = param(True, "A PLS model that is missing, corrupt or for another robot: plan with "
                                        "range-shaped RRTConnect with a WARN (true), or refuse to start with a "
                                        "ModelFileError (false).", read_only=True)
@@ -283,6 +291,27 @@ class NodeSettings:
     obstacles: tuple[str, ...] = param((DEFAULT_TABLE,), "Static obstacles, one JSON object per entry in the problem "
                                                          "file format (robot base frame).", read_only=True,
                                        check=_check_obstacles)
+    speed_scaling_topic: str = param("/speed_scaling_state_broadcaster/speed_scaling", "The controller's speed "
+                                     "scaling (std_msgs/Float64): segments are checked on the timeline it implies.",
+                                     read_only=True, check=_check_topic)
+    speed_scaling_unit: str = param("percent", "Its unit: percent (0-100, ur_robot_driver's "
+                                               "speed_scaling_state_broadcaster) or fraction (0-1).",
+                                    choices=("percent", "fraction"))
+    following_tolerance_rad: float = param(0.1, "The arm follows a segment while its measured state is within this of "
+                                                "the segment's states over the last following.lag_s of the (scaled) "
+                                                "timeline.", unit="rad", low=0.005, high=3.0)
+    following_timeout_s: float = param(0.3, "Off by more than the tolerance this long: not following (ERROR, hold).",
+                                       unit="s", low=0.0, high=10.0)
+    following_lag_s: float = param(0.25, "How far the arm may lag the commanded timeline (command latency, "
+                                         "controller tracking).", unit="s", low=0.0, high=2.0)
+    following_retry_s: float = param(1.0, "After a not-following hold, plan again from the measured state once the "
+                                          "arm moves, the speed scaling comes back from 0, or after this long.",
+                                     unit="s", low=0.05, high=60.0)
+    goal_frame_extra_name: str = param("", "One more frame goal poses may be given in (e.g. world; empty: only "
+                                           "base_link and base).", read_only=True)
+    goal_frame_extra_pose: tuple[float, ...] = param((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), "The pose of base_link in "
+                                                     "that frame [x, y, z, qx, qy, qz, qw].", unit="m, quaternion",
+                                                     read_only=True, check=_check_pose)
     other_arm_enabled: bool = param(True, "A second UR10e is present.", read_only=True)
     other_arm_joint_states_topic: str = param("/other_arm/joint_states", "Joint states of the other arm.",
                                               read_only=True, check=_check_topic)
@@ -308,10 +337,14 @@ class NodeSettings:
                                                      unit="rad/s^2", low=0.0, high=50.0)
 
 
+_GROUPS = ("other_arm", "speed_scaling", "following", "goal_frame")  # nested node.GROUP.* parameters
+
+
 def node_param_name(field_name: str) -> str:
     """The ROS parameter name of a :class:`NodeSettings` field (``other_arm_x`` -> ``node.other_arm.x``)."""
-    if field_name.startswith("other_arm_"):
-        return "node.other_arm." + field_name[len("other_arm_"):]
+    for g in _GROUPS:
+        if field_name.startswith(g + "_"):
+            return f"node.{g}." + field_name[len(g) + 1:]
     return "node." + field_name
 
 

@@ -11,7 +11,7 @@ the other arm (it publishes ``/other_arm/joint_states`` at 125 Hz) and measures,
 - **cut-in -> hold**: while the arm runs a segment across the table, the other arm jumps into the
   rest of that segment; the time until the node's one-point hold arrives;
 - **stale -> STALE**: the driver process is frozen (SIGSTOP); the time from when its joint states
-  became stale (last state + ``node.joint_state_timeout_s``) until ``/diagnostics`` says STALE;
+  became stale (last state + ``node.joint_state_timeout_s``) until the node's cycle report says STALE;
 - the node's cycle time p50/p95/max, from its own reports over the whole run.
 
 Each figure is measured for every requested way of starting the node (``unpinned``: as its console
@@ -40,7 +40,7 @@ from ..sim import scenario as sc
 log = logging.getLogger("pls_planner.bench.latency")
 
 TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
-DIAG_TOPIC = "/diagnostics"
+DIAG_TOPIC = "/pls_planner/cycle"  # the node's report of every cycle (/diagnostics comes at ~1 Hz)
 STALE_LEVEL = 3
 WRIST_STEP_RAD = 0.25
 OTHER_RATE_HZ = 125.0

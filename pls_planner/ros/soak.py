@@ -9,7 +9,7 @@ time one is reached (or after ``goal_timeout_s``), so the node replans at its 10
 a moving arm for the whole run.
 
 Every second it samples the node process's resident memory (RSS, /proc/PID/status) and, every cycle,
-the cycle time from ``/diagnostics``; every 0.1 s it checks the two arms' latest measured states
+the cycle time from the node's cycle topic; every 0.1 s it checks the two arms' latest measured states
 for contact (no padding). Per minute: RSS at its end, cycle p50/p95/max, segments, holds, goals
 reached, diagnostic levels. At the end: RSS at the start (after the first minute, the warm-up,
 and before it), at the end, the growth in percent against the 10 % target, and the totals.
@@ -119,7 +119,10 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
                     pass
                 levels[pm.byte_value(st.level)] = levels.get(pm.byte_value(st.level), 0) + 1
             latest["diag"] = (pm.byte_value(st.level), st.message, time.monotonic())
-            if "goal reached" in st.message:
+
+        def on_goal_status(msg: Any) -> None:  # one message per change: the latest goal SUCCEEDED
+            goals_now = pm.goal_statuses(msg)
+            if goals_now and goals_now[-1][1] == SUCCEEDED:
                 reached_flag.set()
 
         def on_traj(msg: Any) -> None:
@@ -135,9 +138,13 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
         from rclpy.qos import qos_profile_sensor_data
 
-        from .node import RELIABLE
+        from action_msgs.msg import GoalStatusArray
 
-        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE)
+        from ..replan.goal_status import SUCCEEDED
+        from .node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, RELIABLE
+
+        probe.create_subscription(DiagnosticArray, CYCLE_TOPIC, on_diag, RELIABLE)
+        probe.create_subscription(GoalStatusArray, GOAL_STATUS_TOPIC, on_goal_status, RELIABLE)
         probe.create_subscription(JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory", on_traj,
                                   RELIABLE)
         probe.create_subscription(JointState, "/joint_states", on_own, qos_profile_sensor_data)
