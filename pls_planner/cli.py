@@ -130,7 +130,11 @@ def _cmd_problems(args) -> int:
         solved = sum(p.meta["reference"]["path_length_rad"] is not None for p in problems)
         print(f"wrote {len(problems)} problems with references ({solved} solved) to {args.out}")
         return 0
-    if args.family == "hard":
+    if args.family == "detour":
+        from .problem_sets import generate_detour_problems
+
+        problems = generate_detour_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs)
+    elif args.family == "hard":
         from .problem_sets import generate_hard_problems
 
         problems = generate_hard_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
@@ -297,6 +301,14 @@ def _cmd_models(args) -> int:
     from .learning.inference import SubgoalModel
     from .robot import Robot
 
+    if args.what == "fit-distance":
+        from .line_baseline import default_distance_model_path, fit_distance_model
+
+        m = fit_distance_model(args.data or [str(share_dir() / "data" / "dataset" / "shaped")])
+        out = Path(args.out) if args.out else default_distance_model_path()
+        m.save(out)
+        print(f"{out}: log t = {m.a:.3f} + {m.b:.3f} log d, t95 residual {m.residual(0.95):.3f} ({m.fitted_on['runs']} runs)")
+        return 0
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     model_dir = Path(args.model or share_dir() / "models" / "pls_v0")
@@ -355,7 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
     p.add_argument("--family", default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
-                   "problems whose RRTConnect runs all take >= --min-time-s")
+                   "problems whose RRTConnect runs all take >= --min-time-s, or 'detour': reaching into enclosed "
+                   "places where the straight line collides, full-range RRTConnect median 0.3-3 s over --runs runs")
     p.add_argument("--runs", type=int, default=5, help="hard: RRTConnect runs that must all be slow")
     p.add_argument("--min-time-s", type=float, default=0.05, help="hard: the slowness threshold")
     p.add_argument("--count", type=int, default=50)
@@ -397,7 +410,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_train)
 
     p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time)")
-    p.add_argument("what", choices=["evaluate"])
+    p.add_argument("what", choices=["evaluate", "fit-distance"],
+                   help="evaluate: held-out quality; fit-distance: fit the Line-S distance-only time model on --data "
+                   "(train split) and write it to --out (default models/line_distance.json)")
+    p.add_argument("--out", help="fit-distance: output JSON")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")
     p.add_argument("--split", default="test")

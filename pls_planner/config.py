@@ -111,7 +111,7 @@ class SubgoalConfig:
     """The PLS loop (paper III-D, III-E, IV-A)."""
 
     model_dir: str = "models/pls_v0"  # relative paths resolve against the package share dir
-    selection: str = "goal_oriented"  # goal_oriented | best_effort | random
+    selection: str = "goal_oriented"  # goal_oriented | best_effort | random | total_time
     distribution: str = "lognormal"  # lognormal | normal
     t_d_s: float = 0.05  # time budget t_d for one subgoal plan [s]
     confidence: float = 0.95  # t95's level
@@ -207,8 +207,9 @@ def _validate(cfg: PlsConfig) -> None:
     positive("trajectory.sample_period_s", cfg.trajectory.sample_period_s)
     if not (0 < cfg.trajectory.velocity_scale <= 1.0):
         raise ConfigError(f"trajectory.velocity_scale must be in (0, 1], got {cfg.trajectory.velocity_scale}")
-    if cfg.pls.selection not in ("goal_oriented", "best_effort", "random"):
-        raise ConfigError(f"pls.selection must be goal_oriented, best_effort or random, got {cfg.pls.selection!r}")
+    if cfg.pls.selection not in ("goal_oriented", "best_effort", "random", "total_time"):
+        raise ConfigError(f"pls.selection must be goal_oriented, best_effort, random or total_time, "
+                          f"got {cfg.pls.selection!r}")
     if cfg.pls.distribution not in ("lognormal", "normal"):
         raise ConfigError(f"pls.distribution must be lognormal or normal, got {cfg.pls.distribution!r}")
     positive("pls.t_d_s", cfg.pls.t_d_s)

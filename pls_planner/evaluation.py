@@ -2,6 +2,14 @@
 (rolling out to the final goal), every variant and the RRTConnect baseline in the same process
 and run, collision checks next to every time.
 
+Every run of every variant on a problem is interleaved with the others' (run k of each variant,
+then run k + 1), so a change of the machine's load hits all variants alike. Path and subgoal
+times include inference (scene encoding, sampling, estimation): the time a planner would spend
+before its path is ready. ``summary.json`` also holds, for each variant against ``Line-S`` and
+``RRTConnect-S`` (when evaluated), the paired difference of path time over the problems both
+solved at least once, with a 90% bootstrap confidence interval:
+``variants.<name>.table2.paired_vs.<baseline> = {"mean_s", "ci90_s": [lo, hi], "problems"}``.
+
 Outputs in DIR: ``summary.json`` (shape fixed, for other tools), ``details.json`` (checks,
 inference times, per-problem figures, invalid problems), ``tables.md`` (both tables laid out as
 in the paper), ``cdf.png`` (planning-time CDFs per variant) and ``histogram.png`` (like Fig. 5).
@@ -33,6 +41,23 @@ log = logging.getLogger(__name__)
 
 DEFAULT_VARIANTS = ("RRTConnect", "Random", "B-L", "B-N", "B-L-S", "B-N-S", "G-L-S", "G-N-S")
 THRESHOLDS_S = (0.05, 0.1, 0.2)
+PAIRED_BASELINES = ("Line-S", "RRTConnect-S")
+BOOTSTRAP_RESAMPLES = 4000
+
+
+def paired_difference(a: Sequence[float], b: Sequence[float], seed: int = 0,
+                      resamples: int = BOOTSTRAP_RESAMPLES) -> dict:
+    """Mean of a_i - b_i over the pairs where both are finite and its 90% percentile-bootstrap
+    confidence interval (problems resampled with replacement)."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    d = x[ok] - y[ok]
+    if d.size == 0:
+        return {"mean_s": math.nan, "ci90_s": [math.nan, math.nan], "problems": 0}
+    rng = np.random.default_rng(seed)
+    boots = d[rng.integers(0, d.size, size=(resamples, d.size))].mean(axis=1)
+    lo, hi = np.quantile(boots, [0.05, 0.95])
+    return {"mean_s": float(d.mean()), "ci90_s": [float(lo), float(hi)], "problems": int(d.size)}
 
 
 def _fractions(times: Sequence[float], solved: Sequence[bool] | None = None) -> dict:
@@ -67,23 +92,37 @@ class _Acc:
     t2_fallback: list = field(default_factory=list)
     t2_breakdown_s: dict = field(default_factory=dict)  # planning time by kind of plan, summed over reached rollouts
     t2_shortcut_s: list = field(default_factory=list)
+    t2_encode_s: list = field(default_factory=list)
 
 
-def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfig, out_dir: str | Path,
+def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: PlsConfig, out_dir: str | Path,
              variants: Sequence[str] = DEFAULT_VARIANTS, runs: int = 10, select_hard: bool = False,
              hard_threshold_s: float = 0.05, seed: int = 0, progress: bool = True,
-             reference_time_limit_s: float | None = None, baseline_time_limit_s: float | None = None) -> dict:
+             reference_time_limit_s: float | None = None, baseline_time_limit_s: float | None = None,
+             line_model: SubgoalModelLike | None = None) -> dict:
     """Run both tables; write the outputs to ``out_dir``; return the summary. The RRTConnect
     baselines get ``baseline_time_limit_s`` per plan (default: ``planning.time_limit_s``); the
     paper's baseline ran to success (its RRTConnect success is 100%), so a short limit censors
-    the slowest runs out of the baseline's path time."""
+    the slowest runs out of the baseline's path time. ``model``: the learned model (None when
+    only baselines are evaluated); ``line_model``: the ``Line-S`` proposer (default: the shipped
+    distance model, :func:`pls_planner.line_baseline.default_distance_model_path`)."""
     if baseline_time_limit_s is not None and not (baseline_time_limit_s > 0 and math.isfinite(baseline_time_limit_s)):
         raise ConfigError(f"baseline_time_limit_s must be a positive number of seconds, got {baseline_time_limit_s!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     parsed = [Variant.parse(v) for v in variants]
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
-    planner = PlsPlanner(robot, model, cfg)
+    planners: dict[str, PlsPlanner] = {}
+    if any(v.proposer == "line" for v in parsed):
+        if line_model is None:
+            from .line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+
+            line_model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
+        planners["line"] = PlsPlanner(robot, line_model, cfg)
+    if any(v.proposer == "model" and v.selection is not None for v in parsed):
+        if model is None:
+            raise ConfigError("the learned variants need a model")
+        planners["model"] = PlsPlanner(robot, model, cfg)
     rng = np.random.default_rng(seed)
     acc = {v.name: _Acc() for v in parsed}
     base_cfg = replace(cfg.planning, planner="rrtconnect",
@@ -97,8 +136,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
         if not v.ok:
             invalid.append({"id": prob.id, "reason": v.reason})
             continue
-        # the RRTConnect baseline, full range, N runs: also decides "hard"
-        base = [plan(world, prob.start, prob.goal, base_cfg) for _ in range(runs)]
+        # the RRTConnect baseline, full range, N runs: decides "hard" before anything else runs
+        base: list = [plan(world, prob.start, prob.goal, base_cfg) for _ in range(runs)] if select_hard else []
         if select_hard and not all(r.solved and r.time_s >= hard_threshold_s for r in base):
             dropped_easy.append(prob.id)
             continue
@@ -112,48 +151,63 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
             ref_len = ref.path_length_rad if ref.solved else None
         if ref_len is not None:
             ref_lengths.append(ref_len)
-        ctx = planner.context(prob.scene, world)
-        row = {"id": prob.id, "rrt_mean_s": _mean([r.time_s for r in base]), "variants": {}}
+        ctxs = {k: pl.context(prob.scene, world) for k, pl in planners.items()}
+        row = {"id": prob.id, "variants": {}}
+        # Table I: one selected subgoal from the start per learned variant, planned N times below
+        t1_steps = {}
         for var in parsed:
-            a = acc[var.name]
-            if var.selection is None:
-                runs_v = base if not var.shaping else [
-                    plan(world, prob.start, prob.goal, base_cfg, shaping=cfg.range_shaping) for _ in range(runs)]
-                a.t1_times += [r.time_s for r in runs_v]
-                a.t1_checks += [r.checks for r in runs_v]
-                a.t1_solved += [r.solved for r in runs_v]
-                a.t2_subgoal_solved += [r.solved for r in runs_v]
-                a.t2_success += [r.solved for r in runs_v]
-                a.t2_subgoal_times += [r.time_s for r in runs_v]
-                a.t2_subgoal_checks += [r.checks for r in runs_v]
-                a.t2_path_times += [r.time_s for r in runs_v if r.solved]
-                a.t2_path_checks += [r.checks for r in runs_v if r.solved]
-                a.t2_lengths += [r.path_length_rad for r in runs_v if r.solved]
-                if ref_len:
-                    a.t2_length_ratios += [r.path_length_rad / ref_len for r in runs_v if r.solved]
-                continue
-            # Table I: one selected subgoal from the start, planned N times
-            st = planner.step(ctx, prob.start, prob.goal, rng, var, allow_direct=False)
-            if st.n_valid:
-                for _ in range(runs):
-                    r = planner.plan_to(ctx, np.asarray(prob.start), st.target, var.shaping, cfg.pls.subgoal_time_limit_s)
+            if var.selection is not None:
+                pl, ctx = planners[var.proposer], ctxs[var.proposer]
+                t1_steps[var.name] = pl.step(ctx, prob.start, prob.goal, rng, var, allow_direct=False)
+        succ: dict[str, list] = {v.name: [] for v in parsed}
+        path_times: dict[str, list] = {v.name: [] for v in parsed}
+        for k in range(runs):  # interleaved: run k of every variant, then run k + 1
+            for var in parsed:
+                a = acc[var.name]
+                if var.selection is None:
+                    if var.shaping:
+                        r = plan(world, prob.start, prob.goal, base_cfg, shaping=cfg.range_shaping)
+                    elif select_hard:
+                        r = base[k]
+                    else:
+                        r = plan(world, prob.start, prob.goal, base_cfg)
+                        base.append(r)
                     a.t1_times.append(r.time_s)
                     a.t1_checks.append(r.checks)
                     a.t1_solved.append(r.solved)
-            # Table II: N rollouts to the final goal
-            succ, path_times = [], []
-            for _ in range(runs):
-                res = planner.solve(prob, rng, var, ctx)
+                    a.t2_subgoal_solved.append(r.solved)
+                    a.t2_success.append(r.solved)
+                    succ[var.name].append(r.solved)
+                    a.t2_subgoal_times.append(r.time_s)
+                    a.t2_subgoal_checks.append(r.checks)
+                    if r.solved:
+                        a.t2_path_times.append(r.time_s)
+                        path_times[var.name].append(r.time_s)
+                        a.t2_path_checks.append(r.checks)
+                        a.t2_lengths.append(r.path_length_rad)
+                        if ref_len:
+                            a.t2_length_ratios.append(r.path_length_rad / ref_len)
+                    continue
+                pl, ctx = planners[var.proposer], ctxs[var.proposer]
+                st = t1_steps[var.name]
+                if st.n_valid:
+                    r = pl.plan_to(ctx, np.asarray(prob.start), st.target, var.shaping, cfg.pls.subgoal_time_limit_s)
+                    a.t1_times.append(r.time_s + st.inference_s + ctx.encode_s)
+                    a.t1_checks.append(r.checks)
+                    a.t1_solved.append(r.solved)
+                # Table II: one rollout to the final goal
+                res = pl.solve(prob, rng, var, ctx)
                 a.t2_success.append(res.reached_goal)
-                succ.append(res.reached_goal)
-                a.t2_subgoal_times += [s.plan.time_s for s in res.steps if s.n_valid]
+                succ[var.name].append(res.reached_goal)
+                a.t2_subgoal_times += [s.plan.time_s + s.inference_s for s in res.steps if s.n_valid]
                 a.t2_subgoal_solved += [s.plan.solved for s in res.steps if s.n_valid]
                 a.t2_subgoal_checks += [s.plan.checks for s in res.steps if s.n_valid]
                 a.t2_inference_s += [s.inference_s for s in res.steps]
+                a.t2_encode_s.append(res.encode_s)
                 a.t2_fallback.append(any(s.is_fallback for s in res.steps))
                 if res.reached_goal:
-                    a.t2_path_times.append(res.planning_time_s)
-                    path_times.append(res.planning_time_s)
+                    a.t2_path_times.append(res.path_time_s)
+                    path_times[var.name].append(res.path_time_s)
                     for kind, t in _breakdown(res).items():
                         a.t2_breakdown_s[kind] = a.t2_breakdown_s.get(kind, 0.0) + t
                     a.t2_path_checks.append(res.checks)
@@ -163,7 +217,9 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
                     a.t2_steps.append(len(res.steps))
                     a.t2_raw_lengths.append(res.raw_path_length_rad)
                     a.t2_shortcut_s.append(res.shortcut_time_s)
-            row["variants"][var.name] = {"success": _mean(succ), "path_time_s": _mean(path_times)}
+        row["rrt_mean_s"] = _mean([r.time_s for r in base])
+        for var in parsed:
+            row["variants"][var.name] = {"success": _mean(succ[var.name]), "path_time_s": _mean(path_times[var.name])}
         per_problem.append(row)
     n = len(per_problem)
     summary = {"problems": n, "runs": runs, "variants": {}, "reference_path_length_rad": _mean(ref_lengths)}
@@ -182,9 +238,17 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
             "table2": {"success": _mean(a.t2_success), **_fractions(a.t2_subgoal_times, a.t2_subgoal_solved),
                        "path_time_s": _mean(a.t2_path_times), "subgoal_time_s": _mean(a.t2_subgoal_times),
                        "path_length_rad": _mean(a.t2_lengths)}}
+        paired = {}
+        for b in PAIRED_BASELINES:
+            if b in acc and b != var.name:
+                col = lambda name: [r["variants"][name]["path_time_s"] for r in per_problem]  # noqa: E731
+                paired[b] = paired_difference(col(var.name), col(b), seed=seed)
+        if paired:
+            summary["variants"][var.name]["table2"]["paired_vs"] = paired
         details["variants"][var.name] = {
             "path_checks": _mean(a.t2_path_checks), "subgoal_checks": _mean(a.t2_subgoal_checks),
-            "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "steps_per_success": _mean(a.t2_steps),
+            "inference_ms_per_step": 1e3 * _mean(a.t2_inference_s), "encode_ms": 1e3 * _mean(a.t2_encode_s),
+            "steps_per_success": _mean(a.t2_steps),
             "path_time_breakdown_s": {k: v / len(a.t2_path_times) for k, v in sorted(a.t2_breakdown_s.items())},
             "length_ratio_to_reference": _mean(a.t2_length_ratios), "fallback_rollouts": _mean(a.t2_fallback),
             "raw_path_length_rad": _mean(a.t2_raw_lengths), "shortcut_ms": 1e3 * _mean(a.t2_shortcut_s),
@@ -200,8 +264,8 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike, cfg: PlsConfi
 
 def _breakdown(res) -> dict:
     """A rollout's planning time [s] by kind: subgoal or goal plans, solved or failed, the
-    final fallback, and the path's shortcut."""
-    out = {"shortcut": res.shortcut_time_s}
+    final fallback, the path's shortcut, and inference (encoding, sampling, estimation)."""
+    out = {"shortcut": res.shortcut_time_s, "inference": res.inference_s}
     for s in res.steps:
         kind = "fallback" if s.is_fallback else f"{s.kind}_{'solved' if s.plan.solved else 'failed'}"
         out[kind] = out.get(kind, 0.0) + s.plan.time_s
@@ -233,7 +297,8 @@ def tables_markdown(summary: dict, details: dict) -> str:
     sc = bool(details.get("shortcut_path"))
     lines += ["", "**Table II: planning to final goals** (distribution over the subgoal plans, a failed plan counting as a miss; path time = sum of "
               "subgoal planning times" + (" + the PLS path's shortcut (RRTConnect's path is not shortened)" if sc else "")
-              + "; length in joint space)", "",
+              + " + inference (scene encoding, sampling, estimation), which also counts in each subgoal plan's time; "
+              "length in joint space)", "",
               "| | succ. [%] | <=0.05 s [%] | <=0.1 s [%] | <=0.2 s [%] | path [s] | subgoal [s] | length [rad] | length / reference | "
               + ("before shortcut [rad] | shortcut [ms] | " if sc else "") + "path checks | inference/step [ms] | final fallback [%] |",
               "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if sc else "") + "---|---|---|"]
@@ -247,6 +312,16 @@ def tables_markdown(summary: dict, details: dict) -> str:
                      f"{_num(d.get('length_ratio_to_reference'), '{:.2f}')} | {shortcut}"
                      f"{_num(d['path_checks'], '{:.0f}')} | {_num(d['inference_ms_per_step'], '{:.1f}')} | "
                      f"{_pct(d.get('fallback_rollouts')) if pls else '-'} |")
+    paired_rows = [(name, b, d) for name, v in summary["variants"].items()
+                   for b, d in v["table2"].get("paired_vs", {}).items()]
+    if paired_rows:
+        lines += ["", "**Paired path time against the baselines** (per problem: mean over its reached rollouts; "
+                  "difference over the problems both reached; 90% bootstrap CI over problems)", "",
+                  "| | vs | mean difference [s] | 90% CI [s] | problems |", "|---|---|---|---|---|"]
+        for name, b, d in paired_rows:
+            lo, hi = d["ci90_s"]
+            lines.append(f"| {name} | {b} | {_num(d['mean_s'], '{:+.4f}')} | [{_num(lo, '{:+.4f}')}, {_num(hi, '{:+.4f}')}] "
+                         f"| {d['problems']} |")
     ref = details.get("reference") or {}
     how = (f"stored in the problem file for {ref['stored']} problems (best of several long runs, shortcut as PLS paths)"
            + (f", computed here ({ref['computed_time_limit_s']:g} s) for {ref['computed']}" if ref.get("computed") else "")

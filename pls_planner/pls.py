@@ -44,13 +44,19 @@ class SubgoalModelLike(Protocol):
 @dataclass(frozen=True)
 class Variant:
     """An evaluation variant in the paper's naming: B best-effort, G goal-oriented, Random;
-    L log-normal, N normal; S range shaping. ``RRTConnect`` plans start -> goal directly."""
+    L log-normal, N normal; S range shaping. ``RRTConnect`` plans start -> goal directly.
+    Beyond the paper: T (total) selects, among the candidates with t95 <= t_d, the one with the
+    smallest predicted median current->candidate plus candidate->goal time; ``Line-S`` is the
+    no-network baseline (straight-line proposals, distance-only times, goal-oriented selection;
+    :mod:`pls_planner.line_baseline`). ``proposer``: which proposal/estimate source the variant
+    uses ("model": the learned model; "line": the baseline)."""
 
     name: str
     selection: Selection | None  # None: plain RRTConnect to the goal
     distribution: str = "lognormal"
     shaping: bool = True
     line_check: bool = False  # V (ours): straight segments to the goal and the best candidates before RRTConnect
+    proposer: str = "model"  # "model" | "line"
 
     @staticmethod
     def parse(name: str) -> "Variant":
@@ -61,14 +67,17 @@ class Variant:
             return Variant("RRTConnect", None, shaping=False)
         if n.lower() == "rrtconnect-s":  # range-shaped RRTConnect straight to the goal (ablation)
             return Variant("RRTConnect-S", None, shaping=True)
+        if n.lower() == "line-s":
+            return Variant("Line-S", Selection.GOAL_ORIENTED, "lognormal", True, proposer="line")
         if n.lower() == "random":
             return Variant("Random", Selection.RANDOM, "lognormal", True)
         parts = n.split("-")
-        if len(parts) not in (2, 3) or parts[0] not in ("B", "G") or parts[1] not in ("L", "N") or (
+        if len(parts) not in (2, 3) or parts[0] not in ("B", "G", "T") or parts[1] not in ("L", "N") or (
                 len(parts) == 3 and parts[2] != "S"):
-            raise ValueError(f"unknown variant {name!r}; use RRTConnect, Random or B|G-L|N[-S][-V], e.g. G-L-S")
-        return Variant(n, Selection.BEST_EFFORT if parts[0] == "B" else Selection.GOAL_ORIENTED,
-                       "lognormal" if parts[1] == "L" else "normal", len(parts) == 3)
+            raise ValueError(f"unknown variant {name!r}; use RRTConnect, RRTConnect-S, Line-S, Random or "
+                             "B|G|T-L|N[-S][-V], e.g. G-L-S")
+        sel = {"B": Selection.BEST_EFFORT, "G": Selection.GOAL_ORIENTED, "T": Selection.TOTAL_TIME}[parts[0]]
+        return Variant(n, sel, "lognormal" if parts[1] == "L" else "normal", len(parts) == 3)
 
 
 @dataclass(frozen=True)
@@ -104,7 +113,9 @@ class PlsResult:
     """A whole problem. ``path``: (N, 6) joint path through every reached subgoal, shortened
     when ``pls.shortcut_path`` (``raw_path``: before; ``shortcut_time_s``: what shortening
     took, 0 when off); ``planning_time_s``: sum of the subgoal planning times (the paper's path
-    time) plus the shortening; ``total_time_s``: including generation and prediction."""
+    time) plus the shortening; ``inference_s``: the scene encoding plus every step's generation
+    and prediction; ``path_time_s``: the two together (what the evaluation reports);
+    ``total_time_s``: the wall time of the whole call."""
 
     reached_goal: bool
     steps: tuple[Step, ...]
@@ -113,10 +124,19 @@ class PlsResult:
     total_time_s: float
     raw_path: np.ndarray | None = field(default=None, repr=False)
     shortcut_time_s: float = 0.0
+    encode_s: float = 0.0
 
     @property
     def planning_time_s(self) -> float:
         return float(sum(s.plan.time_s for s in self.steps)) + self.shortcut_time_s
+
+    @property
+    def inference_s(self) -> float:
+        return self.encode_s + float(sum(s.inference_s for s in self.steps))
+
+    @property
+    def path_time_s(self) -> float:
+        return self.planning_time_s + self.inference_s
 
     @property
     def raw_path_length_rad(self) -> float:
@@ -133,10 +153,12 @@ class PlsResult:
 
 @dataclass
 class Context:
-    """Per-scene state: the collision world and the environment embedding."""
+    """Per-scene state: the collision world, the environment embedding and what computing it
+    took [s] (counted once in every rollout that uses this context)."""
 
     world: CollisionWorld
     embedding: Any
+    encode_s: float = 0.0
 
 
 class PlsPlanner:
@@ -152,7 +174,9 @@ class PlsPlanner:
 
     def context(self, scene: Scene, world: CollisionWorld | None = None) -> Context:
         w = world if world is not None else CollisionWorld(self.robot, scene, self.cfg.collision)
-        return Context(w, self.model.encode(scene))
+        t0 = time.perf_counter()
+        emb = self.model.encode(scene)
+        return Context(w, emb, time.perf_counter() - t0)
 
     def plan_to(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
                 time_limit_s: float, fallback_full_range: bool = False, shaped_for_s: float | None = None) -> PlanResult:
@@ -215,6 +239,11 @@ class PlsPlanner:
         if v.selection is Selection.GOAL_ORIENTED:
             tg = self.model.t95(ctx.embedding, np.repeat(g[None], len(cands), 0), cands, v.distribution,
                                 p.confidence, p.conformal)
+        elif v.selection is Selection.TOTAL_TIME:  # predicted medians of both legs
+            both = self.model.t95(ctx.embedding, np.concatenate([np.repeat(cur[None], len(cands), 0),
+                                                                 np.repeat(g[None], len(cands), 0)]),
+                                  np.concatenate([cands, cands]), v.distribution, 0.5, p.conformal)
+            tg = both[:len(cands)] + both[len(cands):]
         choice: Choice = select(v.selection, valid, ts, tg, p.t_d_s, rng)
         if v.line_check and choice.found:
             for k in preference_order(v.selection, valid, ts, tg, p.t_d_s, rng)[:p.line_check_candidates]:
@@ -302,11 +331,11 @@ class PlsPlanner:
                 reached = True
         raw = np.array(path)
         if not (reached and p.shortcut_path):
-            return PlsResult(reached, tuple(steps), raw, trials, time.perf_counter() - t0)
+            return PlsResult(reached, tuple(steps), raw, trials, time.perf_counter() - t0, encode_s=ctx.encode_s)
         ts = time.perf_counter()
         short = skip_vertices(ctx.world, raw, self.cfg.planning.resolution_rad)
         return PlsResult(reached, tuple(steps), short, trials, time.perf_counter() - t0, raw,
-                         time.perf_counter() - ts)
+                         time.perf_counter() - ts, encode_s=ctx.encode_s)
 
 
 def subgoal_time_limit(p: SubgoalConfig, t95_s: float) -> float:
@@ -325,7 +354,7 @@ def preference_order(mode: Selection | None, valid: np.ndarray, t95_start: np.nd
     selection: goal-oriented by goal-to-sample t95; best-effort those fitting t_d in random
     order, then the rest by from-current t95; random in random order."""
     idx = np.flatnonzero(np.asarray(valid, dtype=bool))
-    if mode is Selection.GOAL_ORIENTED and t95_goal is not None:
+    if mode in (Selection.GOAL_ORIENTED, Selection.TOTAL_TIME) and t95_goal is not None:
         return idx[np.argsort(np.asarray(t95_goal)[idx], kind="stable")]
     if mode is Selection.BEST_EFFORT:
         ts = np.asarray(t95_start)[idx]

@@ -145,3 +145,51 @@ def stored_reference_length(prob: Problem) -> float | None:
         return None
     v = ref.get("shortcut_path_length_rad")
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 else None
+
+
+def generate_detour_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str = "d", runs: int = 3,
+                             min_median_s: float = 0.3, max_median_s: float = 3.0, solve_time_limit_s: float = 6.0,
+                             min_line_blocked: float = 0.2, progress: bool = True,
+                             max_attempts: int = 100000) -> list[Problem]:
+    """Problems of the ``detour`` family (:func:`scene_families.detour_scene`): start and goal
+    reach into enclosed places (deep shelf compartments, behind a narrow window), the straight
+    start-goal segment collides on at least ``min_line_blocked`` of its middle 60%, and the median
+    of ``runs`` full-range RRTConnect runs lies in [``min_median_s``, ``max_median_s``] with every
+    run solved within ``solve_time_limit_s``. Different seeds give disjoint scenes (held-out and
+    training splits)."""
+    from .scene_families import detour_scene, line_blocked_inside, sample_reach_start_goal
+
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
+    out: list[Problem] = []
+    bar = tqdm(total=count, desc="detour problems", disable=not progress, unit="problem")
+    attempts = 0
+    while len(out) < count and attempts < max_attempts:
+        scene_seed = seed * 1_000_003 + attempts
+        attempts += 1
+        rng = np.random.default_rng(scene_seed)
+        scene, slots_a, slots_b, kind = detour_scene(rng, robot)
+        world = CollisionWorld(robot, scene, cfg.collision)
+        sg = sample_reach_start_goal(rng, world, slots_a, slots_b, cfg.ik)
+        if sg is None:
+            continue
+        if rng.random() < 0.5:
+            sg = type(sg)(sg.goal, sg.start, sg.tries)
+        blocked = line_blocked_inside(world, sg.start, sg.goal)
+        if blocked < min_line_blocked:
+            continue
+        times = []
+        for k in range(runs):
+            res = plan(world, sg.start, sg.goal, pcfg)
+            if not res.solved or (k == 0 and res.time_s < 0.5 * min_median_s):
+                break
+            times.append(res.time_s)
+        if len(times) < runs or not (min_median_s <= float(np.median(times)) <= max_median_s):
+            continue
+        out.append(Problem(f"{prefix}{len(out):03d}", scene, tuple(map(float, sg.start)), tuple(map(float, sg.goal)),
+                           meta={"family": "detour", "kind": kind, "scene_seed": scene_seed,
+                                 "line_blocked": round(blocked, 3), "rrt_times_s": [round(t, 4) for t in times]}))
+        bar.update(1)
+    bar.close()
+    log.info("%d detour problems from %d attempts", len(out), attempts)
+    return out

@@ -253,3 +253,84 @@ def sample_reach_start_goal(rng: np.random.Generator, world: CollisionWorld, slo
         return None
     goal = reach_into(world, slots_b, rng, ik_cfg, start)
     return None if goal is None else StartGoal(start, goal, 1)
+
+
+# -- detour families: the straight current->goal motion runs through obstacles far from its ends --
+DETOUR_FAMILY = "detour"  # one of DETOUR_KINDS per scene (see detour_scene)
+DETOUR_KINDS = ("deep_shelves", "window", "arm_between")
+
+
+def _deep_slots(slots: list[Slot], depth_m: float) -> list[Slot]:
+    """The same compartments, the tool pushed ``depth_m`` further in (an enclosed reach)."""
+    return [Slot(s.point + depth_m * s.inward, s.inward) for s in slots]
+
+
+def window_wall(rng: np.random.Generator, yaw: float) -> tuple[list[Obstacle], list[Slot]]:
+    """A wall facing the robot with one narrow opening; the slots lie just behind the opening
+    (the tool reaches through it). Four boxes frame the opening."""
+    dist = rng.uniform(0.55, 0.75)
+    wall_w, wall_h, t = rng.uniform(1.0, 1.4), rng.uniform(1.1, 1.4), 0.03
+    ow, oh = rng.uniform(0.22, 0.32), rng.uniform(0.22, 0.32)  # the opening
+    oz = rng.uniform(0.35, 0.8)  # opening centre height
+    c, s = math.cos(yaw), math.sin(yaw)
+    q = _yaw_quat(yaw)
+
+    def at(lx: float, ly: float, z: float) -> tuple[float, float, float]:
+        return (dist * c + lx * c - ly * s, dist * s + lx * s + ly * c, z)
+
+    side_w = (wall_w - ow) / 2
+    parts = [Obstacle("box", (*at(0.0, (ow + side_w) / 2, wall_h / 2), *q), size=(t, side_w, wall_h)),
+             Obstacle("box", (*at(0.0, -(ow + side_w) / 2, wall_h / 2), *q), size=(t, side_w, wall_h)),
+             Obstacle("box", (*at(0.0, 0.0, (oz - oh / 2) / 2), *q), size=(t, ow, oz - oh / 2)),
+             Obstacle("box", (*at(0.0, 0.0, (oz + oh / 2 + wall_h) / 2), *q), size=(t, ow, wall_h - oz - oh / 2))]
+    inward = np.array([c, s, 0.0])
+    slots = [Slot(np.array(at(rng.uniform(0.12, 0.22), 0.0, oz)), inward) for _ in range(2)]
+    return parts, slots
+
+
+def detour_scene(rng: np.random.Generator, robot: Robot, kind: str | None = None
+                 ) -> tuple[Scene, list[Slot], list[Slot], str]:
+    """A scene of the ``detour`` family and the slots the start and the goal reach into:
+
+    - ``deep_shelves``: two shelves 0.6pi-pi apart in yaw, the tool deep in a compartment at both
+      ends, sometimes a second arm;
+    - ``window``: a wall with one narrow opening on one side (the tool reaches through it) and a
+      shelf on the other;
+    - ``arm_between``: two shelves with a second arm standing upright between them.
+    Returns the scene, both slot lists and the kind."""
+    kind = str(rng.choice(DETOUR_KINDS)) if kind is None else kind
+    if kind not in DETOUR_KINDS:
+        raise ValueError(f"unknown detour kind {kind!r}; known: {list(DETOUR_KINDS)}")
+    yaw_a = rng.uniform(-math.pi, math.pi)
+    yaw_b = yaw_a + rng.choice([-1, 1]) * rng.uniform(0.6 * math.pi, math.pi)
+    arms: tuple[OtherArm, ...] = ()
+    if kind == "window":
+        obs_a, slots_a = window_wall(rng, yaw_a)
+        obs_b, slots_b = shelf(rng, yaw_b)
+        slots_b = _deep_slots(slots_b, rng.uniform(0.08, 0.18))
+    else:
+        obs_a, slots_a = shelf(rng, yaw_a)
+        obs_b, slots_b = shelf(rng, yaw_b)
+        deep = rng.uniform(0.08, 0.18)
+        slots_a, slots_b = _deep_slots(slots_a, deep), _deep_slots(slots_b, deep)
+    if kind == "arm_between":
+        mid = 0.5 * (yaw_a + yaw_b)
+        r = rng.uniform(1.1, 1.35)
+        x, y = r * math.cos(mid), r * math.sin(mid)
+        base = (x, y, 0.0, *_yaw_quat(mid + math.pi + rng.uniform(-0.3, 0.3)))
+        upright = np.array([rng.uniform(-math.pi, math.pi), -math.pi / 2 + rng.uniform(-0.5, 0.5),
+                            rng.uniform(-0.6, 0.6), -math.pi / 2 + rng.uniform(-0.5, 0.5), rng.uniform(-1, 1), 0.0])
+        arms = (OtherArm(base, tuple(map(float, upright))),)
+    elif kind == "deep_shelves" and rng.random() < 0.4:
+        base = other_arm_base(rng)
+        arms = (OtherArm(base, tuple(other_arm_configuration(rng, robot, base))),)
+    return Scene((TABLE, *obs_a, *obs_b), arms), slots_a, slots_b, kind
+
+
+def line_blocked_inside(world: CollisionWorld, start: np.ndarray, goal: np.ndarray, inner: float = 0.6,
+                        n: int = 25) -> float:
+    """Fraction of the states on the middle ``inner`` part of the straight start-goal segment
+    that collide (0: the line is free away from its ends)."""
+    u = np.linspace(0.5 - inner / 2, 0.5 + inner / 2, n)[:, None]
+    qs = start[None] + u * (goal - start)[None]
+    return float(1.0 - np.mean(world.valid_batch(qs)))

@@ -4,7 +4,10 @@
   when none fits, the one with the smallest from-start t95;
 - goal-oriented: among those with t95 <= t_d, the one with the smallest goal-to-sample t95
   (the most goal-oriented); when none fits, as best-effort;
-- random: a collision-free candidate at random (the paper's baseline, no temporal selection).
+- random: a collision-free candidate at random (the paper's baseline, no temporal selection);
+- total time (beyond the paper): among those with t95 <= t_d, the one with the smallest predicted
+  current->candidate plus candidate->goal time (``t95_goal`` carries that sum); when none fits,
+  as best-effort.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ class Selection(str, Enum):
     BEST_EFFORT = "best_effort"
     GOAL_ORIENTED = "goal_oriented"
     RANDOM = "random"
+    TOTAL_TIME = "total_time"
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,6 @@ def select(mode: Selection, valid: np.ndarray, t95_start: np.ndarray, t95_goal: 
     if mode is Selection.BEST_EFFORT:
         return Choice(int(rng.choice(fitting)), True, idx_valid.size, fitting.size)
     if t95_goal is None:
-        raise ValueError("goal-oriented selection needs the goal-to-sample t95")
+        raise ValueError("goal-oriented and total-time selection need the goal-to-sample estimate")
     t95_goal = np.asarray(t95_goal, dtype=float)
     return Choice(int(fitting[np.argmin(t95_goal[fitting])]), True, idx_valid.size, fitting.size)

@@ -109,8 +109,8 @@ def test_eval_quick_writes_summary_in_its_shape(tmp_path):
     assert list(s["variants"]) == ["RRTConnect", "Random", "B-L-S", "G-L-S", "G-N-S"]
     for v in s["variants"].values():
         assert set(v["table1"]) == {"le_0.05", "le_0.1", "le_0.2", "mean_s", "std_s", "mean_checks"}
-        assert set(v["table2"]) == {"success", "le_0.05", "le_0.1", "le_0.2", "path_time_s", "subgoal_time_s",
-                                    "path_length_rad"}
+        assert set(v["table2"]) - {"paired_vs"} == {"success", "le_0.05", "le_0.1", "le_0.2", "path_time_s",
+                                                    "subgoal_time_s", "path_length_rad"}
     assert s["variants"]["RRTConnect"]["table2"]["success"] >= 0.5  # 1 s budget: it times out on ~5% of hard runs
     assert 0.0 <= s["variants"]["RRTConnect"]["table1"]["le_0.05"] <= 1.0  # how slow is a measurement, not a test
     for f in ("tables.md", "cdf.png", "histogram.png", "details.json"):
