@@ -150,6 +150,15 @@ def _cmd_problems(args) -> int:
 def _cmd_dataset(args) -> int:
     from . import dataset
 
+    if args.action == "proposals":
+        from . import proposal_dataset as pd
+
+        cfg = load_config(args.config)
+        pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
+        pd.generate(args.out, args.requests, pc, cfg, _resolve_model_dir(args.model or cfg.pls.model_dir),
+                    max_shards=args.max_shards)
+        print(json.dumps(pd.summary(args.out), indent=1))
+        return 0
     if args.action == "generate":
         cfg = load_config(args.config)
         dcfg = dataset.load_dataset_config(args.dataset_config)
@@ -384,7 +393,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_problems)
 
     p = sub.add_parser("dataset", help="generate a dataset or print its statistics")
-    p.add_argument("action", choices=["generate", "stats"])
+    p.add_argument("action", choices=["generate", "stats", "proposals"],
+                   help="proposals: label the deployed proposals on hard (detour) scenes into --out, resumable "
+                   "(pls_planner/proposal_dataset.py); one process")
+    p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default pls.model_dir)")
+    p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
     p.add_argument("--requests", type=int, default=100)

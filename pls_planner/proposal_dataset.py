@@ -1,0 +1,283 @@
+"""Labels from the planner's own proposals: the (state, candidate) and (goal, candidate) pairs
+that deployed PLS actually produces on hard scenes.
+
+One *request*: a ``detour`` scene (:func:`scene_families.detour_scene`) with a start and a goal
+reaching into enclosed places, the straight start-goal segment blocked in its middle and one
+full-range RRTConnect run slower than ``min_rrt_s``. For it:
+
+- ``references`` reference paths (BIT*, ``reference_time_limit_s`` each, full range), densified
+  into waypoints: several paths per request, so that subgoals have real alternatives;
+- the *states*: the start and up to ``rollout_states`` states that real rollouts reach (the
+  reached subgoals of a ``Line-S`` rollout and of a learned-model rollout);
+- from each state, the deployed proposals: ``line`` (on and near the state->goal segment),
+  ``box`` (uniform in the range-shaped box), ``cvae`` (the model's samples), plus ``waypoint``
+  (one waypoint of each reference path); ``per_source`` collision-free ones of each are labelled;
+- a label: ``runs`` range-shaped RRTConnect runs (the deployed subgoal plan) from the state to
+  the candidate (``kind`` "start") and from the goal to the candidate (``kind`` "goal"), each with
+  ``label_time_limit_s``. A run that hits the limit is kept (success false): right-censored.
+- ``line_free``: the pair's straight segment is free (it solves as a straight line); such pairs
+  get ``weight`` ``line_free_weight``, the rest 1.
+
+Storage as :mod:`pls_planner.dataset` (Parquet shards named in ``manifest.json``, a shard complete
+or absent, a rerun continues with the missing shards); the label table has the dataset's columns
+plus ``source``, ``line_free`` and ``weight``, the request table the dataset's plus ``references``.
+One process, one core: run it with ``nice`` in the background and resume it with the same command.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .collision import CollisionWorld
+from .config import PlsConfig
+from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _sha256, _write_json_atomic, read_manifest
+from .errors import ConfigError
+from .planning import densify, plan, shaped_bounds
+from .robot import Robot
+from .scene_families import detour_scene, line_blocked_inside, sample_reach_start_goal
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+MANIFEST = "manifest.json"
+SOURCES = ("line", "box", "cvae", "waypoint")
+
+PROPOSAL_LABEL_SCHEMA = pa.schema(list(LABEL_SCHEMA) + [
+    ("source", pa.string()), ("line_free", pa.bool_()), ("weight", pa.float64())],
+    metadata={"pls_schema_version": str(SCHEMA_VERSION), "table": "proposal_labels"})
+PROPOSAL_REQUEST_SCHEMA = pa.schema(list(REQUEST_SCHEMA) + [
+    ("references", pa.list_(pa.list_(pa.list_(pa.float64(), 6))))],
+    metadata={"pls_schema_version": str(SCHEMA_VERSION), "table": "proposal_requests"})
+
+
+@dataclass(frozen=True)
+class ProposalDatasetConfig:
+    seed: int = 303
+    shard_size: int = 4
+    runs: int = 4
+    label_time_limit_s: float = 0.25
+    references: int = 2
+    reference_time_limit_s: float = 2.0
+    waypoint_step_rad: float = 0.6
+    rollout_states: int = 2
+    candidates_per_source: int = 16
+    per_source: int = 2
+    line_free_weight: float = 0.2
+    min_line_blocked: float = 0.2
+    min_rrt_s: float = 0.1
+    feasibility_time_limit_s: float = 3.0
+    max_attempts: int = 400
+    split_val: float = 0.1
+    split_test: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("shard_size", "runs", "references", "max_attempts", "candidates_per_source", "per_source"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"proposals.{name} must be >= 1, got {getattr(self, name)}")
+
+
+def split_of(scene_seed: int, cfg: ProposalDatasetConfig) -> str:
+    import hashlib
+
+    h = int.from_bytes(hashlib.sha256(str(scene_seed).encode()).digest()[:8], "little") / 2 ** 64
+    return "test" if h < cfg.split_test else "val" if h < cfg.split_test + cfg.split_val else "train"
+
+
+def _runs(world, a, b, pcfg, shaping, runs):
+    times, checks, success = [], [], []
+    for _ in range(runs):
+        r = plan(world, a, b, pcfg, shaping=shaping)
+        times.append(float(r.time_s))
+        checks.append(int(r.checks))
+        success.append(bool(r.solved))
+    return times, checks, success
+
+
+def _proposals(source: str, model, emb, state, goal, n, cfg: PlsConfig, robot, rng) -> np.ndarray:
+    if source == "line":
+        from .line_baseline import LineProposer
+
+        return LineProposer(None, robot.lower, robot.upper).sample(None, state, goal, n, rng)
+    if source == "box":
+        lo, hi = shaped_bounds(state, goal, cfg.range_shaping.padding_rad, robot.lower, robot.upper)
+        return rng.uniform(lo, hi, size=(n, 6))
+    return model.sample(emb, state, goal, n, rng)
+
+
+def _rollout_states(world, scene, start, goal, model, line_model, cfg: PlsConfig, robot, rng) -> list[np.ndarray]:
+    from .pls import PlsPlanner, Variant
+    from .scene import Problem
+
+    prob = Problem("r", scene, tuple(map(float, start)), tuple(map(float, goal)))
+    states = []
+    for m, name in ((line_model, "Line-S"), (model, "G-L-S")):
+        pl = PlsPlanner(robot, m, cfg)
+        res = pl.solve(prob, rng, Variant.parse(name), pl.context(scene, world))
+        states += [s.target for s in res.steps if s.kind == "subgoal" and s.solved]
+    return states
+
+
+def make_request(index: int, pc: ProposalDatasetConfig, cfg: PlsConfig, robot: Robot, model, line_model
+                 ) -> tuple[dict, list[dict]] | None:
+    label_cfg = replace(cfg.planning, planner="rrtconnect", time_limit_s=pc.label_time_limit_s)
+    shaping = cfg.range_shaping
+    for attempt in range(pc.max_attempts):
+        scene_seed = pc.seed * 1_000_003 + index * 1000 + attempt
+        rng = np.random.default_rng(scene_seed)
+        scene, slots_a, slots_b, kind = detour_scene(rng, robot)
+        world = CollisionWorld(robot, scene, cfg.collision)
+        sg = sample_reach_start_goal(rng, world, slots_a, slots_b, cfg.ik)
+        if sg is None:
+            continue
+        start, goal = (sg.goal, sg.start) if rng.random() < 0.5 else (sg.start, sg.goal)
+        if line_blocked_inside(world, start, goal) < pc.min_line_blocked:
+            continue
+        feas = plan(world, start, goal, replace(label_cfg, time_limit_s=pc.feasibility_time_limit_s))
+        if not feas.solved or feas.time_s < pc.min_rrt_s:
+            continue
+        refs = []
+        for _ in range(pc.references):
+            r = plan(world, start, goal, cfg.planning, planner=cfg.planning.reference_planner,
+                     time_limit_s=pc.reference_time_limit_s)
+            if r.solved:
+                refs.append(densify(r.path, pc.waypoint_step_rad))
+        if not refs:
+            refs.append(densify(feas.path, pc.waypoint_step_rad))
+        refs.sort(key=lambda p: float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))))
+        split = split_of(scene_seed, pc)
+        rid = f"p{pc.seed}-r{index:07d}"
+        emb = model.encode(scene)
+        visited = _rollout_states(world, scene, start, goal, model, line_model, cfg, robot, rng)
+        picked = [visited[int(k)] for k in rng.permutation(len(visited))[:pc.rollout_states]]
+        states = [start] + picked
+        labels = []
+        for si, state in enumerate(states):
+            cands: list[tuple[str, np.ndarray]] = []
+            for src in SOURCES[:3]:
+                q = np.clip(_proposals(src, model, emb, state, goal, pc.candidates_per_source, cfg, robot, rng),
+                            robot.lower, robot.upper)
+                ok = np.flatnonzero(world.valid_batch(q))
+                cands += [(src, q[int(k)]) for k in rng.permutation(ok)[:pc.per_source]]
+            for ref in refs:  # a waypoint of each reference path, between this state's progress and the goal
+                d_goal = np.linalg.norm(ref - goal, axis=1)
+                ahead = np.flatnonzero(d_goal < np.linalg.norm(state - goal))
+                inner = ahead[(ahead > 0) & (ahead < len(ref) - 1)]
+                if inner.size:
+                    cands.append(("waypoint", ref[int(rng.choice(inner))]))
+            for ci, (src, c) in enumerate(cands):
+                for kind_, origin, code in (("start", state, -1 - si), ("goal", goal, -100)):
+                    t, ch, s = _runs(world, origin, c, label_cfg, shaping, pc.runs)
+                    free = bool(world.motion_valid(origin, c, cfg.planning.resolution_rad))
+                    labels.append({"request_id": rid, "split": split, "kind": kind_, "from_index": code, "to_index": ci,
+                                   "from_q": list(map(float, origin)), "to_q": list(map(float, c)), "times_s": t,
+                                   "checks": ch, "success": s, "source": src, "line_free": free,
+                                   "weight": pc.line_free_weight if free else 1.0})
+        row = {"request_id": rid, "index": index, "scene_seed": scene_seed, "family": f"detour/{kind}", "split": split,
+               "scene_json": json.dumps(scene.to_json(), separators=(",", ":")),
+               "start": list(map(float, start)), "goal": list(map(float, goal)), "waypoints": refs[0][1:].tolist(),
+               "ref_path_length_rad": float(np.sum(np.linalg.norm(np.diff(refs[0], axis=0), axis=1))),
+               "ref_time_s": float(feas.time_s), "attempts": attempt + 1,
+               "references": [r.tolist() for r in refs]}
+        return row, labels
+    log.warning("request %d: no hard request in %d attempts", index, pc.max_attempts)
+    return None
+
+
+def _paths(out: Path, shard: int) -> tuple[Path, Path]:
+    return out / f"shard-{shard:05d}.requests.parquet", out / f"shard-{shard:05d}.labels.parquet"
+
+
+def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: PlsConfig, model_dir: str | Path,
+             max_shards: int | None = None) -> dict:
+    """Generate (or continue) ``out`` up to ``n_requests`` requests, one shard at a time."""
+    from .learning.inference import SubgoalModel
+    from .line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = read_manifest(out)
+    rec = {**asdict(pc), "model": str(model_dir)}
+    if manifest:
+        if manifest.get("config") != json.loads(json.dumps(rec)):
+            raise ConfigError(f"{out}: was generated with another config; use a new directory")
+    else:
+        manifest = {"schema_version": SCHEMA_VERSION, "format": "pls-proposal-labels", "config": rec, "shards": {},
+                    "machine": {"cores": os.cpu_count(), "platform": platform.platform()}}
+        _write_json_atomic(out / MANIFEST, manifest)
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    model = SubgoalModel.load(model_dir, robot)
+    model.set_threads(1)
+    line_model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
+    n_shards = math.ceil(n_requests / pc.shard_size)
+    todo = [k for k in range(n_shards) if str(k) not in manifest["shards"]]
+    if max_shards is not None:
+        todo = todo[:max_shards]
+    for stale in out.glob("*.tmp"):
+        stale.unlink()
+    for shard in todo:
+        t0 = time.perf_counter()
+        rows, labels = [], []
+        for index in range(shard * pc.shard_size, (shard + 1) * pc.shard_size):
+            r = make_request(index, pc, cfg, robot, model, line_model)
+            if r is not None:
+                rows.append(r[0])
+                labels.extend(r[1])
+        req = pa.Table.from_pylist(rows, schema=PROPOSAL_REQUEST_SCHEMA)
+        lab = pa.Table.from_pylist(labels, schema=PROPOSAL_LABEL_SCHEMA)
+        paths = _paths(out, shard)
+        for table, path in zip((req, lab), paths):
+            tmp = path.with_name(path.name + ".tmp")
+            pq.write_table(table, tmp, compression="zstd")
+            os.replace(tmp, path)
+        manifest["shards"][str(shard)] = {"requests": req.num_rows, "labels": lab.num_rows,
+                                          "seconds": round(time.perf_counter() - t0, 2),
+                                          "files": {p.name: _sha256(p) for p in paths}}
+        _write_json_atomic(out / MANIFEST, manifest)
+        log.info("shard %d: %d requests, %d labels in %.0f s", shard, req.num_rows, lab.num_rows,
+                 time.perf_counter() - t0)
+    return manifest
+
+
+def read_proposals(out: str | Path, split: str | None = None) -> tuple[pa.Table, pa.Table]:
+    """(requests, labels) of every complete shard (checksums verified); ``split`` filters."""
+    out = Path(out)
+    manifest = read_manifest(out)
+    if not manifest:
+        raise ConfigError(f"{out}: no {MANIFEST}; not a proposal-label directory")
+    reqs, labs = [], []
+    for key in sorted(manifest["shards"], key=int):
+        info = manifest["shards"][key]
+        for path, dest in zip(_paths(out, int(key)), (reqs, labs)):
+            if _sha256(path) != info["files"][path.name]:
+                raise ConfigError(f"{path}: checksum differs from the manifest (corrupt shard)")
+            dest.append(pq.read_table(path))
+    req = pa.concat_tables(reqs) if reqs else PROPOSAL_REQUEST_SCHEMA.empty_table()
+    lab = pa.concat_tables(labs) if labs else PROPOSAL_LABEL_SCHEMA.empty_table()
+    if split:
+        import pyarrow.compute as pc
+
+        req = req.filter(pc.equal(req["split"], split))
+        lab = lab.filter(pc.equal(lab["split"], split))
+    return req, lab
+
+
+def summary(out: str | Path) -> dict[str, Any]:
+    req, lab = read_proposals(out)
+    src = lab.column("source").to_pylist() if lab.num_rows else []
+    free = lab.column("line_free").to_pylist() if lab.num_rows else []
+    succ = [np.mean(s) for s in lab.column("success").to_pylist()] if lab.num_rows else []
+    return {"requests": req.num_rows, "labels": lab.num_rows, "by_source": {s: src.count(s) for s in SOURCES},
+            "line_free_fraction": float(np.mean(free)) if free else math.nan,
+            "run_success_fraction": float(np.mean(succ)) if succ else math.nan}
