@@ -310,6 +310,15 @@ def _cmd_models(args) -> int:
     from .learning.inference import SubgoalModel
     from .robot import Robot
 
+    if args.what == "train-geometry":
+        from .learning.train_geometry import run
+        from .robot import Robot
+
+        cfg = load_config(args.config)
+        r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
+                max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed)
+        print(json.dumps(r, indent=1))
+        return 0
     if args.what == "fit-distance":
         from .line_baseline import default_distance_model_path, fit_distance_model
 
@@ -320,6 +329,26 @@ def _cmd_models(args) -> int:
         return 0
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    if args.problems:  # held-out hard problems: the learned layer against a line and a distance
+        from .learning.geometry import load_any
+        from .learning.model_metrics import evaluate_model, format_model_metrics
+        from .scene import load_problems
+
+        if args.model == "line":
+            from .line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+
+            model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
+        else:
+            model = load_any(_resolve_model_dir(args.model or cfg.pls.model_dir), robot)
+        problems, _ = load_problems(args.problems)
+        r = evaluate_model(model, problems, cfg, robot, n=args.candidates, measured=args.measured, runs=args.runs,
+                           seed=args.seed)
+        r["model"], r["problems_file"] = str(args.model or cfg.pls.model_dir), str(args.problems)
+        print(format_model_metrics(r))
+        if args.json:
+            Path(args.json).write_text(json.dumps(r, indent=2))
+            print(f"written: {args.json}")
+        return 0
     model_dir = Path(args.model or share_dir() / "models" / "pls_v0")
     model = SubgoalModel.load(model_dir, robot)
     data = args.data or [str(share_dir() / "data" / "dataset" / "v1"), str(share_dir() / "data" / "dataset" / "reach")]
@@ -423,13 +452,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_train)
 
     p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time)")
-    p.add_argument("what", choices=["evaluate", "fit-distance"],
+    p.add_argument("what", choices=["evaluate", "fit-distance", "train-geometry"],
                    help="evaluate: held-out quality; fit-distance: fit the Line-S distance-only time model on --data "
-                   "(train split) and write it to --out (default models/line_distance.json)")
+                   "(train split) and write it to --out (default models/line_distance.json); train-geometry: train "
+                   "the geometry estimator (learning/geometry.py) on --data into --out")
+    p.add_argument("--max-requests", type=int, action="append", help="train-geometry: requests per --data directory "
+                   "(repeatable, in order; omitted: all)")
+    p.add_argument("--cvae-from", help="train-geometry: a model directory whose CVAE joins the proposal mixture")
+    p.add_argument("--epochs", type=int, default=60)
     p.add_argument("--out", help="fit-distance: output JSON")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")
     p.add_argument("--split", default="test")
+    p.add_argument("--problems", help="evaluate: held-out problem file (e.g. data/problems/detour_heldout30.jsonl): "
+                   "nearest-waypoint, latent, environment-swap, ranking and coverage figures (learning/model_metrics.py); "
+                   "--model line: the Line-S baseline")
     p.add_argument("--requests", type=int, default=40, help="held-out requests per dataset")
     p.add_argument("--candidates", type=int, default=64)
     p.add_argument("--measured", type=int, default=4, help="random collision-free candidates planned to, per request")
