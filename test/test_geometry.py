@@ -1,0 +1,114 @@
+"""The geometry estimator: its distance field, features, censored likelihood, the deployed
+model's interface, ONNX export, and the proposal labels it trains on."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from pls_planner.config import load_config
+from pls_planner.learning.geometry import (FINE_GRID, DistanceGrid, GeometryEstimator, GeometryModel,
+                                           censored_lognormal_nll, load_any)
+from pls_planner.learning.train_geometry import LEVELS, save
+from pls_planner.scene import Obstacle, Scene
+
+
+def _scene():
+    return Scene((Obstacle("box", (0.8, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0), size=(0.2, 0.6, 0.6)),))
+
+
+def test_distance_field_is_zero_inside_and_grows_away(robot):
+    g = DistanceGrid(FINE_GRID, robot.copy())
+    f = torch.from_numpy(g.field(_scene()))
+    net = GeometryEstimator(robot)
+    pts = torch.tensor([[0.8, 0.0, 0.3], [0.8, 0.0, 1.3], [-1.0, 0.0, 0.5]])
+    v = net.features.lookup(f, pts)
+    assert v[0] == 0.0 and 0.55 < v[1] < 0.75 and v[2] > 1.5  # 0.7 m above the box, less inflation and cells
+
+
+def test_segment_features_see_the_obstacle_between_the_ends(robot):
+    g = DistanceGrid(FINE_GRID, robot.copy())
+    net = GeometryEstimator(robot)
+    empty = torch.from_numpy(g.field(Scene()))
+    boxed = torch.from_numpy(g.field(_scene()))
+    a = torch.tensor([[-1.2, -1.2, 1.2, -1.5, -1.57, 0.0]])
+    b = torch.tensor([[1.2, -1.2, 1.2, -1.5, -1.57, 0.0]])  # the pan sweeps the tool through x > 0
+    fe, fb = net.features(empty, a, b), net.features(boxed, a, b)
+    assert fe.shape == (1, net.features.n_features)
+    k, p = net.features.n_interp, net.features.n_points
+    assert fb[0, k * p + p] < fe[0, k * p + p]  # the segment's minimum clearance drops
+
+
+def test_censored_likelihood_matches_scipy():
+    from scipy import stats
+
+    mu, sigma = torch.tensor([-3.0, -3.0]), torch.tensor([0.5, 0.5])
+    lt = torch.tensor([-2.5, 0.0])
+    solved = torch.tensor([True, False])
+    lim = torch.tensor([math.log(0.25), math.log(0.25)])
+    nll = censored_lognormal_nll(mu, sigma, lt, solved, lim).numpy()
+    assert nll[0] == pytest.approx(-stats.norm.logpdf(-2.5, -3.0, 0.5), rel=1e-5)
+    assert nll[1] == pytest.approx(-stats.norm.logsf(math.log(0.25), -3.0, 0.5), rel=1e-4)
+
+
+@pytest.fixture()
+def model_dir(tmp_path, robot):
+    torch.manual_seed(0)
+    net = GeometryEstimator(robot, hidden=(32,))
+    cal = {"levels": LEVELS, "z": [float(x) for x in np.linspace(-1.6, 2.3, len(LEVELS))]}
+    return save(tmp_path / "geo", net, {"hidden": [32], "sigma_min": 0.05}, cal, {"epochs": 0},
+                {"cvae_from": None, "mixture": {"line": 0.5, "box": 0.5}})
+
+
+def test_geometry_model_has_the_subgoal_model_interface(model_dir, robot):
+    m = load_any(model_dir, robot)
+    assert isinstance(m, GeometryModel)
+    emb = m.encode(_scene())
+    s, g = np.zeros(6), np.array([1.0, -1.0, 0.5, 0.0, 0.3, 0.0])
+    c = m.sample(emb, s, g, 64, np.random.default_rng(0))
+    assert c.shape == (64, 6) and np.all(c >= robot.lower) and np.all(c <= robot.upper)
+    t50 = m.t95(emb, np.repeat(s[None], 64, 0), c, confidence=0.5)
+    t95 = m.t95(emb, np.repeat(s[None], 64, 0), c, confidence=0.95)
+    assert np.all(np.isfinite(t95)) and np.all(t95 > t50)
+    p = m.propose(emb, s, g, 16, 0)
+    assert p.candidates.shape == (16, 6) and p.t_from_start.shape == (16,) and p.t_to_goal.shape == (16,)
+
+
+def test_geometry_estimator_exports_to_onnx_and_runs_without_torch(tmp_path, robot):
+    ort = pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    torch.manual_seed(0)
+    net = GeometryEstimator(robot, hidden=(32,)).eval()
+    field = torch.from_numpy(DistanceGrid(FINE_GRID, robot.copy()).field(_scene()))
+    f, t = torch.randn(5, 6), torch.randn(5, 6)
+    path = tmp_path / "geo.onnx"
+    torch.onnx.export(net, (field, f, t), str(path), input_names=["field", "from_q", "to_q"],
+                      output_names=["mu", "sigma"], dynamic_axes={"from_q": {0: "b"}, "to_q": {0: "b"}},
+                      dynamo=False)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    f2, t2 = np.random.default_rng(1).normal(size=(2, 9, 6)).astype(np.float32)
+    mu, sigma = sess.run(None, {"field": field.numpy(), "from_q": f2, "to_q": t2})
+    with torch.no_grad():
+        mu_t, sigma_t = net(field, torch.from_numpy(f2), torch.from_numpy(t2))
+    assert np.allclose(mu, mu_t.numpy(), atol=1e-4) and np.allclose(sigma, sigma_t.numpy(), atol=1e-4)
+
+
+def test_proposal_labels_one_request(tmp_path):
+    from pls_planner import proposal_dataset as pd
+
+    cfg = load_config()
+    pc = pd.ProposalDatasetConfig(shard_size=1, runs=1, references=1, reference_time_limit_s=0.3, per_source=1,
+                                  candidates_per_source=8, rollout_states=1)
+    out = tmp_path / "prop"
+    m = pd.generate(out, 1, pc, cfg, "models/pls_v0")
+    assert m["shards"]["0"]["requests"] == 1
+    req, lab = pd.read_proposals(out)
+    assert req.num_rows == 1 and lab.num_rows >= 4
+    rows = lab.to_pylist()
+    assert {r["kind"] for r in rows} == {"start", "goal"} and {"line", "box"} <= {r["source"] for r in rows}
+    assert all(r["weight"] == (pc.line_free_weight if r["line_free"] else 1.0) for r in rows)
+    assert all(len(r["times_s"]) == 1 for r in rows)
+    assert pd.generate(out, 1, pc, cfg, "models/pls_v0")["shards"].keys() == {"0"}  # resumes: nothing to do
