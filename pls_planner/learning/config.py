@@ -119,8 +119,12 @@ class LossConfig:
     sigma_min_log_time: float = 0.02
     sigma_min_checks: float = 0.5
     sigma_min_log_checks: float = 0.02
+    free_bits_nats: float = 0.0  # per latent dimension: KL below this is not penalized (against posterior collapse; 0: off)
+    kl_warmup_epochs: int = 0  # the KL weight rises linearly from 0 to beta over this many CVAE epochs (0: off)
 
     def __post_init__(self) -> None:
+        if not (self.free_bits_nats >= 0 and self.kl_warmup_epochs >= 0):
+            raise ConfigError("loss.free_bits_nats and loss.kl_warmup_epochs must be >= 0")
         if not 0.0 <= self.alpha <= 1.0:
             raise ConfigError(f"loss.alpha must be in [0, 1], got {self.alpha}")
         for name in ("beta", "param_weight"):

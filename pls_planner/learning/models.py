@@ -131,6 +131,8 @@ class PLSNet(nn.Module):
         self.alpha = lc.alpha
         self.beta = lc.beta
         self.param_weight = lc.param_weight
+        self.free_bits = lc.free_bits_nats
+        self.kl_scale = 1.0  # set by training (KL warm-up); 1 at inference and evaluation
         self.env = EnvEncoder(cfg.grid.shape, m.env_channels, m.env_dim)
         q_dim = pe_dim(NDOF, m.pe_levels)
         cond_dim = m.env_dim + 2 * q_dim
@@ -183,9 +185,12 @@ class PLSNet(nn.Module):
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar) if sample else mu
         x_hat = self.cvae.decode(z, cond, start, goal)
         err = self.recon_error(x, x_hat)
-        kl = -0.5 * (1 + logvar - mu * mu - logvar.exp()).sum(dim=1)
+        kl_dim = -0.5 * (1 + logvar - mu * mu - logvar.exp())  # (B, latent)
+        kl = kl_dim.sum(dim=1)
         recon = err["recon"].mean()
-        return {"loss": recon + self.beta * kl.mean(), "recon": recon, "kl": kl.mean(),
+        # free bits: each dimension's batch-mean KL is penalized only above free_bits nats
+        kl_pen = torch.clamp(kl_dim.mean(dim=0), min=self.free_bits).sum() if self.free_bits > 0 else kl.mean()
+        return {"loss": recon + self.kl_scale * self.beta * kl_pen, "recon": recon, "kl": kl.mean(),
                 "fk": err["fk"].mean(), "joint": err["joint"].mean(), "x_hat": x_hat}
 
     def head_losses(self, emb: torch.Tensor, from_q: torch.Tensor, to_q: torch.Tensor,

@@ -369,8 +369,10 @@ def train(cfg: LearningConfig, data_dir: str | Path | Sequence[str | Path], out_
     bar = tqdm(total=tc.epochs, initial=min(s1.epoch, tc.epochs), desc="CVAE", unit="epoch",
                disable=not tc.progress or bool(s1.finished))
     net.train()
+    warm = cfg.loss.kl_warmup_epochs
     while not s1.finished:
         t_ep = time.perf_counter()
+        net.kl_scale = min(1.0, (s1.epoch + 1) / warm) if warm > 0 else 1.0
         perm = rng.permutation(n_cvae)
         sums = {"cvae": 0.0, "recon": 0.0, "kl": 0.0}
         for k in range(steps):
@@ -383,6 +385,7 @@ def train(cfg: LearningConfig, data_dir: str | Path | Sequence[str | Path], out_
             s1.opt.step()
             for key, name in (("cvae", "loss"), ("recon", "recon"), ("kl", "kl")):
                 sums[key] += float(c[name].detach()) * len(ic) / n_cvae
+        net.kl_scale = 1.0  # validation at the full KL weight, so early stopping compares like with like
         v = _val_losses(net, val, tg_val, heads=False)
         s1.end_epoch({"all": v["cvae"]}, lambda _p: stage1_weights(), elapsed(), budget1)
         if s1.finished:
@@ -395,6 +398,7 @@ def train(cfg: LearningConfig, data_dir: str | Path | Sequence[str | Path], out_
         bar.update(1)
         bar.set_postfix(val=f"{v['cvae']:.4g}", recon=f"{v['recon']:.3g}", kl=f"{v['kl']:.3g}", best=s1.best())
     bar.close()
+    net.kl_scale = 1.0
 
     # -- stage 2: estimator heads on the frozen embedding (III-C) ---------------------------
     first_heads = "heads" not in stage_states
