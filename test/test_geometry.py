@@ -112,3 +112,19 @@ def test_proposal_labels_one_request(tmp_path):
     assert all(r["weight"] == (pc.line_free_weight if r["line_free"] else 1.0) for r in rows)
     assert all(len(r["times_s"]) == 1 for r in rows)
     assert pd.generate(out, 1, pc, cfg, "models/pls_v0")["shards"].keys() == {"0"}  # resumes: nothing to do
+
+
+def test_numpy_estimator_matches_the_torch_module(robot):
+    from pls_planner.learning.geometry import NumpyEstimator
+
+    torch.manual_seed(0)
+    net = GeometryEstimator(robot, hidden=(32, 16)).eval()
+    net.loc.fill_(-3.0)
+    net.scale.fill_(1.5)
+    field = DistanceGrid(FINE_GRID, robot.copy()).field(_scene())
+    rng = np.random.default_rng(2)
+    f, t = rng.uniform(-3, 3, (2, 40, 6)).astype(np.float32)
+    with torch.no_grad():
+        mu_t, sig_t = net(torch.from_numpy(field), torch.from_numpy(f), torch.from_numpy(t))
+    mu, sig = NumpyEstimator(net)(field, f, t)
+    assert np.allclose(mu, mu_t.numpy(), atol=1e-4) and np.allclose(sig, sig_t.numpy(), atol=1e-4)

@@ -3,7 +3,8 @@ selects from.
 
 - :class:`DistanceGrid`: a scene -> the distance [m] from every cell centre of a fine workspace
   grid to the nearest occupied cell (0 inside obstacles and the other arms), from the analytic
-  occupancy of :class:`~.encoding.VoxelEncoder` and scipy's exact Euclidean distance transform.
+  occupancy of :class:`~.encoding.VoxelEncoder` and scipy's chessboard distance transform (a lower
+  bound of the Euclidean distance).
 - :class:`SegmentFeatures`: for B pairs (from, to): the configurations at ``n_interp`` evenly
   spaced points of the joint-space segment, the base-frame positions of ``LINK_POINTS`` on the
   arm at each (differentiable FK, :class:`~.fk_torch.TorchFK`), the distance-field value at each
@@ -64,19 +65,21 @@ class DistanceGrid:
         return self.voxels.occupancy(scene)
 
     def field(self, scene) -> np.ndarray:
-        from scipy.ndimage import distance_transform_edt
+        from scipy.ndimage import distance_transform_cdt
 
         occ = self.occupancy(scene)
         if not occ.any():
             return np.full(occ.size, 10.0, dtype=np.float32)
-        d = distance_transform_edt(~occ, sampling=self.voxels.cell)
-        return d.astype(np.float32).ravel()
+        # chessboard distance in cells times the smallest cell edge: a lower bound of the
+        # Euclidean distance, a few times cheaper than the exact transform
+        d = distance_transform_cdt(~occ, metric="chessboard").astype(np.float32)
+        return (d * float(np.min(self.voxels.cell))).ravel()
 
 
 class SegmentFeatures(nn.Module):
     """(G,) distance field, (B, 6) from, (B, 6) to -> (B, n_features)."""
 
-    def __init__(self, robot, grid: GridConfig = FINE_GRID, n_interp: int = 9, clip_m: float = 0.5,
+    def __init__(self, robot, grid: GridConfig = FINE_GRID, n_interp: int = 7, clip_m: float = 0.5,
                  near_m: float = 0.08, pe_levels: int = 1, points: Sequence[Sequence] = LINK_POINTS):
         super().__init__()
         self.fk = TorchFK(robot, points)
@@ -181,6 +184,7 @@ class GeometryModel:
 
     def __init__(self, net: GeometryEstimator, meta: dict, robot, base=None, path: Path | None = None):
         self.net = net.eval()
+        self.fast = NumpyEstimator(self.net)  # the same function without torch's per-op overhead
         self.meta = meta
         self.robot = robot
         self.path = path
@@ -234,7 +238,7 @@ class GeometryModel:
 
     # -- environment ---------------------------------------------------------------------
     def encode(self, scene) -> dict:
-        emb = {"field": torch.from_numpy(self.grid.field(scene))}
+        emb = {"field": self.grid.field(scene)}
         if self.base is not None:
             emb["base"] = self.base.encode(scene)
         return emb
@@ -274,18 +278,19 @@ class GeometryModel:
             f, t = np.broadcast_arrays(f, t)
         if f.shape[1] != NDOF or not (np.all(np.isfinite(f)) and np.all(np.isfinite(t))):
             raise ShapeError("from_q/to_q: expected finite (B, 6) joint positions")
-        with torch.inference_mode():
-            mu, sigma = self.net(embedding["field"], torch.from_numpy(np.ascontiguousarray(f)),
-                                 torch.from_numpy(np.ascontiguousarray(t)))
-        return mu.numpy().astype(np.float64), sigma.numpy().astype(np.float64)
+        mu, sigma = self.fast(embedding["field"], np.ascontiguousarray(f), np.ascontiguousarray(t), self.net.mlp)
+        return mu.astype(np.float64), sigma.astype(np.float64)
 
     def t95(self, embedding, from_q, to_q, dist: str = "lognormal", confidence: float = 0.95,
             conformal: bool = True) -> np.ndarray:
         """The ``confidence`` quantile (B,) [s]; the family argument is ignored (log-normal)."""
         mu, sigma = self.distribution(embedding, from_q, to_q)
-        from scipy.stats import norm
+        if conformal:
+            z = self.calibration.z_for(confidence)
+        else:
+            from scipy.stats import norm
 
-        z = self.calibration.z_for(confidence) if conformal else float(norm.ppf(confidence))
+            z = float(norm.ppf(confidence))
         return np.exp(mu + z * sigma)
 
     def propose(self, embedding, start, goal, n: int, rng=None, dist: str = "lognormal", confidence: float = 0.95,
@@ -312,3 +317,78 @@ def load_any(path: str | Path, robot=None):
     from .inference import SubgoalModel
 
     return SubgoalModel.load(path, robot)
+
+
+class NumpyEstimator:
+    """The same function as a :class:`GeometryEstimator`, evaluated with numpy (no torch at
+    inference): far fewer per-operation overheads on small batches. Built from a trained module."""
+
+    def __init__(self, net: GeometryEstimator):
+        f = net.features
+        fk = f.fk
+        self.parents = list(fk.parents)
+        self.idx_q = list(fk.idx_q)
+        self.joint_of = list(fk.joint_of)
+        self.rot = fk.rot.numpy().astype(np.float32)
+        self.trans = fk.trans.numpy().astype(np.float32)
+        k = fk.axis_k.numpy().astype(np.float32)
+        self.k = k
+        self.k2 = np.einsum("jab,jbc->jac", k, k)
+        self.local = fk.local.numpy().astype(np.float32)
+        self.lower = f.lower.numpy()
+        self.cell = f.cell.numpy()
+        self.shape_max = f.shape_max.numpy()
+        self.strides = f.strides.numpy()
+        self.u = f.u.numpy()
+        self.clip_m, self.near_m, self.pe_levels = f.clip_m, f.near_m, f.pe_levels
+        self.n_interp, self.n_points = f.n_interp, f.n_points
+        lin = [m for m in net.mlp if isinstance(m, nn.Linear)]
+        self.w = [m.weight.detach().numpy().T.astype(np.float32).copy() for m in lin]
+        self.b = [m.bias.detach().numpy().astype(np.float32).copy() for m in lin]
+        self.feat_loc = net.feat_loc.numpy()
+        self.feat_scale = net.feat_scale.numpy()
+        self.loc, self.scale = float(net.loc), float(net.scale)
+        self.sigma_min = net.sigma_min
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        n = q.shape[0]
+        rots = [np.broadcast_to(np.eye(3, dtype=np.float32), (n, 3, 3))]
+        poss = [np.zeros((n, 3), np.float32)]
+        eye = np.eye(3, dtype=np.float32)
+        for j, parent in enumerate(self.parents):
+            qj = q[:, self.idx_q[j]]
+            rq = eye + np.sin(qj)[:, None, None] * self.k[j] + (1 - np.cos(qj))[:, None, None] * self.k2[j]
+            r_par, p_par = rots[parent], poss[parent]
+            poss.append(p_par + r_par @ self.trans[j])
+            rots.append((r_par @ self.rot[j]) @ rq)
+        return np.stack([poss[jid] + rots[jid] @ self.local[p] for p, jid in enumerate(self.joint_of)], axis=1)
+
+    def features(self, field: np.ndarray, from_q: np.ndarray, to_q: np.ndarray) -> np.ndarray:
+        b, k, p = from_q.shape[0], self.n_interp, self.n_points
+        d = to_q - from_q
+        qs = from_q[:, None, :] + self.u[None, :, None] * d[:, None, :]
+        pts = self.fk(qs.reshape(b * k, NDOF)).reshape(b, k, p, 3)
+        idx = np.minimum(np.maximum(np.floor((pts - self.lower) / self.cell).astype(np.int64), 0), self.shape_max)
+        dist = np.minimum(field[(idx * self.strides).sum(-1)], self.clip_m)
+        per_point = dist.min(axis=1)
+        parts = [dist.reshape(b, k * p), per_point, per_point.min(axis=1, keepdims=True),
+                 (dist < self.near_m).mean(axis=(1, 2))[:, None], dist.mean(axis=(1, 2))[:, None], d,
+                 np.linalg.norm(d, axis=1, keepdims=True), positional_encoding(from_q, self.pe_levels),
+                 positional_encoding(to_q, self.pe_levels)]
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def __call__(self, field: np.ndarray, from_q: np.ndarray, to_q: np.ndarray, mlp: nn.Module | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``mlp``: run the dense layers with this torch module (its intra-op threads; numpy's
+        BLAS may use every core, which on a loaded machine costs tens of ms per call)."""
+        h = (self.features(field, from_q, to_q) - self.feat_loc) / self.feat_scale
+        if mlp is not None:
+            with torch.inference_mode():
+                h = mlp(torch.from_numpy(h)).numpy()
+        else:
+            for i, (w, bias) in enumerate(zip(self.w, self.b)):
+                h = h @ w + bias
+                if i < len(self.w) - 1:
+                    h = h / (1.0 + np.exp(-h))  # SiLU
+        sp = np.logaddexp(0.0, h[:, 1])
+        return self.loc + self.scale * h[:, 0], self.sigma_min + self.scale * sp
