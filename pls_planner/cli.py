@@ -203,7 +203,7 @@ def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
     from .evaluation import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
-    from .learning.inference import SubgoalModel
+    from .learning.geometry import load_any
     from .scene import load_problems
 
     # the parameter file with --set values on top, validated like the file itself
@@ -215,7 +215,7 @@ def _cmd_eval(args) -> int:
     runs = args.runs
     if args.quick:
         problems, runs = problems[: args.quick_problems], min(runs, 2)
-    model = SubgoalModel.load(_resolve_model_dir(args.model or cfg.pls.model_dir))
+    model = load_any(_resolve_model_dir(args.model or cfg.pls.model_dir))
     variants = [v for v in args.variants.split(",") if v] if args.variants else list(DEFAULT_VARIANTS)
     summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
                        seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s)
