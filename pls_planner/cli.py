@@ -339,7 +339,8 @@ def _cmd_models(args) -> int:
 
         cfg = load_config(args.config)
         r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
-                max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed)
+                max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
+                dataset_weight=args.dataset_weight)
         print(json.dumps(r, indent=1))
         return 0
     if args.what == "fit-distance":
@@ -491,6 +492,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(repeatable, in order; omitted: all)")
     p.add_argument("--cvae-from", help="train-geometry: a model directory whose CVAE joins the proposal mixture")
     p.add_argument("--epochs", type=int, default=60)
+    p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "
+                   "labels (proposal labels carry their own)")
     p.add_argument("--out", help="fit-distance: output JSON")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")

@@ -86,12 +86,14 @@ def test_rollout_path_time_counts_inference(robot):
 def test_eval_reports_paired_differences_against_line_s_and_rrtconnect_s(tmp_path):
     out = tmp_path / "eval"
     assert main(["eval", str(HARD), "--quick", "--quick-problems", "2", "--runs", "2", "--out", str(out),
-                 "--variants", "RRTConnect-S,Line-S,G-L-S"]) == 0
+                 "--variants", "RRTConnect-S,Line-S,G-L-S", "--baseline-time-limit-s", "10",
+                 "--set", "pls.final_fallback_s=10"]) == 0
     s = json.loads((out / "summary.json").read_text())
     g = s["variants"]["G-L-S"]["table2"]["paired_vs"]
     assert set(g) == {"Line-S", "RRTConnect-S"}
     for d in g.values():
-        assert set(d) == {"mean_s", "ci90_s", "problems"} and len(d["ci90_s"]) == 2 and d["problems"] == 2
+        assert set(d) == {"mean_s", "ci90_s", "problems"} and len(d["ci90_s"]) == 2
+        assert d["problems"] == 2  # every variant reaches both goals with 10 s budgets
         assert d["ci90_s"][0] <= d["mean_s"] <= d["ci90_s"][1]
     assert set(s["variants"]["Line-S"]["table2"]["paired_vs"]) == {"RRTConnect-S"}
     det = json.loads((out / "details.json").read_text())

@@ -185,14 +185,15 @@ def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibratio
 
 def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
         cvae_from: str | None = None, mixture: dict | None = None, epochs: int = 60, seed: int = 0,
-        hidden: Sequence[int] = (256, 256)) -> dict:
+        hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5) -> dict:
     """Build the pairs of every directory (train and val splits), train, calibrate, save."""
     torch.manual_seed(seed)
     architecture = {"hidden": list(hidden), "sigma_min": 0.05}
     net = GeometryEstimator(robot, **architecture)
     t0 = time.perf_counter()
-    tr = build_pairs(net, data_dirs, "train", robot, max_requests=max_requests, seed=seed)
-    va = build_pairs(net, data_dirs, "val", robot, max_requests=max_requests, seed=seed + 1)
+    tr = build_pairs(net, data_dirs, "train", robot, max_requests=max_requests, seed=seed, dataset_weight=dataset_weight)
+    va = build_pairs(net, data_dirs, "val", robot, max_requests=max_requests, seed=seed + 1,
+                     dataset_weight=dataset_weight)
     t_feat = time.perf_counter() - t0
     log.info("pairs: %d train, %d val (features %.0f s)", len(tr.feat), len(va.feat), t_feat)
     res = train_geometry(tr, va, net, epochs=epochs, seed=seed)
@@ -200,8 +201,20 @@ def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Seque
     extra = {"cvae_from": cvae_from, "mixture": mixture or ({"line": 0.34, "box": 0.33, "cvae": 0.33} if cvae_from
                                                             else {"line": 0.5, "box": 0.5}),
              "data": {"dirs": list(map(str, data_dirs)), "max_requests": list(max_requests or []),
+                      "dataset_weight": dataset_weight,
+                      "proposal_requests": _proposal_requests(data_dirs),
                       "train_pairs": int(len(tr.feat)), "val_pairs": int(len(va.feat)),
                       "feature_seconds": round(t_feat, 1)}}
     save(out, net, architecture, cal, res, extra)
     return {**{k: v for k, v in res.items() if k != "history"}, "train_pairs": len(tr.feat), "val_pairs": len(va.feat),
             "z95": cal["z"][LEVELS.index(0.95)] if 0.95 in LEVELS else None}
+
+
+def _proposal_requests(dirs: Sequence[str | Path]) -> dict:
+    """Requests of each proposal-label directory at training time (they may still grow)."""
+    out = {}
+    for d in dirs:
+        m = read_manifest(Path(d))
+        if m.get("format") == "pls-proposal-labels":
+            out[str(d)] = {"shards": len(m["shards"]), "requests": sum(s["requests"] for s in m["shards"].values())}
+    return out
