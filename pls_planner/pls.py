@@ -233,17 +233,16 @@ class PlsPlanner:
         if len(avoid) and p.avoid_failed_rad > 0:
             d = np.linalg.norm(cands[:, None, :] - np.asarray(avoid, dtype=float)[None], axis=2).min(axis=1)
             valid = valid & (d > p.avoid_failed_rad)
-        ts = self.model.t95(ctx.embedding, np.repeat(cur[None], len(cands), 0), cands, v.distribution,
-                            p.confidence, p.conformal)
-        tg = None
-        if v.selection is Selection.GOAL_ORIENTED:
-            tg = self.model.t95(ctx.embedding, np.repeat(g[None], len(cands), 0), cands, v.distribution,
-                                p.confidence, p.conformal)
-        elif v.selection is Selection.TOTAL_TIME:  # predicted medians of both legs
-            both = self.model.t95(ctx.embedding, np.concatenate([np.repeat(cur[None], len(cands), 0),
-                                                                 np.repeat(g[None], len(cands), 0)]),
-                                  np.concatenate([cands, cands]), v.distribution, 0.5, p.conformal)
-            tg = both[:len(cands)] + both[len(cands):]
+        fused = getattr(self.model, "quantiles", None)  # one estimator pass for both ends (geometry model)
+        if fused is not None and v.selection in (Selection.GOAL_ORIENTED, Selection.TOTAL_TIME):
+            n = len(cands)
+            both = np.concatenate([np.repeat(cur[None], n, 0), np.repeat(g[None], n, 0)])
+            levels = (p.confidence,) if v.selection is Selection.GOAL_ORIENTED else (p.confidence, 0.5)
+            qs = fused(ctx.embedding, both, np.concatenate([cands, cands]), levels, p.conformal)
+            ts = qs[0][:n]
+            tg = qs[0][n:] if v.selection is Selection.GOAL_ORIENTED else qs[1][:n] + qs[1][n:]
+        else:
+            ts, tg = self._start_goal_estimates(ctx, v, p, cur, g, cands)
         choice: Choice = select(v.selection, valid, ts, tg, p.t_d_s, rng)
         if v.line_check and choice.found:
             for k in preference_order(v.selection, valid, ts, tg, p.t_d_s, rng)[:p.line_check_candidates]:
@@ -261,6 +260,23 @@ class PlsPlanner:
         res = lines.added(self.plan_to(ctx, cur, target, v.shaping, subgoal_time_limit(p, float(ts[k]))))
         return Step("subgoal", target, float(ts[k]), float(tg[k]) if tg is not None else np.nan, choice.fits,
                     choice.n_valid, choice.n_fitting, inf, res, cands)
+
+    def _start_goal_estimates(self, ctx: Context, v: Variant, p: SubgoalConfig, cur: np.ndarray, g: np.ndarray,
+                              cands: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """From-current t95 of every candidate and, as the selection needs it, the goal-to-sample
+        t95 (G) or the sum of both predicted medians (T)."""
+        ts = self.model.t95(ctx.embedding, np.repeat(cur[None], len(cands), 0), cands, v.distribution,
+                            p.confidence, p.conformal)
+        tg = None
+        if v.selection is Selection.GOAL_ORIENTED:
+            tg = self.model.t95(ctx.embedding, np.repeat(g[None], len(cands), 0), cands, v.distribution,
+                                p.confidence, p.conformal)
+        elif v.selection is Selection.TOTAL_TIME:  # predicted medians of both legs
+            both = self.model.t95(ctx.embedding, np.concatenate([np.repeat(cur[None], len(cands), 0),
+                                                                 np.repeat(g[None], len(cands), 0)]),
+                                  np.concatenate([cands, cands]), v.distribution, 0.5, p.conformal)
+            tg = both[:len(cands)] + both[len(cands):]
+        return ts, tg
 
     def config_variant(self, p: SubgoalConfig | None = None) -> Variant:
         """The variant the config describes (what the node runs)."""

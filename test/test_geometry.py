@@ -128,3 +128,22 @@ def test_numpy_estimator_matches_the_torch_module(robot):
         mu_t, sig_t = net(torch.from_numpy(field), torch.from_numpy(f), torch.from_numpy(t))
     mu, sig = NumpyEstimator(net)(field, f, t)
     assert np.allclose(mu, mu_t.numpy(), atol=1e-4) and np.allclose(sig, sig_t.numpy(), atol=1e-4)
+
+
+def test_fused_estimates_equal_the_separate_calls(model_dir, robot):
+    """PlsPlanner.step takes both ends' quantiles from one pass when the model offers it; the
+    figures are those of the separate t95 calls."""
+    from pls_planner.pls import PlsPlanner, Variant
+
+    m = load_any(model_dir, robot)
+    pl = PlsPlanner(robot, m, load_config())
+    ctx = pl.context(_scene())
+    cur, g = np.zeros(6), np.array([1.0, -1.0, 0.5, 0.0, 0.3, 0.0])
+    cands = m.sample(ctx.embedding, cur, g, 32, np.random.default_rng(0))
+    for name, levels in (("G-L-S", (0.95,)), ("T-L-S", (0.95, 0.5))):
+        v = Variant.parse(name)
+        ts, tg = pl._start_goal_estimates(ctx, v, pl.cfg.pls, cur, g, cands)
+        qs = m.quantiles(ctx.embedding, np.r_[np.repeat(cur[None], 32, 0), np.repeat(g[None], 32, 0)],
+                         np.r_[cands, cands], levels, True)
+        assert np.allclose(ts, qs[0][:32], rtol=1e-5)
+        assert np.allclose(tg, qs[0][32:] if len(levels) == 1 else qs[1][:32] + qs[1][32:], rtol=1e-5)

@@ -293,6 +293,21 @@ class GeometryModel:
             z = float(norm.ppf(confidence))
         return np.exp(mu + z * sigma)
 
+    def quantiles(self, embedding, from_q, to_q, confidences: Sequence[float], conformal: bool = True
+                  ) -> list[np.ndarray]:
+        """Several quantiles (each (B,) [s]) from one pass of the estimator."""
+        mu, sigma = self.distribution(embedding, from_q, to_q)
+        out = []
+        for c in confidences:
+            if conformal:
+                z = self.calibration.z_for(c)
+            else:
+                from scipy.stats import norm
+
+                z = float(norm.ppf(c))
+            out.append(np.exp(mu + z * sigma))
+        return out
+
     def propose(self, embedding, start, goal, n: int, rng=None, dist: str = "lognormal", confidence: float = 0.95,
                 conformal: bool = True, quantity: str = "time"):
         from .inference import Proposal
@@ -351,17 +366,23 @@ class NumpyEstimator:
         self.sigma_min = net.sigma_min
 
     def fk(self, q: np.ndarray) -> np.ndarray:
+        """Every product is a (3n, 3) @ (3, 3) matrix product with a constant: with
+        R_q = I + sin(q) K + (1 - cos(q)) K^2 (Rodrigues), M R_q = M + sin(q) M K + (1 - cos(q)) M K^2
+        (stacked 3x3 products are an order of magnitude slower in numpy)."""
         n = q.shape[0]
         rots = [np.broadcast_to(np.eye(3, dtype=np.float32), (n, 3, 3))]
         poss = [np.zeros((n, 3), np.float32)]
-        eye = np.eye(3, dtype=np.float32)
         for j, parent in enumerate(self.parents):
             qj = q[:, self.idx_q[j]]
-            rq = eye + np.sin(qj)[:, None, None] * self.k[j] + (1 - np.cos(qj))[:, None, None] * self.k2[j]
             r_par, p_par = rots[parent], poss[parent]
-            poss.append(p_par + r_par @ self.trans[j])
-            rots.append((r_par @ self.rot[j]) @ rq)
-        return np.stack([poss[jid] + rots[jid] @ self.local[p] for p, jid in enumerate(self.joint_of)], axis=1)
+            flat = np.ascontiguousarray(r_par).reshape(3 * n, 3)
+            poss.append(p_par + (flat @ self.trans[j]).reshape(n, 3))
+            m = flat @ self.rot[j]
+            r = (m + np.repeat(np.sin(qj), 3)[:, None] * (m @ self.k[j])
+                 + np.repeat(1 - np.cos(qj), 3)[:, None] * (m @ self.k2[j]))
+            rots.append(r.reshape(n, 3, 3))
+        return np.stack([poss[jid] + (rots[jid].reshape(3 * n, 3) @ self.local[p]).reshape(n, 3)
+                         for p, jid in enumerate(self.joint_of)], axis=1)
 
     def features(self, field: np.ndarray, from_q: np.ndarray, to_q: np.ndarray) -> np.ndarray:
         b, k, p = from_q.shape[0], self.n_interp, self.n_points
