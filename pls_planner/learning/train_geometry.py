@@ -138,7 +138,7 @@ def train_geometry(train: PairData, val: PairData, net: GeometryEstimator, *, ep
             opt.zero_grad()
             loss.backward()
             opt.step()
-            tot += float(loss) * len(idx)
+            tot += float(loss.detach()) * len(idx)
         net.eval()
         with torch.no_grad():
             vl = float(_loss(net, *vt))
