@@ -41,7 +41,7 @@
       damping: 1.0e-06  # Damping of the least-squares IK step.
     pls:
       model_dir: "models/pls_v0"  # The PLS model directory; a relative path resolves against the package's share directory.
-      selection: "goal_oriented"  # How a subgoal is chosen among the candidates whose t95 fits t_d (paper III-D).
+      selection: "goal_oriented"  # How a subgoal is chosen among the candidates whose t95 fits t_d (paper III-D; total_time: the least predicted time to the subgoal and on to the goal).
       distribution: "lognormal"  # The distribution family of the learned planning-time estimate.
       t_d_s: 0.05  # The time budget t_d that a subgoal plan's predicted t95 must fit (paper III-D). [s]
       confidence: 0.95  # The quantile of the predicted planning time that must fit t_d (0.95: t95).

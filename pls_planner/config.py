@@ -157,7 +157,9 @@ class SubgoalConfig:
     model_dir: str = param("models/pls_v0", "The PLS model directory; a relative path resolves against the "
                                             "package's share directory.")
     selection: str = param("goal_oriented", "How a subgoal is chosen among the candidates whose t95 fits t_d "
-                                            "(paper III-D).", choices=("goal_oriented", "best_effort", "random"))
+                                            "(paper III-D; total_time: the least predicted time to the subgoal "
+                                            "and on to the goal).",
+                           choices=("goal_oriented", "best_effort", "random", "total_time"))
     distribution: str = param("lognormal", "The distribution family of the learned planning-time estimate.",
                               choices=("lognormal", "normal"))
     t_d_s: float = param(0.05, "The time budget t_d that a subgoal plan's predicted t95 must fit (paper III-D).",
@@ -284,8 +286,9 @@ def _validate(cfg: PlsConfig) -> None:
     positive("trajectory.sample_period_s", cfg.trajectory.sample_period_s)
     if not (0 < cfg.trajectory.velocity_scale <= 1.0):
         raise ConfigError(f"trajectory.velocity_scale must be in (0, 1], got {cfg.trajectory.velocity_scale}")
-    if cfg.pls.selection not in ("goal_oriented", "best_effort", "random"):
-        raise ConfigError(f"pls.selection must be goal_oriented, best_effort or random, got {cfg.pls.selection!r}")
+    if cfg.pls.selection not in ("goal_oriented", "best_effort", "random", "total_time"):
+        raise ConfigError(f"pls.selection must be goal_oriented, best_effort, random or total_time, "
+                          f"got {cfg.pls.selection!r}")
     if cfg.pls.distribution not in ("lognormal", "normal"):
         raise ConfigError(f"pls.distribution must be lognormal or normal, got {cfg.pls.distribution!r}")
     positive("pls.t_d_s", cfg.pls.t_d_s)
