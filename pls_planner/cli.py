@@ -12,72 +12,11 @@ from pathlib import Path
 from typing import Sequence
 
 from .config import default_config_path, load_config, resolve_model_dir, share_dir
+from .cli_args import COUNT, COUNT0, Parser, add_config, family, positive_float, variant_list
+from .cli_bench import add_bench
 from .errors import PlsError
 
 log = logging.getLogger("pls")
-
-
-class _Parser(argparse.ArgumentParser):
-    """A bad argument is one line, ``pls SUBCOMMAND: error: ...`` (naming the valid values),
-    and exit status 2; ``--help`` shows the usage."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _int_at_least(low: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {v}")
-        return v
-
-    parse.__name__ = f"integer >= {low}"
-    return parse
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
-
-
-def _variants(text: str) -> list[str]:
-    """``--variants``: comma-separated variant names, each checked by :meth:`Variant.parse`."""
-    from .pls import Variant
-
-    names = [v.strip() for v in text.split(",") if v.strip()]
-    for n in names:
-        try:
-            Variant.parse(n)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    return names
-
-
-def _family(text: str) -> str:
-    from .offline.scene_families import FAMILIES
-
-    known = (*FAMILIES, "hard", "detour")
-    if text not in known:
-        raise argparse.ArgumentTypeError(f"unknown family {text!r}; choose from {', '.join(known)}")
-    return text
-
-
-COUNT = _int_at_least(1)
-COUNT0 = _int_at_least(0)
-
-
-def _add_config(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default=None, help=f"parameter file (default {default_config_path()})")
-    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
 def _cmd_check(args) -> int:
@@ -141,58 +80,6 @@ def _cmd_plan(args) -> int:
     if not solved:
         log.error("no record could be planned (%d readable, none solved)", records)
         return 1
-    return 0
-
-
-def _write_json(path: str | None, r: dict) -> None:
-    if path:
-        Path(path).write_text(json.dumps(r, indent=2))
-
-
-def _cmd_bench_collision(args) -> int:
-    """``pls bench collision``: state checks per second (pls_planner/bench.py)."""
-    from .offline import bench
-
-    r = bench.bench_collision(load_config(args.config), n_states=args.states)
-    print(bench.format_collision(r))
-    _write_json(args.json, r)
-    return 0
-
-
-def _cmd_bench_plan(args) -> int:
-    """``pls bench plan``: RRTConnect with and without range shaping on a problem file."""
-    from .offline import bench
-    from .scene import load_problems
-
-    cfg = load_config(args.config)
-    problems, errors = load_problems(args.problems)
-    for e in errors:
-        log.error("%s", e)
-    if args.limit:
-        problems = problems[: args.limit]
-    r = bench.bench_plan(problems, cfg, runs=args.runs)
-    print(bench.format_plan(r))
-    _write_json(args.json, r)
-    return 0 if r["problems"] else 1
-
-
-def _cmd_bench_soak(args) -> int:
-    """``pls bench soak``: the node over DDS for a long run (pls_planner/ros/soak.py)."""
-    from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
-
-    r = run_soak(args.duration_s, fallback=args.fallback, config=args.config, in_process=args.in_process, logs=args.out)
-    print(format_soak(r))
-    main_json(r, args.json)
-    return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
-
-
-def _cmd_bench_load(args) -> int:
-    """``pls bench load``: the node under message load, as its own process (pls_planner/ros/load_bench.py)."""
-    from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
-
-    r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
-    print(format_load(r))
-    write_json(r, args.json)
     return 0
 
 
@@ -364,62 +251,6 @@ def _cmd_train(args) -> int:
     return 0
 
 
-def _cmd_bench_two_arm(args) -> int:
-    """``pls bench two-arm``: the node's cycle in closed loop on randomized two-arm scenarios, PLS
-    and the RRTConnect fallback (baseline) on the same scenarios (pls_planner/ros/two_arm_bench.py)."""
-    from .sim.two_arm_bench import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
-
-    cfg = load_config(args.config)
-    settings = node_settings(args.config)
-    runs = args.runs or (3 if args.quick else 100)
-    modes = MODES if args.mode == "both" else (args.mode,)
-    if not args.verbose:
-        CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
-    model = None
-    if "pls" in modes and args.model:
-        from .sim.two_arm_bench import load_model
-
-        model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(resolve_model_dir(args.model)))))
-    summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
-                            duration_s=args.duration_s)
-    print(format_two_arm(summary))
-    if args.out:
-        print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
-    _write_json(args.json, summary)
-    return 0
-
-
-def _cmd_bench_latency(args) -> int:
-    """``pls bench latency``: the node's reaction times as its own process, unpinned and pinned."""
-    from .errors import ConfigError
-    from .ros.latency_bench import format_table, run  # rclpy only here
-
-    from .ros.latency_bench import MODES
-
-    if args.events < 1:
-        raise ConfigError(f"--events must be >= 1, got {args.events}")
-    bad = [m for m in args.modes.split(",") if m not in MODES]
-    if bad:
-        raise ConfigError(f"--modes: {bad} not among {list(MODES)}")
-    report = run(Path(args.out or "out/bench_latency"), events=args.events, config=args.config,
-                 modes=tuple(args.modes.split(",")), cpu=args.cpu)
-    print(format_table(report))
-    if args.json:
-        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-    return 0
-
-
-def _cmd_bench_models(args) -> int:
-    """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
-    from .learning.training.bench import bench_models, format_bench
-
-    model = args.model or str(share_dir() / "models" / "pls_v0")
-    r = bench_models(model, n=args.candidates, repeats=args.repeats, backend=args.backend)
-    print(format_bench(r))
-    _write_json(args.json, r)
-    return 0
-
-
 def _cmd_models(args) -> int:
     """``pls models evaluate``: held-out quality of the generated candidates (model card);
     ``pls models export``: (re)write the ONNX export that the node runs (learning/training/export.py)."""
@@ -485,106 +316,44 @@ def _cmd_models(args) -> int:
     return 0
 
 
-def _add_bench(sub) -> None:
-    """``pls bench NAME``: one subcommand per benchmark, each with its own options. A new one is
-    a ``_cmd_bench_NAME(args)`` and a ``bench(...)`` call here."""
-    b = sub.add_parser("bench", help="benchmarks, one subcommand each (pls bench NAME --help)",
-                       description="Benchmarks: each prints figures and ratios against a baseline measured in the same run.")
-    bs = b.add_subparsers(dest="benchmark", required=True, metavar="NAME")
-
-    def bench(name: str, fn, text: str) -> argparse.ArgumentParser:
-        p = bs.add_parser(name, help=text, description=text)
-        p.add_argument("--json", help="also write the figures as JSON here")
-        _add_config(p)
-        p.set_defaults(fn=fn)
-        return p
-
-    p = bench("collision", _cmd_bench_collision, "collision checks per second: broad phase vs every pair, single vs batch")
-    p.add_argument("--states", type=COUNT, default=20000, help="random states checked (20000)")
-
-    p = bench("plan", _cmd_bench_plan, "RRTConnect on a problem file, with and without range shaping")
-    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
-    p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
-    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
-
-    p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
-    p.add_argument("--model", help="model directory (default models/pls_v0)")
-    p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
-    p.add_argument("--repeats", type=COUNT, default=200, help="timed calls per figure (200)")
-    p.add_argument("--backend", choices=["auto", "onnx", "torch"], default="auto",
-                   help="onnxruntime on the ONNX export (the node's; auto when there is one) or torch on weights.pt")
-
-    p = bench("two-arm", _cmd_bench_two_arm, "the node's cycle in closed loop on randomized two-arm scenarios, "
-              "PLS against the RRTConnect fallback on the same scenarios")
-    p.add_argument("--runs", type=COUNT, default=None, help="scenarios (100; 3 with --quick)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first scenario (run i: seed + i)")
-    p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
-                   help="PLS, the RRTConnect fallback, or both on the same scenarios (default)")
-    p.add_argument("--model", help="model directory (default pls.model_dir of the config)")
-    p.add_argument("--duration-s", type=_positive_float, default=30.0, help="give up a run after this, simulated (30)")
-    p.add_argument("--out", help="write summary.json, runs.csv, cycles.csv and two_arm.png here")
-    p.add_argument("--quick", action="store_true", help="3 runs unless --runs")
-
-    p = bench("soak", _cmd_bench_soak, "the node over DDS beside the simulated driver and other arm, for a long run")
-    p.add_argument("--duration-s", type=_positive_float, default=600.0, help="how long [s] (600)")
-    p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
-    p.add_argument("--in-process", action="store_true", help="the node, driver and other arm in the soak's "
-                   "own (pinned) process instead of each as its own unpinned process")
-    p.add_argument("--out", help="the processes' logs")
-
-    p = bench("latency", _cmd_bench_latency, "the node's reaction times as its own process, unpinned and pinned")
-    p.add_argument("--events", type=COUNT, default=20, help="events of each kind per way of starting the node (20)")
-    p.add_argument("--cpu", type=COUNT0, default=1, help="the CPU the pinned node runs on (1)")
-    p.add_argument("--modes", default="unpinned,pinned", help="ways of starting the node, comma-separated: "
-                   "unpinned (its console script), pinned (under taskset -c CPU), multi-thread (unpinned, "
-                   "node.executor multi)")
-    p.add_argument("--out", help="latency.json and the logs (default out/bench_latency)")
-
-    p = bench("load", _cmd_bench_load, "the node under message load (large, fast and bursty inputs), as its own process")
-    p.add_argument("--duration-s", type=_positive_float, default=15.0, help="each phase [s] (15)")
-    p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
-    p.add_argument("--extra-hz", type=_positive_float, default=100.0,
-                   help="rate of the joint states with 5,000 extra names [Hz] (100)")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="pls", description="PLS planner tools for the UR10e")
+    ap = Parser(prog="pls", description="PLS planner tools for the UR10e")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("check", help="validate a problem file: one line per problem")
     p.add_argument("problems")
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_check)
 
     p = sub.add_parser("plan", help="plan every problem of a file; JSON Lines, one per run")
     p.add_argument("problems")
     p.add_argument("--planner", choices=["rrtconnect", "bitstar"])
-    p.add_argument("--time-limit-s", type=_positive_float)
+    p.add_argument("--time-limit-s", type=positive_float)
     p.add_argument("--runs", type=COUNT, default=1)
     p.add_argument("--seed", type=int, help="OMPL's process-wide seed (0: OMPL picks)")
     p.add_argument("--no-range-shaping", action="store_true", help="plan over the full joint range")
     p.add_argument("--out", help="output file (default stdout)")
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_plan)
 
-    _add_bench(sub)
+    add_bench(sub)
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
-    p.add_argument("--family", type=_family, default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
+    p.add_argument("--family", type=family, default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
                    "problems whose RRTConnect runs all take >= --min-time-s, or 'detour': reaching into enclosed "
                    "places where the straight line collides, full-range RRTConnect median 0.3-3 s over --runs runs")
     p.add_argument("--runs", type=COUNT, default=5, help="hard: RRTConnect runs that must all be slow")
-    p.add_argument("--min-time-s", type=_positive_float, default=0.05, help="hard: the slowness threshold")
+    p.add_argument("--min-time-s", type=positive_float, default=0.05, help="hard: the slowness threshold")
     p.add_argument("--count", type=COUNT, default=50)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--prefix", default="p")
-    p.add_argument("--solve-time-limit-s", type=_positive_float, default=2.0)
+    p.add_argument("--solve-time-limit-s", type=positive_float, default=2.0)
     p.add_argument("--add-reference", metavar="FILE", help="instead: store a reference path length in every "
                    "problem of FILE (best of --reference-runs BIT* runs), written to --out (may be FILE)")
-    p.add_argument("--reference-time-limit-s", type=_positive_float, default=10.0)
+    p.add_argument("--reference-time-limit-s", type=positive_float, default=10.0)
     p.add_argument("--reference-runs", type=COUNT, default=3)
     p.add_argument("--out", required=True)
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_problems)
 
     p = sub.add_parser("dataset", help="generate a dataset or print its statistics")
@@ -602,7 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local': start one here)")
     p.add_argument("--max-shards", type=COUNT, default=None, help="stop after this many new shards")
     p.add_argument("--png", help="histogram path (stats; default DIR/planning_times.png)")
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_dataset)
 
     p = sub.add_parser("train", help="train the subgoal CVAE and time estimators into a model directory")
@@ -614,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a learning.yaml value, e.g. --set train.epochs=5 (repeatable)")
     p.add_argument("--fresh", action="store_true", help="ignore a checkpoint in --out and start over")
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_train)
 
     p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time); "
@@ -643,28 +412,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=COUNT, default=3, help="RRTConnect runs per measured candidate")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="output JSON (default MODEL/candidates.json)")
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_models)
 
     p = sub.add_parser("eval", help="Tables I and II of the paper: PLS variants vs RRTConnect")
     p.add_argument("problems")
-    p.add_argument("--variants", type=_variants, default=None, help="comma-separated, e.g. RRTConnect,Random,B-L,B-N,B-L-S,B-N-S,G-L-S,G-N-S")
+    p.add_argument("--variants", type=variant_list, default=None, help="comma-separated, e.g. RRTConnect,Random,B-L,B-N,B-L-S,B-N-S,G-L-S,G-N-S")
     p.add_argument("--runs", type=COUNT, default=10)
     p.add_argument("--out", required=True)
     p.add_argument("--model", help="model directory (default: pls.model_dir of the config)")
     p.add_argument("--select-hard", action="store_true", help="keep problems whose RRTConnect runs all take >= 0.05 s")
     p.add_argument("--quick", action="store_true", help="few problems, 2 runs: finishes in a few minutes")
     p.add_argument("--quick-problems", type=COUNT, default=3)
-    p.add_argument("--baseline-time-limit-s", type=_positive_float, default=None,
+    p.add_argument("--baseline-time-limit-s", type=positive_float, default=None,
                    help="RRTConnect baselines' limit per plan (default planning.time_limit_s; the paper's ran to success)")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a parameter of --config, e.g. --set pls.t_d_s=0.02 (repeatable)")
     p.add_argument("--seed", type=int, default=0)
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_eval, argv=None)
 
     p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
-    _add_config(p)
+    add_config(p)
     p.set_defaults(fn=_cmd_demo)
 
     p = sub.add_parser("bag", help="record topics into an MCAP bag, or replay one (optionally with /clock)")

@@ -1,0 +1,182 @@
+"""``pls bench NAME``: one subcommand per benchmark, each printing figures and ratios against a
+baseline measured in the same run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+from .cli_args import COUNT, COUNT0, add_config, positive_float, write_json
+from .config import load_config, resolve_model_dir, share_dir
+
+__all__ = ["add_bench"]
+
+log = logging.getLogger("pls")
+
+
+def _cmd_bench_collision(args) -> int:
+    """``pls bench collision``: state checks per second (pls_planner/bench.py)."""
+    from .offline import bench
+
+    r = bench.bench_collision(load_config(args.config), n_states=args.states)
+    print(bench.format_collision(r))
+    write_json(args.json, r)
+    return 0
+
+
+def _cmd_bench_plan(args) -> int:
+    """``pls bench plan``: RRTConnect with and without range shaping on a problem file."""
+    from .offline import bench
+    from .scene import load_problems
+
+    cfg = load_config(args.config)
+    problems, errors = load_problems(args.problems)
+    for e in errors:
+        log.error("%s", e)
+    if args.limit:
+        problems = problems[: args.limit]
+    r = bench.bench_plan(problems, cfg, runs=args.runs)
+    print(bench.format_plan(r))
+    write_json(args.json, r)
+    return 0 if r["problems"] else 1
+
+
+def _cmd_bench_soak(args) -> int:
+    """``pls bench soak``: the node over DDS for a long run (pls_planner/ros/soak.py)."""
+    from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
+
+    r = run_soak(args.duration_s, fallback=args.fallback, config=args.config, in_process=args.in_process, logs=args.out)
+    print(format_soak(r))
+    main_json(r, args.json)
+    return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
+
+
+def _cmd_bench_load(args) -> int:
+    """``pls bench load``: the node under message load, as its own process (pls_planner/ros/load_bench.py)."""
+    from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
+
+    r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
+    print(format_load(r))
+    write_json(r, args.json)
+    return 0
+
+
+def _cmd_bench_two_arm(args) -> int:
+    """``pls bench two-arm``: the node's cycle in closed loop on randomized two-arm scenarios, PLS
+    and the RRTConnect fallback (baseline) on the same scenarios (pls_planner/ros/two_arm_bench.py)."""
+    from .sim.two_arm_bench import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
+
+    cfg = load_config(args.config)
+    settings = node_settings(args.config)
+    runs = args.runs or (3 if args.quick else 100)
+    modes = MODES if args.mode == "both" else (args.mode,)
+    if not args.verbose:
+        CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
+    model = None
+    if "pls" in modes and args.model:
+        from .sim.two_arm_bench import load_model
+
+        model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(resolve_model_dir(args.model)))))
+    summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
+                            duration_s=args.duration_s)
+    print(format_two_arm(summary))
+    if args.out:
+        print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
+    write_json(args.json, summary)
+    return 0
+
+
+def _cmd_bench_latency(args) -> int:
+    """``pls bench latency``: the node's reaction times as its own process, unpinned and pinned."""
+    from .errors import ConfigError
+    from .ros.latency_bench import format_table, run  # rclpy only here
+
+    from .ros.latency_bench import MODES
+
+    if args.events < 1:
+        raise ConfigError(f"--events must be >= 1, got {args.events}")
+    bad = [m for m in args.modes.split(",") if m not in MODES]
+    if bad:
+        raise ConfigError(f"--modes: {bad} not among {list(MODES)}")
+    report = run(Path(args.out or "out/bench_latency"), events=args.events, config=args.config,
+                 modes=tuple(args.modes.split(",")), cpu=args.cpu)
+    print(format_table(report))
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+def _cmd_bench_models(args) -> int:
+    """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
+    from .learning.training.bench import bench_models, format_bench
+
+    model = args.model or str(share_dir() / "models" / "pls_v0")
+    r = bench_models(model, n=args.candidates, repeats=args.repeats, backend=args.backend)
+    print(format_bench(r))
+    write_json(args.json, r)
+    return 0
+
+
+def add_bench(sub) -> None:
+    """``pls bench NAME``: one subcommand per benchmark, each with its own options. A new one is
+    a ``_cmd_bench_NAME(args)`` and a ``bench(...)`` call here."""
+    b = sub.add_parser("bench", help="benchmarks, one subcommand each (pls bench NAME --help)",
+                       description="Benchmarks: each prints figures and ratios against a baseline measured in the same run.")
+    bs = b.add_subparsers(dest="benchmark", required=True, metavar="NAME")
+
+    def bench(name: str, fn, text: str) -> argparse.ArgumentParser:
+        p = bs.add_parser(name, help=text, description=text)
+        p.add_argument("--json", help="also write the figures as JSON here")
+        add_config(p)
+        p.set_defaults(fn=fn)
+        return p
+
+    p = bench("collision", _cmd_bench_collision, "collision checks per second: broad phase vs every pair, single vs batch")
+    p.add_argument("--states", type=COUNT, default=20000, help="random states checked (20000)")
+
+    p = bench("plan", _cmd_bench_plan, "RRTConnect on a problem file, with and without range shaping")
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
+    p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
+    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+
+    p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
+    p.add_argument("--model", help="model directory (default models/pls_v0)")
+    p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
+    p.add_argument("--repeats", type=COUNT, default=200, help="timed calls per figure (200)")
+    p.add_argument("--backend", choices=["auto", "onnx", "torch"], default="auto",
+                   help="onnxruntime on the ONNX export (the node's; auto when there is one) or torch on weights.pt")
+
+    p = bench("two-arm", _cmd_bench_two_arm, "the node's cycle in closed loop on randomized two-arm scenarios, "
+              "PLS against the RRTConnect fallback on the same scenarios")
+    p.add_argument("--runs", type=COUNT, default=None, help="scenarios (100; 3 with --quick)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first scenario (run i: seed + i)")
+    p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
+                   help="PLS, the RRTConnect fallback, or both on the same scenarios (default)")
+    p.add_argument("--model", help="model directory (default pls.model_dir of the config)")
+    p.add_argument("--duration-s", type=positive_float, default=30.0, help="give up a run after this, simulated (30)")
+    p.add_argument("--out", help="write summary.json, runs.csv, cycles.csv and two_arm.png here")
+    p.add_argument("--quick", action="store_true", help="3 runs unless --runs")
+
+    p = bench("soak", _cmd_bench_soak, "the node over DDS beside the simulated driver and other arm, for a long run")
+    p.add_argument("--duration-s", type=positive_float, default=600.0, help="how long [s] (600)")
+    p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
+    p.add_argument("--in-process", action="store_true", help="the node, driver and other arm in the soak's "
+                   "own (pinned) process instead of each as its own unpinned process")
+    p.add_argument("--out", help="the processes' logs")
+
+    p = bench("latency", _cmd_bench_latency, "the node's reaction times as its own process, unpinned and pinned")
+    p.add_argument("--events", type=COUNT, default=20, help="events of each kind per way of starting the node (20)")
+    p.add_argument("--cpu", type=COUNT0, default=1, help="the CPU the pinned node runs on (1)")
+    p.add_argument("--modes", default="unpinned,pinned", help="ways of starting the node, comma-separated: "
+                   "unpinned (its console script), pinned (under taskset -c CPU), multi-thread (unpinned, "
+                   "node.executor multi)")
+    p.add_argument("--out", help="latency.json and the logs (default out/bench_latency)")
+
+    p = bench("load", _cmd_bench_load, "the node under message load (large, fast and bursty inputs), as its own process")
+    p.add_argument("--duration-s", type=positive_float, default=15.0, help="each phase [s] (15)")
+    p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
+    p.add_argument("--extra-hz", type=positive_float, default=100.0,
+                   help="rate of the joint states with 5,000 extra names [Hz] (100)")
