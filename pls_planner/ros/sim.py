@@ -89,11 +89,11 @@ class SimDriver(Node):
         self._t_wall = _now_s(self)
         self._t_traj = self._t_wall  # the controller's trajectory clock: advances at the speed scaling
         # with use_sim_time a jump of /clock (back, or forward by more than 0.5 s) does not move the
-        # arm: its trajectory's timeline follows
+        # arm: the trajectory clock goes on from where it was, as a controller on its own steady clock
         self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=Duration(seconds=0.5), min_backward=Duration(nanoseconds=-1_000_000),
                           on_clock_change=False),
-            post_callback=lambda j: self.follower.shift(j.delta.nanoseconds * 1e-9))
+            post_callback=lambda j: self._on_clock_jump(j.delta.nanoseconds * 1e-9))
         self.get_logger().info(f"simulated UR10e at {q0.round(3).tolist()}, joint states at {rate:.0f} Hz")
 
     def factor(self) -> float:
@@ -110,6 +110,10 @@ class SimDriver(Node):
             elif p.name == "controller_active":
                 self.controller_active = bool(p.value)
         return SetParametersResult(successful=True)
+
+    def _on_clock_jump(self, dt_s: float) -> None:
+        """The clock jumped by ``dt_s``: the trajectory clock does not (no time passed for the arm)."""
+        self._t_wall += dt_s
 
     def _advance(self) -> float:
         """Advance the trajectory clock to now at the present factor; returns it."""
