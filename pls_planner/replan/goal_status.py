@@ -11,15 +11,26 @@ from __future__ import annotations
 import threading
 import uuid
 from dataclasses import dataclass, replace
+from enum import IntEnum
 from typing import Callable
 
-__all__ = ["GoalRecord", "GoalTracker", "UNKNOWN", "ACCEPTED", "EXECUTING", "CANCELING", "SUCCEEDED", "CANCELED",
+__all__ = ["GoalStatus", "GoalRecord", "GoalTracker", "UNKNOWN", "ACCEPTED", "EXECUTING", "CANCELING", "SUCCEEDED", "CANCELED",
            "ABORTED", "STATUS_NAMES", "TERMINAL"]
 
-# action_msgs/msg/GoalStatus
-UNKNOWN, ACCEPTED, EXECUTING, CANCELING, SUCCEEDED, CANCELED, ABORTED = range(7)
-STATUS_NAMES = {UNKNOWN: "UNKNOWN", ACCEPTED: "ACCEPTED", EXECUTING: "EXECUTING", CANCELING: "CANCELING",
-                SUCCEEDED: "SUCCEEDED", CANCELED: "CANCELED", ABORTED: "ABORTED"}
+class GoalStatus(IntEnum):
+    """The codes of action_msgs/msg/GoalStatus."""
+
+    UNKNOWN = 0
+    ACCEPTED = 1
+    EXECUTING = 2
+    CANCELING = 3
+    SUCCEEDED = 4
+    CANCELED = 5
+    ABORTED = 6
+
+
+UNKNOWN, ACCEPTED, EXECUTING, CANCELING, SUCCEEDED, CANCELED, ABORTED = GoalStatus
+STATUS_NAMES = {s: s.name for s in GoalStatus}
 TERMINAL = frozenset({SUCCEEDED, CANCELED, ABORTED})
 
 
