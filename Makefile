@@ -2,11 +2,12 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed-$(shell cat requirements.txt setup.py | sha1sum | cut -c1-12)
+REQUIREMENTS := requirements.txt $(wildcard requirements/*.txt)
+STAMP := $(VENV)/.installed-$(shell cat $(REQUIREMENTS) setup.py | sha1sum | cut -c1-12)
 
 .PHONY: test demo bench clean-venv
 
-$(STAMP): requirements.txt setup.py
+$(STAMP): $(REQUIREMENTS) setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
@@ -14,7 +15,17 @@ $(STAMP): requirements.txt setup.py
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
-ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py
+# colcon for the install check (test/test_install.py), in a venv of its own
+COLCON_VENV := .venv-colcon
+COLCON_STAMP := $(COLCON_VENV)/.installed-$(shell cat requirements/colcon.txt | sha1sum | cut -c1-12)
+
+$(COLCON_STAMP): requirements/colcon.txt
+	test -x $(COLCON_VENV)/bin/python || $(PYTHON) -m venv $(COLCON_VENV)
+	$(COLCON_VENV)/bin/python -m pip install -q -r requirements/colcon.txt
+	rm -f $(COLCON_VENV)/.installed-*
+	touch $(COLCON_STAMP)
+
+ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py test/test_node_process.py
 RELIABILITY_TESTS := test/test_reliability.py
 
 # The DDS tests run in their own pytest process, so their nodes and executors cannot slow the
@@ -24,17 +35,20 @@ RELIABILITY_TESTS := test/test_reliability.py
 # in the summary (R), and a test that keeps failing still fails. The reliability tests get a process
 # of their own, as they did when some failed after test_node.py in the same process (before the
 # pinning and the settle rule for holds; not retried together since).
-test: $(STAMP)
-	$(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
+test: $(STAMP) $(COLCON_STAMP)
+	PLS_COLCON=$(COLCON_VENV)/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(RELIABILITY_TESTS)
 
 demo: $(STAMP)
 	$(PY) -m pls_planner.ros.demo --out out/demo
 
+# one line per benchmark; `pls bench NAME --help` lists each one's options
 bench: $(STAMP)
 	$(VENV)/bin/pls bench collision
 	$(VENV)/bin/pls bench plan
+	$(VENV)/bin/pls bench models --backend onnx
+	$(VENV)/bin/pls bench models --backend torch
 
 clean-venv:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(COLCON_VENV)

@@ -1,7 +1,7 @@
 """Configuration: frozen dataclasses loaded from ``config/*.yaml``.
 
 One file serves the node and the CLIs: ``config/pls_planner.yaml`` is a ROS 2 parameter file
-(``pls_planner: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
+(``/**: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
 block, so ``ros2 run ... --params-file`` and ``pls plan --config`` see the same values. A plain
 mapping without the ROS wrapper is accepted too. Units are in the names.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -23,10 +24,14 @@ NODE_NAME = "pls_planner"
 
 
 def share_dir() -> Path:
-    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, or the
-    installed ``share/pls_planner`` of a colcon workspace."""
+    """Directory holding ``config/``, ``urdf/`` and ``models/``: the source tree, the
+    ``share/pls_planner`` of a pip install (a venv's prefix), or the installed
+    ``share/pls_planner`` of a colcon workspace."""
     if (PACKAGE_ROOT / "urdf").is_dir():
         return PACKAGE_ROOT
+    prefix_share = Path(sys.prefix) / "share" / "pls_planner"
+    if (prefix_share / "urdf").is_dir():
+        return prefix_share
     try:  # installed by colcon: data files live in the ament share directory
         from ament_index_python.packages import get_package_share_directory
 
@@ -130,7 +135,7 @@ class SubgoalConfig:
     shortcut_path: bool = False  # ours: solve() shortens the whole path by greedy vertex skipping; its time counts in the path time
     line_check: bool = False  # beyond the paper: before RRTConnect, try straight segments to the goal and the best candidates
     line_check_candidates: int = 16  # candidates whose straight segment from the current state is checked, best first
-    inference_threads: int = 1  # torch intra-op threads for the model (process-wide); 0: torch's default
+    inference_threads: int = 1  # intra-op threads of the model backend (onnxruntime or torch); 0: the backend's default
 
 
 @dataclass(frozen=True)
