@@ -278,7 +278,7 @@ def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
     from .evaluation import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
-    from .learning.geometry import load_any
+    from .learning.geometry_runtime import load_any
     from .scene import load_problems
 
     # the parameter file with --set values on top, validated like the file itself
@@ -433,7 +433,7 @@ def _cmd_models(args) -> int:
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     if args.problems:  # held-out hard problems: the learned layer against a line and a distance
-        from .learning.geometry import load_any
+        from .learning.geometry_runtime import load_any
         from .learning.model_metrics import evaluate_model, format_model_metrics
         from .scene import load_problems
 

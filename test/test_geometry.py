@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from pls_planner.config import load_config
-from pls_planner.learning.geometry import (FINE_GRID, DistanceGrid, GeometryEstimator, GeometryModel,
-                                           censored_lognormal_nll, load_any)
+from pls_planner.learning.geometry import FINE_GRID, DistanceGrid, GeometryEstimator, censored_lognormal_nll
+from pls_planner.learning.geometry_runtime import GeometryModel, load_any
 from pls_planner.learning.train_geometry import LEVELS, save
 from pls_planner.scene import Obstacle, Scene
 
@@ -26,7 +26,7 @@ def test_distance_field_is_zero_inside_and_grows_away(robot):
     net = GeometryEstimator(robot)
     pts = torch.tensor([[0.8, 0.0, 0.3], [0.8, 0.0, 1.3], [-1.0, 0.0, 0.5]])
     v = net.features.lookup(f, pts)
-    assert v[0] == 0.0 and 0.55 < v[1] < 0.75 and v[2] > 1.5  # 0.7 m above the box, less inflation and cells
+    assert v[0] == 0.0 and 0.55 < v[1] < 0.75 and v[2] > 0.5  # 0.7 m above the box, less inflation; far: beyond the clip
 
 
 def test_segment_features_see_the_obstacle_between_the_ends(robot):
@@ -115,7 +115,8 @@ def test_proposal_labels_one_request(tmp_path):
 
 
 def test_numpy_estimator_matches_the_torch_module(robot):
-    from pls_planner.learning.geometry import NumpyEstimator
+    from pls_planner.learning.geometry import numpy_arrays
+    from pls_planner.learning.geometry_runtime import NumpyEstimator, fk_constants
 
     torch.manual_seed(0)
     net = GeometryEstimator(robot, hidden=(32, 16)).eval()
@@ -126,7 +127,7 @@ def test_numpy_estimator_matches_the_torch_module(robot):
     f, t = rng.uniform(-3, 3, (2, 40, 6)).astype(np.float32)
     with torch.no_grad():
         mu_t, sig_t = net(torch.from_numpy(field), torch.from_numpy(f), torch.from_numpy(t))
-    mu, sig = NumpyEstimator(net)(field, f, t)
+    mu, sig = NumpyEstimator(numpy_arrays(net), fk_constants(robot))(field, f, t)
     assert np.allclose(mu, mu_t.numpy(), atol=1e-4) and np.allclose(sig, sig_t.numpy(), atol=1e-4)
 
 
@@ -147,3 +148,36 @@ def test_fused_estimates_equal_the_separate_calls(model_dir, robot):
                          np.r_[cands, cands], levels, True)
         assert np.allclose(ts, qs[0][:32], rtol=1e-5)
         assert np.allclose(tg, qs[0][32:] if len(levels) == 1 else qs[1][:32] + qs[1][32:], rtol=1e-5)
+
+
+def test_distance_field_matches_scipy_within_the_clip(robot):
+    from scipy.ndimage import distance_transform_cdt
+
+    from pls_planner.learning.geometry_runtime import MAX_CELLS, chessboard_cells
+
+    g = DistanceGrid(FINE_GRID, robot.copy())
+    occ = g.occupancy(_scene())
+    ref = distance_transform_cdt(~occ, metric="chessboard")
+    assert np.array_equal(np.minimum(chessboard_cells(occ), MAX_CELLS), np.minimum(ref, MAX_CELLS))
+
+
+def test_the_shipped_geometry_model_runs_without_torch_or_scipy(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    code = ("import numpy as np\n"
+            "from pls_planner.learning.geometry_runtime import load_any\n"
+            "from pls_planner.scene import Scene, Obstacle\n"
+            "m = load_any('models/pls_geo')\n"
+            "e = m.encode(Scene((Obstacle('box', (0.8, 0.0, 0.3, 0, 0, 0, 1), size=(0.2, 0.6, 0.6)),)))\n"
+            "s, g = np.zeros(6), np.array([1.0, -1.0, 0.5, 0.0, 0.3, 0.0])\n"
+            "p = m.propose(e, s, g, 16, 0)\n"
+            "t = m.t95(e, s[None], g[None], confidence=0.9, conformal=False)\n"
+            "print('OK', p.candidates.shape, bool(np.all(np.isfinite(p.t_from_start))), bool(np.isfinite(t[0])))\n")
+    out = subprocess.run([sys.executable, str(root / "test" / "runtime_only.py"), "-c", code], cwd=root,
+                         env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=120)
+    assert "OK (16, 6) True True" in out.stdout, out.stderr[-2000:]
+    assert "RUNTIME_ONLY_LEAKS []" in out.stdout

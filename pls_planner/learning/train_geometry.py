@@ -25,7 +25,8 @@ import torch
 
 from ..dataset import read_manifest
 from ..scene import parse_scene
-from .geometry import FINE_GRID, FORMAT, FORMAT_VERSION, DistanceGrid, GeometryEstimator, censored_lognormal_nll
+from .geometry import (FINE_GRID, FORMAT, FORMAT_VERSION, WEIGHTS_NPZ, DistanceGrid, GeometryEstimator,
+                       censored_lognormal_nll, numpy_arrays)
 
 log = logging.getLogger(__name__)
 
@@ -174,7 +175,8 @@ def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibratio
          extra: dict) -> Path:
     o = Path(out)
     o.mkdir(parents=True, exist_ok=True)
-    torch.save(net.state_dict(), o / "weights.pt")
+    torch.save(net.state_dict(), o / "weights.pt")  # for retraining and the ONNX export
+    np.savez(o / WEIGHTS_NPZ, **numpy_arrays(net))  # what the runtime loads
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "architecture": architecture,
             "grid": {"lower_m": list(FINE_GRID.lower_m), "upper_m": list(FINE_GRID.upper_m), "shape": list(FINE_GRID.shape)},
             "calibration": calibration, "training": {k: v for k, v in training.items() if k != "history"}, **extra}
