@@ -135,6 +135,7 @@ class NumpyEstimator:
         self.feat_scale = np.asarray(arrays["feat_scale"], dtype=np.float32)
         self.loc, self.scale = float(arrays["loc"]), float(arrays["scale"])
         self.sigma_min = float(arrays["sigma_min"])
+        self._torch_layers = None  # see use_torch
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """(n, 6) -> (n, P, 3). Every product is a (3n, 3) @ (3, 3) product with a constant:
@@ -169,12 +170,38 @@ class NumpyEstimator:
                  positional_encoding(to_q, self.pe_levels)]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
-    def __call__(self, field: np.ndarray, from_q: np.ndarray, to_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        h = (self.features(field, from_q, to_q) - self.feat_loc) / self.feat_scale
+    def use_torch(self, threads: int = 1) -> bool:
+        """Run the dense layers in torch with ``threads`` intra-op threads when torch is
+        installed: numpy's BLAS may use every core, which on a loaded machine costs tens of ms
+        per call (set ``OPENBLAS_NUM_THREADS=1`` where torch is absent). False: numpy."""
+        try:
+            import torch
+        except ImportError:
+            return False
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
+        self._torch_layers = [(torch.from_numpy(w.T.copy()), torch.from_numpy(b)) for w, b in zip(self.w, self.b)]
+        return True
+
+    def dense(self, h: np.ndarray) -> np.ndarray:
+        if self._torch_layers is not None:
+            import torch
+
+            with torch.inference_mode():
+                x = torch.from_numpy(h)
+                for i, (w, b) in enumerate(self._torch_layers):
+                    x = torch.nn.functional.linear(x, w, b)
+                    if i < len(self._torch_layers) - 1:
+                        x = torch.nn.functional.silu(x)
+                return x.numpy()
         for i, (w, bias) in enumerate(zip(self.w, self.b)):
             h = h @ w + bias
             if i < len(self.w) - 1:
                 h = h / (1.0 + np.exp(-h))  # SiLU
+        return h
+
+    def __call__(self, field: np.ndarray, from_q: np.ndarray, to_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = self.dense((self.features(field, from_q, to_q) - self.feat_loc) / self.feat_scale)
         sp = np.logaddexp(0.0, h[:, 1])
         return self.loc + self.scale * h[:, 0], self.sigma_min + self.scale * sp
 
@@ -222,6 +249,7 @@ class GeometryModel:
 
     def __init__(self, estimator: NumpyEstimator, meta: dict, robot, base=None, path: Path | None = None):
         self.fast = estimator
+        self.fast.use_torch(1)
         self.meta = meta
         self.robot = robot
         self.path = path
@@ -273,7 +301,9 @@ class GeometryModel:
         return cls(est, meta, robot, base, d)
 
     def set_threads(self, n: int) -> None:
-        """numpy needs no setting; the base model's runtime (CVAE part of the mixture) does."""
+        """The dense layers run in torch on ``n`` threads where torch is installed (else numpy);
+        the base model's runtime (the CVAE part of the mixture) gets the same."""
+        self.fast.use_torch(n)
         if self.base is not None:
             self.base.set_threads(n)
 
