@@ -14,7 +14,12 @@ Modules, one concern each:
 - :mod:`.export`: the ONNX export of a model directory (``onnx/``, needs torch);
 - :mod:`.runtime`: the networks behind one numpy interface, in onnxruntime or torch;
 - :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class (no torch import);
-- :mod:`.bench`: timing of the scene encoding and of a 64-candidate batch.
+- :mod:`.bench`: timing of the scene encoding and of a 64-candidate batch;
+- :mod:`.geometry_runtime`: the geometry model (distance-field features along a motion, a
+  line/box proposal mixture) on numpy alone; :mod:`.geometry`: its torch modules;
+  :mod:`.train_geometry`: its training on censored labels;
+- :mod:`.model_metrics`: held-out figures of a model against a line and a distance
+  (``pls models evaluate --problems``).
 
 Importing this package imports nothing heavy; torch is imported by the modules that need it.
 """
