@@ -185,7 +185,7 @@ def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
     from .offline.evaluation import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
-    from .learning.geometry import load_any
+    from .learning.geometry_runtime import load_any
     from .scene import load_problems
 
     # the parameter file with --set values on top, validated like the file itself
@@ -284,7 +284,7 @@ def _cmd_models(args) -> int:
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     if args.problems:  # held-out hard problems: the learned layer against a line and a distance
-        from .learning.geometry import load_any
+        from .learning.geometry_runtime import load_any
         from .learning.training.model_metrics import evaluate_model, format_model_metrics
         from .scene import load_problems
 
@@ -342,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--family", type=family, default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
                    "problems whose RRTConnect runs all take >= --min-time-s, or 'detour': reaching into enclosed "
                    "places where the straight line collides, full-range RRTConnect median 0.3-3 s over --runs runs")
-    p.add_argument("--runs", type=COUNT, default=5, help="hard: RRTConnect runs that must all be slow")
+    p.add_argument("--runs", type=COUNT, default=5, help="hard, detour: RRTConnect runs per problem")
     p.add_argument("--min-time-s", type=positive_float, default=0.05, help="hard: the slowness threshold")
     p.add_argument("--count", type=COUNT, default=50)
     p.add_argument("--seed", type=int, default=1)
@@ -396,10 +396,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-requests", type=int, action="append", help="train-geometry: requests per --data directory "
                    "(repeatable, in order; omitted: all)")
     p.add_argument("--cvae-from", help="train-geometry: a model directory whose CVAE joins the proposal mixture")
-    p.add_argument("--epochs", type=int, default=60)
+    p.add_argument("--epochs", type=COUNT, default=60)
     p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "
                    "labels (proposal labels carry their own)")
-    p.add_argument("--out", help="fit-distance: output JSON")
+    p.add_argument("--out", help="fit-distance, train-geometry: output")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")
     p.add_argument("--split", default="test")

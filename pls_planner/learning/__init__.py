@@ -11,9 +11,13 @@ Modules, one concern each:
 - :mod:`.model_file`: ``models/NAME/`` (``weights.pt`` + ``model.json``) save / load;
 - :mod:`.runtime`: the networks behind one numpy interface, in onnxruntime or torch;
 - :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class (no torch import);
+- :mod:`.geometry_runtime`: the geometry model (distance-field features along a motion, a
+  line/box proposal mixture) on numpy alone; :mod:`.geometry`: its torch modules;
 - :mod:`.training`: the code the node never loads: the dataset as tensors,
-  ``train(cfg, data_dir, out_dir)``, held-out metrics, candidate evaluation, the model bench and
-  the ONNX export of a model directory (``onnx/``, needs torch).
+  ``train(cfg, data_dir, out_dir)``, held-out metrics, candidate evaluation, the model bench,
+  the ONNX export of a model directory (``onnx/``, needs torch), the geometry model's training
+  on censored labels and the held-out figures of a model against a line and a distance
+  (``pls models evaluate --problems``).
 
 Importing this package imports nothing heavy; torch is imported by the modules that need it.
 """

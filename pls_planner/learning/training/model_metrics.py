@@ -37,9 +37,23 @@ from ...planning import densify, plan
 
 def _cvae_of(model):
     """The SubgoalModel whose CVAE the model's samples come from (None: no CVAE)."""
-    if hasattr(model, "net") and hasattr(model.net, "cvae"):
+    from ..inference import SubgoalModel
+
+    if isinstance(model, SubgoalModel):
         return model
     return getattr(model, "base", None)
+
+
+def _plsnet(sm):
+    """The torch PLSNet behind a SubgoalModel (its latent encoder is not in the ONNX export):
+    the loaded one when it runs in torch, else loaded from the model's weights.pt."""
+    n = sm.net
+    for cand in (n, getattr(n, "net", None)):
+        if cand is not None and hasattr(cand, "cvae"):
+            return cand
+    from ..inference import SubgoalModel
+
+    return SubgoalModel.load(sm.path, sm.robot, backend="torch").net.net
 
 
 def _spearman(a: np.ndarray, b: np.ndarray) -> float:
@@ -50,17 +64,17 @@ def _spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(spearmanr(a, b).statistic)
 
 
-def _cvae_samples(sm, emb, start, goal, z) -> np.ndarray:
+def _cvae_samples(sm, net, emb, start, goal, z) -> np.ndarray:
     import torch
 
     with torch.inference_mode():
-        x = sm.net.sample(torch.from_numpy(np.asarray(emb, np.float32))[None],
+        x = net.sample(torch.from_numpy(np.asarray(emb, np.float32))[None],
                           torch.from_numpy(np.asarray(start, np.float32))[None],
                           torch.from_numpy(np.asarray(goal, np.float32))[None], torch.from_numpy(z))
     return np.clip(x.numpy().astype(float), sm.lower, sm.upper)
 
 
-def _kl_per_dim(sm, emb, start, goal, xs) -> np.ndarray:
+def _kl_per_dim(net, emb, start, goal, xs) -> np.ndarray:
     import torch
 
     n = len(xs)
@@ -68,7 +82,7 @@ def _kl_per_dim(sm, emb, start, goal, xs) -> np.ndarray:
         e = torch.from_numpy(np.asarray(emb, np.float32))[None].expand(n, -1)
         s = torch.from_numpy(np.asarray(start, np.float32))[None].expand(n, -1)
         g = torch.from_numpy(np.asarray(goal, np.float32))[None].expand(n, -1)
-        mu, logvar = sm.net.cvae.encode(torch.from_numpy(np.asarray(xs, np.float32)), sm.net.condition(e, s, g))
+        mu, logvar = net.cvae.encode(torch.from_numpy(np.asarray(xs, np.float32)), net.condition(e, s, g))
         kl = -0.5 * (1 + logvar - mu * mu - logvar.exp())
     return kl.numpy().astype(float)  # (n, latent)
 
@@ -80,6 +94,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
     p = cfg.pls
     rng = np.random.default_rng(seed)
     sm = _cvae_of(model)
+    net = _plsnet(sm) if sm is not None else None
     shaping = cfg.range_shaping if cfg.range_shaping.enabled else None
     pcfg = cfg.planning
     embs = [model.encode(pr.scene) for pr in problems]
@@ -109,12 +124,12 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
                 near_prop.append(nearest(model.sample(embs[i], s, g, n, rng)))
                 if sm is not None:
                     z = rng.standard_normal((n, sm.latent_dim)).astype(np.float32)
-                    near_cvae.append(nearest(_cvae_samples(sm, base_embs[i], s, g, z)))
-                    kls.append(_kl_per_dim(sm, base_embs[i], s, g, wps).mean(axis=0))
+                    near_cvae.append(nearest(_cvae_samples(sm, net, base_embs[i], s, g, z)))
+                    kls.append(_kl_per_dim(net, base_embs[i], s, g, wps).mean(axis=0))
         if sm is not None and len(problems) > 1:
             z = rng.standard_normal((n, sm.latent_dim)).astype(np.float32)
-            a = _cvae_samples(sm, base_embs[i], s, g, z)
-            b = _cvae_samples(sm, base_embs[(i + 1) % len(problems)], s, g, z)
+            a = _cvae_samples(sm, net, base_embs[i], s, g, z)
+            b = _cvae_samples(sm, net, base_embs[(i + 1) % len(problems)], s, g, z)
             swap.append(float(np.mean(np.linalg.norm(a - b, axis=1))))
         # deployed candidates: predicted t95 vs measured time
         cands = model.sample(embs[i], s, g, n, rng)
