@@ -259,3 +259,35 @@ def test_replaying_the_two_arm_bag_twice_with_sim_time(ros):
         player.stop()
         for n in (planner, io):
             ros.remove(n)
+
+
+def test_bag_replay_cli_publishes_the_bags_clock(ros):
+    """``pls bag replay BAG --clock HZ --loop 2``: /clock carries the bag's time (not the
+    present), goes back once when the second pass starts, and the command exits 0."""
+    import os
+    import subprocess
+    import sys
+
+    from rosgraph_msgs.msg import Clock
+
+    from pls_planner.ros.bags import raw_messages
+    from pls_planner.ros.testing import Collector
+
+    msgs = raw_messages(TWO_ARM, [sc.OTHER_TOPIC])
+    bag0, bag1 = msgs[0][0] * 1e-9, msgs[-1][0] * 1e-9
+    probe = ros.node("clock_listener")
+    clocks = Collector(probe, Clock, "/clock", reliable=False, depth=5000)
+    code = ("import sys; from pls_planner.cli import main; "
+            f"sys.exit(main(['bag', 'replay', {str(TWO_ARM)!r}, '--topics', {sc.OTHER_TOPIC!r}, '--clock', '50', "
+            "'--rate', '4', '--loop', '2']))")
+    try:
+        out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=dict(os.environ), capture_output=True,
+                             text=True, timeout=120)
+        assert out.returncode == 0, out.stderr[-2000:]
+        time.sleep(0.3)
+        t = np.array([pm.stamp_to_s(m.clock) for m in clocks.messages()])
+    finally:
+        ros.remove(probe)
+    assert len(t) > 20, out.stderr[-1000:]
+    assert np.all(t >= bag0 - 1e-6) and np.all(t <= bag1 + 1e-6), (t.min() - bag0, t.max() - bag1)  # the bag's time
+    assert int(np.sum(np.diff(t) < 0)) == 1  # back once: the second pass

@@ -476,7 +476,8 @@ class BagPlayer:
             while not self._stop.is_set():
                 now = time.monotonic()
                 if self._clock_pub is not None and now >= next_tick:
-                    self._publish_clock(bag0 + int(max(0.0, now - wall0) * self.rate * 1e9))
+                    # the bag's time now, at most the next message's (reached when it is sent)
+                    self._publish_clock(min(t_ns, bag0 + int(max(0.0, now - wall0) * self.rate * 1e9)))
                     next_tick += tick_s * max(1, math.ceil((now - next_tick) / tick_s))
                 left = due - now
                 if left <= 0:
