@@ -190,7 +190,7 @@ class PlannerCore:
         self._cycle_epoch = 0
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
                       "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "time_jumps": 0,
-                      "dropped_across_jump": 0}
+                      "dropped_across_jump": 0, "superseded_goals": 0}
 
     @property
     def world(self) -> CollisionWorld:
@@ -518,7 +518,7 @@ class PlannerCore:
         preempt = False
         if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
             self.goal_seq += len(pending) - 1
-            self.stats["superseded_goals"] = self.stats.get("superseded_goals", 0) + len(pending) - 1
+            self.stats["superseded_goals"] += len(pending) - 1
             out.events.append(f"{len(pending) - 1} goal(s) superseded by goal {self.goal_seq + 1} before validation")
             pending = pending[-1:]
         for kind, msg, _t in pending:
