@@ -402,6 +402,30 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
     assert "clock jumped forward by 5.0" in out.message and out.values["time_jumps"] == 2
 
 
+def test_core_goals_in_a_burst_cost_one_validation_and_a_resent_goal_does_not_preempt(robot, cfg):
+    """Goals at 100 Hz: a cycle validates only the latest pending goal (the others are counted
+    as superseded); the current goal sent again does not preempt the running segment."""
+    clock = _FakeClock()
+    core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True, seed=1), (sc.TABLE,), clock=clock)
+    sent = []
+    core.command_sink = sent.append
+    _feed(core, clock, sc.G_START, sc.P_RIGHT, n=5)
+    goal_b = np.array([0.0, -1.4, 1.6, -1.8, -1.571, -1.5])
+    for q in (goal_b, sc.G_START, goal_b, sc.G_GOAL):  # a burst within one cycle
+        core.submit_goal("joints", pm.joint_state(F, UR_JOINTS, q))
+    out = core.cycle()
+    assert core.stats["superseded_goals"] == 3 and np.allclose(core.goal, sc.G_GOAL) and core.goal_seq == 4
+    assert [c.kind for c in sent] == ["trajectory"], out.message
+    seg = core.segment
+    for _ in range(5):  # the same goal again, while its segment runs
+        core.submit_goal("joints", pm.joint_state(F, UR_JOINTS, sc.G_GOAL))
+    clock.t += 0.05
+    _feed(core, clock, sc.G_START, sc.P_RIGHT)
+    out = core.cycle()
+    assert core.segment is seg and [c.kind for c in sent] == ["trajectory"], out.events
+    assert "the current goal, kept" in core.goal_status[1] and core.stats["superseded_goals"] == 7
+
+
 # -- the node over DDS -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ros():
