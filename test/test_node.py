@@ -909,7 +909,7 @@ def test_load_bench_messages_and_table():
     def phase(load, cpu_s, msgs, p95, gap):
         return {"load": load, "duration_s": 10.0, "messages": msgs, "rate_hz": msgs / 10.0, "node_cpu_s": cpu_s,
                 "node_cpu_pct": 10.0 * cpu_s, "cycles": 100, "cycle_ms_p50": 5.0, "cycle_ms_p95": p95,
-                "cycle_ms_max": 2 * p95, "max_gap_s": gap, "goals_reached": 3}
+                "cycle_ms_max": 2 * p95, "max_gap_s": gap, "diagnostics_lost": 0, "goals_reached": 3}
 
     r = _summarize([phase("none", 2.0, 0, 10.0, 0.12), phase("joint_states_1khz", 3.0, 10000, 12.0, 0.15),
                     phase("goals_100hz", 2.5, 1000, 16.0, 0.15), phase("none", 2.0, 0, 10.0, 0.11)],
@@ -920,3 +920,9 @@ def test_load_bench_messages_and_table():
     assert goals["per_message_us"] == pytest.approx(500.0) and not goals["p95_ok"] and not r["targets_met"]
     text = format_load(r)
     assert "joint_states_1khz" in text and "NOT met" in text and "p95/base" in text
+    from pls_planner.ros.load_bench import _phase_figures
+
+    # cycles 1, 2, 3, 6, 7 received (4 and 5 lost): the gap 3 -> 6 is not a gap of the node's
+    f = _phase_figures("none", [(0.0, 0.1 * k + (0.5 if k >= 6 else 0.0), 5.0, k) for k in (1, 2, 3, 6, 7)],
+                       1.0, 10.0, 0, 0)
+    assert f["max_gap_s"] == pytest.approx(0.1) and f["diagnostics_lost"] == 2

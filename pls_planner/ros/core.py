@@ -399,6 +399,7 @@ class PlannerCore:
             "segments": self.stats["segments"], "holds": self.stats["holds"],
             "rejected_segments": self.stats["rejected_segments"],
             "time_jumps": self.stats["time_jumps"],
+            "cycle": self.stats["cycles"],  # its number: a gap in it is a diagnostic lost, not a cycle
             "mode": "pls" if self.pls is not None else "rrtconnect",
         })
         return out

@@ -17,7 +17,8 @@ soak``). The run is split into phases of ``phase_s`` seconds; in each, one load 
 Per phase: the messages sent and their rate, the node process's CPU time (``/proc/PID/stat``)
 and from it the cost per message (CPU above the baseline's rate, divided by the messages sent),
 and the cycle p50/p95/max and the worst gap between cycles, from the node's own per-cycle
-figures on ``/diagnostics`` (``cycle_ms``; gaps between the stamps, the node's clock). Beside
+figures on ``/diagnostics`` (``cycle_ms``; gaps between the stamps of consecutive cycles by
+their number ``cycle``, on the node's clock; diagnostics lost on the way are counted apart). Beside
 that, the decoding cost per message in this process (the name lookup the node does per
 message, cached against uncached). Targets: worst gap <= 0.2 s and cycle p95 <= 1.5x the
 baseline's in each load phase.
@@ -182,7 +183,7 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
 
     f = pm.as_factory(None)
     lock = threading.Lock()
-    cycles: list[tuple[float, float, float]] = []  # (receipt monotonic, stamp [s], cycle_ms)
+    cycles: list[tuple[float, float, float, float]] = []  # (receipt monotonic, stamp [s], cycle_ms, cycle number)
     reached = threading.Event()
     costs = decode_costs()
     with RosHarness(threads=4) as ros, tempfile.TemporaryDirectory(prefix="pls_load_") as tmp:
@@ -197,11 +198,11 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
             st = msg.status[0]
             vals = {kv.key: kv.value for kv in st.values}
             try:
-                ms = float(vals.get("cycle_ms", "nan"))
+                ms, n = float(vals.get("cycle_ms", "nan")), float(vals.get("cycle", "nan"))
             except ValueError:
-                ms = math.nan
+                ms, n = math.nan, math.nan
             with lock:
-                cycles.append((time.monotonic(), pm.stamp_to_s(msg.header.stamp), ms))
+                cycles.append((time.monotonic(), pm.stamp_to_s(msg.header.stamp), ms, n))
             if "goal reached" in st.message:
                 reached.set()
 
@@ -287,18 +288,25 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
     return _summarize(phases, costs, dict(phase_s=phase_s, extra_hz=extra_hz, fallback=fallback, node_command=cmd))
 
 
-def _phase_figures(name: str, window: list[tuple[float, float, float]], cpu_s: float, dur_s: float, sent: int,
-                   reached: int) -> dict[str, Any]:
+def _phase_figures(name: str, window: list[tuple[float, float, float, float]], cpu_s: float, dur_s: float,
+                   sent: int, reached: int) -> dict[str, Any]:
     ms = np.array([c[2] for c in window], dtype=float)
     ms = ms[np.isfinite(ms)]
-    stamps = np.array([c[1] for c in window], dtype=float)
-    gaps = np.diff(np.sort(stamps)) if len(stamps) > 1 else np.array([math.nan])
+    rows = sorted((c[3], c[1]) for c in window)
+    number = np.array([r[0] for r in rows], dtype=float)
+    stamps = np.array([r[1] for r in rows], dtype=float)
+    # gaps between consecutive cycles (by their numbers: a diagnostic lost on the way, e.g. while
+    # this process was not scheduled, is not a gap of the node's)
+    step = np.diff(number) if len(rows) > 1 else np.array([])
+    consecutive = (step == 1) | ~np.isfinite(step)
+    gaps = np.diff(stamps)[consecutive] if consecutive.any() else np.array([math.nan])
+    lost = int(np.nansum(np.maximum(step - 1, 0))) if len(step) else 0
     return {"load": name, "duration_s": dur_s, "messages": sent, "rate_hz": sent / dur_s if dur_s > 0 else 0.0,
             "node_cpu_s": cpu_s, "node_cpu_pct": 100.0 * cpu_s / dur_s, "cycles": int(len(ms)),
             "cycle_ms_p50": float(np.percentile(ms, 50)) if len(ms) else math.nan,
             "cycle_ms_p95": float(np.percentile(ms, 95)) if len(ms) else math.nan,
             "cycle_ms_max": float(ms.max()) if len(ms) else math.nan,
-            "max_gap_s": float(np.max(gaps)), "goals_reached": reached}
+            "max_gap_s": float(np.max(gaps)), "diagnostics_lost": lost, "goals_reached": reached}
 
 
 def _summarize(phases: list[dict[str, Any]], costs: dict, meta: dict) -> dict[str, Any]:
@@ -327,11 +335,12 @@ def format_load(r: dict[str, Any]) -> str:
     lines = [f"load bench: phases of {r['phase_s']:.0f} s, node as its own process "
              f"({'RRTConnect fallback' if r['fallback'] else 'shipped config'}); each load between two phases without load",
              "load                 msgs    rate_Hz  node_CPU%  us/msg  cycles  p50_ms  p95_ms  max_ms  p95/base  "
-             "max_gap_s  reached"]
+             "max_gap_s  lost  reached"]
     for p in r["phases"]:
         lines.append(f"{p['load']:<19} {p['messages']:>6}  {p['rate_hz']:>8.0f}  {p['node_cpu_pct']:>8.1f}  "
                      f"{p['per_message_us']:>6.0f}  {p['cycles']:>6}  {p['cycle_ms_p50']:>6.1f}  {p['cycle_ms_p95']:>6.1f}  "
-                     f"{p['cycle_ms_max']:>6.1f}  {p['p95_ratio']:>8.2f}  {p['max_gap_s']:>9.3f}  {p['goals_reached']:>7}")
+                     f"{p['cycle_ms_max']:>6.1f}  {p['p95_ratio']:>8.2f}  {p['max_gap_s']:>9.3f}  {p.get('diagnostics_lost', 0):>4}  "
+                     f"{p['goals_reached']:>7}")
     lines.append(f"p95/base: against the no-load phases before and after (all of them: p95 "
                  f"{r['baseline_cycle_ms_p95']:.1f} ms); targets (each load: max gap <= {GAP_TARGET_S} s, "
                  f"p95/base <= {P95_RATIO_TARGET}): {'met' if r['targets_met'] else 'NOT met'}")
