@@ -69,7 +69,7 @@ def test_demo_plans_the_bundled_problem(capsys):
 
 
 BAD_ARGS = [
-    (["eval", "x.jsonl", "--out", "o", "--variants", "B-L,Bogus"], "--variants", "RRTConnect, Random or B|G-L|N"),
+    (["eval", "x.jsonl", "--out", "o", "--variants", "B-L,Bogus"], "--variants", "Line-S, Random or B|G|T-L|N"),
     (["problems", "--family", "bogus", "--out", "o"], "--family", "tabletop, shelf, two_arm, cage, mixed, hard"),
     (["plan", "x.jsonl", "--runs", "0"], "--runs", "integer >= 1"),
     (["plan", "x.jsonl", "--planner", "foo"], "--planner", "'rrtconnect', 'bitstar'"),
