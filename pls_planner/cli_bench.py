@@ -175,7 +175,8 @@ def add_bench(sub) -> None:
                    "node.executor multi)")
     p.add_argument("--out", help="latency.json and the logs (default out/bench_latency)")
 
-    p = bench("load", _cmd_bench_load, "the node under message load (large, fast and bursty inputs), as its own process")
+    p = bench("load", _cmd_bench_load, "the node as its own process under message load (1 kHz joint states, "
+              "5,000 extra names, goals at 100 Hz, the other arm at 1 kHz), each beside phases without load")
     p.add_argument("--duration-s", type=positive_float, default=15.0, help="each phase [s] (15)")
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=positive_float, default=100.0,

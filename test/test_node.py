@@ -411,6 +411,30 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
     assert "clock jumped forward by 5.0" in out.message and out.values["time_jumps"] == 2
 
 
+def test_core_goals_in_a_burst_cost_one_validation_and_a_resent_goal_does_not_preempt(robot, cfg):
+    """Goals at 100 Hz: a cycle validates only the latest pending goal (the others are counted
+    as superseded); the current goal sent again does not preempt the running segment."""
+    clock = _FakeClock()
+    core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True, seed=1), (sc.TABLE,), clock=clock)
+    sent = []
+    core.command_sink = sent.append
+    _feed(core, clock, sc.G_START, sc.P_RIGHT, n=5)
+    goal_b = np.array([0.0, -1.4, 1.6, -1.8, -1.571, -1.5])
+    for q in (goal_b, sc.G_START, goal_b, sc.G_GOAL):  # a burst within one cycle
+        core.submit_goal("joints", pm.joint_state(F, UR_JOINTS, q))
+    out = core.cycle()
+    assert core.stats["superseded_goals"] == 3 and np.allclose(core.goal, sc.G_GOAL) and core.goal_seq == 4
+    assert [c.kind for c in sent] == ["trajectory"], out.message
+    seg = core.segment
+    for _ in range(5):  # the same goal again, while its segment runs
+        core.submit_goal("joints", pm.joint_state(F, UR_JOINTS, sc.G_GOAL))
+    clock.t += 0.05
+    _feed(core, clock, sc.G_START, sc.P_RIGHT)
+    out = core.cycle()
+    assert core.segment is seg and [c.kind for c in sent] == ["trajectory"], out.events
+    assert "the current goal, kept" in core.goal_status[1] and core.stats["superseded_goals"] == 7
+
+
 # -- the node over DDS -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ros():
@@ -907,7 +931,7 @@ def test_load_bench_messages_and_table():
     def phase(load, cpu_s, msgs, p95, gap):
         return {"load": load, "duration_s": 10.0, "messages": msgs, "rate_hz": msgs / 10.0, "node_cpu_s": cpu_s,
                 "node_cpu_pct": 10.0 * cpu_s, "cycles": 100, "cycle_ms_p50": 5.0, "cycle_ms_p95": p95,
-                "cycle_ms_max": 2 * p95, "max_gap_s": gap, "goals_reached": 3}
+                "cycle_ms_max": 2 * p95, "max_gap_s": gap, "diagnostics_lost": 0, "goals_reached": 3}
 
     r = _summarize([phase("none", 2.0, 0, 10.0, 0.12), phase("joint_states_1khz", 3.0, 10000, 12.0, 0.15),
                     phase("goals_100hz", 2.5, 1000, 16.0, 0.15), phase("none", 2.0, 0, 10.0, 0.11)],
@@ -918,6 +942,12 @@ def test_load_bench_messages_and_table():
     assert goals["per_message_us"] == pytest.approx(500.0) and not goals["p95_ok"] and not r["targets_met"]
     text = format_load(r)
     assert "joint_states_1khz" in text and "NOT met" in text and "p95/base" in text
+    from pls_planner.ros.load_bench import _phase_figures
+
+    # cycles 1, 2, 3, 6, 7 received (4 and 5 lost): the gap 3 -> 6 is not a gap of the node's
+    f = _phase_figures("none", [(0.0, 0.1 * k + (0.5 if k >= 6 else 0.0), 5.0, k) for k in (1, 2, 3, 6, 7)],
+                       1.0, 10.0, 0, 0)
+    assert f["max_gap_s"] == pytest.approx(0.1) and f["diagnostics_lost"] == 2
 
 
 # -- goal outcomes, goal frames, speed scaling and following ----------------------------------------

@@ -98,7 +98,7 @@ class PlannerCore:
         self.allow_direct = True  # False after a PLS step planned straight to the goal and failed
         self.stats = {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
                       "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "time_jumps": 0,
-                      "dropped_across_jump": 0, "not_following": 0}
+                      "dropped_across_jump": 0, "not_following": 0, "superseded_goals": 0}
 
     # -- state ------------------------------------------------------------------------------------
     @property

@@ -109,6 +109,7 @@ def cycle_values(stats: dict[str, int], faults: dict[str, Any], goals: Any, mode
         "segments": stats["segments"], "holds": stats["holds"],
         "rejected_segments": stats["rejected_segments"],
         "time_jumps": stats["time_jumps"],
+        "cycle": stats["cycles"],  # its number: a gap in it is a diagnostic lost, not a cycle
         "mode": mode,
     })
     return values

@@ -135,7 +135,7 @@ class CycleRun:
         pending = self.core.inbox.take()
         if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
             out.events.append(self.core.goal_state.supersede(len(pending) - 1))
-            self.core.stats["superseded_goals"] = self.core.stats.get("superseded_goals", 0) + len(pending) - 1
+            self.core.stats["superseded_goals"] += len(pending) - 1
             pending = pending[-1:]
         for req, _t in pending:
             d = decide_goal(req, self.core.robot, self.core.static_world, self.core.world, own[0] if own else None,
