@@ -572,7 +572,9 @@ class PlannerCore:
                 out.level, out.message = WARN, why
                 need_plan = True
             elif tau < seg.trajectory.duration_s:
-                verdict = self.following.check(seg.trajectory, tau, q_now, now)
+                # the measured state against where the timeline was when it was measured
+                t_state = self.own.latest()[0]
+                verdict = self.following.check(seg.trajectory, self.progress(seg, min(t_state, now)), q_now, now)
                 out.values["tracking_error_rad"] = verdict.error_rad
                 if not verdict.following:
                     self._arm_not_following(out, q_now, verdict.error_rad, verdict.off_for_s, now)

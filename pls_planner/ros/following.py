@@ -10,9 +10,10 @@ while the program is paused or the robot is stopped). ur_robot_driver publishes 
 - :func:`scaled_trajectory`: a segment re-timed on the timeline the present factor implies, for
   the segment checks over time.
 - :class:`FollowingMonitor`: whether the measured state follows the commanded segment: it is
-  compared with the segment's states over the last ``lag_s`` of the scaled timeline (the arm may
-  lag by the command latency); off by more than ``tolerance_rad`` for ``timeout_s`` means the arm
-  does not follow (inactive controller, protective stop, a program that is not running).
+  compared with the segment's states over ``lag_s`` of the scaled timeline up to where the
+  timeline was when the state was measured (the arm may lag by the command latency); off by more
+  than ``tolerance_rad`` for ``timeout_s`` means the arm does not follow (inactive controller,
+  protective stop, a program that is not running).
 """
 
 from __future__ import annotations

@@ -348,8 +348,8 @@ class NodeSettings:
     speed_scaling_topic: str = "/speed_scaling_state_broadcaster/speed_scaling"
     speed_scaling_unit: str = "percent"
     following_tolerance_rad: float = 0.1
-    following_timeout_s: float = 0.3
-    following_lag_s: float = 0.25
+    following_timeout_s: float = 0.2
+    following_lag_s: float = 0.15
     following_retry_s: float = 1.0
     goal_timeout_s: float = 0.0
     goal_frame_extra_name: str = ""
@@ -367,8 +367,8 @@ NODE_PARAMS = NODE_PARAMS + (
     ParamSpec("node.speed_scaling.unit", _D.speed_scaling_unit, "its unit: percent (0-100, ur_robot_driver's "
               "speed_scaling_state_broadcaster) or fraction (0-1)", "string", choices=("percent", "fraction")),
     ParamSpec("node.following.tolerance_rad", _D.following_tolerance_rad, "the arm follows a segment while its "
-              "measured state is within this of the segment's states over the last following.lag_s of the "
-              "(scaled) timeline [rad]", "double", 0.005, 3.0),
+              "measured state is within this of the segment's states over following.lag_s of the (scaled) "
+              "timeline up to when that state was measured [rad]", "double", 0.005, 3.0),
     ParamSpec("node.following.timeout_s", _D.following_timeout_s, "off by more than the tolerance this long: not "
               "following (ERROR, hold) [s]", "double", 0.0, 10.0),
     ParamSpec("node.following.lag_s", _D.following_lag_s, "how far the arm may lag the commanded timeline "
