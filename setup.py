@@ -27,7 +27,6 @@ setup(
         (f"share/{PACKAGE}", ["package.xml", "LICENSE"]),
         *tree("launch", "*.launch.py"),
         *tree("config", "*.yaml"),
-        *tree("launch", "*.launch.py"),
         *tree("urdf", "*.urdf"),
         *tree("models"),
         *tree("data/problems", "*.jsonl"),
