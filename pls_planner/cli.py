@@ -65,7 +65,7 @@ def _variants(text: str) -> list[str]:
 def _family(text: str) -> str:
     from .scene_families import FAMILIES
 
-    known = (*FAMILIES, "hard")
+    known = (*FAMILIES, "hard", "detour")
     if text not in known:
         raise argparse.ArgumentTypeError(f"unknown family {text!r}; choose from {', '.join(known)}")
     return text
@@ -205,7 +205,11 @@ def _cmd_problems(args) -> int:
         solved = sum(p.meta["reference"]["path_length_rad"] is not None for p in problems)
         print(f"wrote {len(problems)} problems with references ({solved} solved) to {args.out}")
         return 0
-    if args.family == "hard":
+    if args.family == "detour":
+        from .problem_sets import generate_detour_problems
+
+        problems = generate_detour_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs)
+    elif args.family == "hard":
         from .problem_sets import generate_hard_problems
 
         problems = generate_hard_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
@@ -221,6 +225,15 @@ def _cmd_problems(args) -> int:
 def _cmd_dataset(args) -> int:
     from . import dataset
 
+    if args.action == "proposals":
+        from . import proposal_dataset as pd
+
+        cfg = load_config(args.config)
+        pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
+        pd.generate(args.out, args.requests, pc, cfg, _resolve_model_dir(args.model or cfg.pls.model_dir),
+                    max_shards=args.max_shards)
+        print(json.dumps(pd.summary(args.out), indent=1))
+        return 0
     if args.action == "generate":
         cfg = load_config(args.config)
         dcfg = dataset.load_dataset_config(args.dataset_config)
@@ -265,7 +278,7 @@ def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
     from .evaluation import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
-    from .learning.inference import SubgoalModel
+    from .learning.geometry_runtime import load_any
     from .scene import load_problems
 
     # the parameter file with --set values on top, validated like the file itself
@@ -277,7 +290,7 @@ def _cmd_eval(args) -> int:
     runs = args.runs
     if args.quick:
         problems, runs = problems[: args.quick_problems], min(runs, 2)
-    model = SubgoalModel.load(_resolve_model_dir(args.model or cfg.pls.model_dir))
+    model = load_any(_resolve_model_dir(args.model or cfg.pls.model_dir))
     variants = args.variants or list(DEFAULT_VARIANTS)
     summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
                        seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s)
@@ -399,8 +412,46 @@ def _cmd_models(args) -> int:
     from .learning.inference import SubgoalModel
     from .robot import Robot
 
+    if args.what == "train-geometry":
+        from .learning.train_geometry import run
+        from .robot import Robot
+
+        cfg = load_config(args.config)
+        r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
+                max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
+                dataset_weight=args.dataset_weight)
+        print(json.dumps(r, indent=1))
+        return 0
+    if args.what == "fit-distance":
+        from .line_baseline import default_distance_model_path, fit_distance_model
+
+        m = fit_distance_model(args.data or [str(share_dir() / "data" / "dataset" / "shaped")])
+        out = Path(args.out) if args.out else default_distance_model_path()
+        m.save(out)
+        print(f"{out}: log t = {m.a:.3f} + {m.b:.3f} log d, t95 residual {m.residual(0.95):.3f} ({m.fitted_on['runs']} runs)")
+        return 0
     cfg = load_config(args.config)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    if args.problems:  # held-out hard problems: the learned layer against a line and a distance
+        from .learning.geometry_runtime import load_any
+        from .learning.model_metrics import evaluate_model, format_model_metrics
+        from .scene import load_problems
+
+        if args.model == "line":
+            from .line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+
+            model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
+        else:
+            model = load_any(_resolve_model_dir(args.model or cfg.pls.model_dir), robot)
+        problems, _ = load_problems(args.problems)
+        r = evaluate_model(model, problems, cfg, robot, n=args.candidates, measured=args.measured, runs=args.runs,
+                           seed=args.seed)
+        r["model"], r["problems_file"] = str(args.model or cfg.pls.model_dir), str(args.problems)
+        print(format_model_metrics(r))
+        if args.json:
+            Path(args.json).write_text(json.dumps(r, indent=2))
+            print(f"written: {args.json}")
+        return 0
     model_dir = Path(args.model or share_dir() / "models" / "pls_v0")
     model = SubgoalModel.load(model_dir, robot)
     data = args.data or [str(share_dir() / "data" / "dataset" / "v1"), str(share_dir() / "data" / "dataset" / "reach")]
@@ -494,8 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
     p.add_argument("--family", type=_family, default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
-                   "problems whose RRTConnect runs all take >= --min-time-s")
-    p.add_argument("--runs", type=COUNT, default=5, help="hard: RRTConnect runs that must all be slow")
+                   "problems whose RRTConnect runs all take >= --min-time-s, or 'detour': reaching into enclosed "
+                   "places where the straight line collides, full-range RRTConnect median 0.3-3 s over --runs runs")
+    p.add_argument("--runs", type=COUNT, default=5, help="hard, detour: RRTConnect runs per problem")
     p.add_argument("--min-time-s", type=_positive_float, default=0.05, help="hard: the slowness threshold")
     p.add_argument("--count", type=COUNT, default=50)
     p.add_argument("--seed", type=int, default=1)
@@ -510,7 +562,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_problems)
 
     p = sub.add_parser("dataset", help="generate a dataset or print its statistics")
-    p.add_argument("action", choices=["generate", "stats"])
+    p.add_argument("action", choices=["generate", "stats", "proposals"],
+                   help="proposals: label the deployed proposals on hard (detour) scenes into --out, resumable "
+                   "(pls_planner/proposal_dataset.py); one process")
+    p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default pls.model_dir)")
+    p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
     p.add_argument("--requests", type=COUNT, default=100)
@@ -536,11 +592,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_train)
 
     p = sub.add_parser("models", help="model quality: held-out candidates (collision-free, measured planning time); "
-                       "export: the ONNX graphs the node runs")
-    p.add_argument("what", choices=["evaluate", "export"])
+                       "export: the ONNX graphs the node runs; fit-distance, train-geometry")
+    p.add_argument("what", choices=["evaluate", "export", "fit-distance", "train-geometry"],
+                   help="evaluate: held-out quality; fit-distance: fit the Line-S distance-only time model on --data "
+                   "(train split) and write it to --out (default models/line_distance.json); train-geometry: train "
+                   "the geometry estimator (learning/geometry.py) on --data into --out")
+    p.add_argument("--max-requests", type=int, action="append", help="train-geometry: requests per --data directory "
+                   "(repeatable, in order; omitted: all)")
+    p.add_argument("--cvae-from", help="train-geometry: a model directory whose CVAE joins the proposal mixture")
+    p.add_argument("--epochs", type=COUNT, default=60)
+    p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "
+                   "labels (proposal labels carry their own)")
+    p.add_argument("--out", help="fit-distance, train-geometry: output")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")
     p.add_argument("--split", default="test")
+    p.add_argument("--problems", help="evaluate: held-out problem file (e.g. data/problems/detour_heldout30.jsonl): "
+                   "nearest-waypoint, latent, environment-swap, ranking and coverage figures (learning/model_metrics.py); "
+                   "--model line: the Line-S baseline")
     p.add_argument("--requests", type=COUNT, default=40, help="held-out requests per dataset")
     p.add_argument("--candidates", type=COUNT, default=64)
     p.add_argument("--measured", type=COUNT0, default=4, help="random collision-free candidates planned to, per request")

@@ -23,7 +23,8 @@ from pls_planner.learning.runtime import MANIFEST, ONNX_DIR
 from pls_planner.scene import Obstacle, OtherArm, Scene
 
 ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = sorted(p.parent for p in (ROOT / "models").glob("*/model.json"))
+SHIPPED = sorted(p.parent for p in (ROOT / "models").glob("*/model.json")
+                 if json.loads(p.read_text()).get("format") == "pls-subgoal-model")  # the CVAE + estimator models
 RUNTIME_ONLY = str(ROOT / "test" / "runtime_only.py")
 
 
