@@ -104,9 +104,9 @@
         topic: "/speed_scaling_state_broadcaster/speed_scaling"  # The controller's speed scaling (std_msgs/Float64): segments are checked on the timeline it implies.
         unit: "percent"  # Its unit: percent (0-100, ur_robot_driver's speed_scaling_state_broadcaster) or fraction (0-1).
       following:
-        tolerance_rad: 0.1  # The arm follows a segment while its measured state is within this of the segment's states over the last following.lag_s of the (scaled) timeline. [rad]
-        timeout_s: 0.3  # Off by more than the tolerance this long: not following (ERROR, hold). [s]
-        lag_s: 0.25  # How far the arm may lag the commanded timeline (command latency, controller tracking). [s]
+        tolerance_rad: 0.1  # The arm follows a segment while its measured state is within this of the segment's states over following.lag_s of the (scaled) timeline up to when that state was measured. [rad]
+        timeout_s: 0.2  # Off by more than the tolerance this long: not following (ERROR, hold). [s]
+        lag_s: 0.15  # How far the arm may lag the commanded timeline (command latency, controller tracking). [s]
         retry_s: 1.0  # After a not-following hold, plan again from the measured state once the arm moves, the speed scaling comes back from 0, or after this long. [s]
       goal_frame:
         extra_name: ""  # One more frame goal poses may be given in (e.g. world; empty: only base_link and base).

@@ -298,11 +298,12 @@ class NodeSettings:
                                                "speed_scaling_state_broadcaster) or fraction (0-1).",
                                     choices=("percent", "fraction"))
     following_tolerance_rad: float = param(0.1, "The arm follows a segment while its measured state is within this of "
-                                                "the segment's states over the last following.lag_s of the (scaled) "
-                                                "timeline.", unit="rad", low=0.005, high=3.0)
-    following_timeout_s: float = param(0.3, "Off by more than the tolerance this long: not following (ERROR, hold).",
+                                                "the segment's states over following.lag_s of the (scaled) timeline "
+                                                "up to when that state was measured.", unit="rad", low=0.005,
+                                           high=3.0)
+    following_timeout_s: float = param(0.2, "Off by more than the tolerance this long: not following (ERROR, hold).",
                                        unit="s", low=0.0, high=10.0)
-    following_lag_s: float = param(0.25, "How far the arm may lag the commanded timeline (command latency, "
+    following_lag_s: float = param(0.15, "How far the arm may lag the commanded timeline (command latency, "
                                          "controller tracking).", unit="s", low=0.0, high=2.0)
     following_retry_s: float = param(1.0, "After a not-following hold, plan again from the measured state once the "
                                           "arm moves, the speed scaling comes back from 0, or after this long.",
