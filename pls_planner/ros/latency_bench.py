@@ -45,6 +45,8 @@ WRIST_STEP_RAD = 0.25
 OTHER_RATE_HZ = 125.0
 OTHER_REST = sc.P_RIGHT
 CUT_IN_PANS = np.linspace(1.0, -1.2, 45)
+CUT_IN_AHEAD_S = 0.15  # the other arm blocks the segment from this far ahead of the arm [s] ...
+CUT_IN_MIN_LEFT_S = 0.5  # ... of a segment with at least this much left to run [s]
 # ways of starting the node: as configured, pinned under taskset, or with another executor
 MODE_EXECUTORS = {"multi-thread": "multi"}
 MODES = ("unpinned", "pinned", *MODE_EXECUTORS)
@@ -75,7 +77,9 @@ class LatencyFigures:
         return {"mode": self.mode, "goal_to_trajectory_ms": stats(self.goal_to_trajectory_ms),
                 "cut_in_to_hold_ms": stats(self.cut_in_to_hold_ms),
                 "stale_to_report_ms": stats(self.stale_to_report_ms), "cycle_ms": stats(self.cycle_ms),
-                "skipped": dict(self.skipped)}
+                "skipped": dict(self.skipped),
+                "each_ms": {k: [round(v, 1) for v in getattr(self, k)]
+                            for k in ("goal_to_trajectory_ms", "cut_in_to_hold_ms", "stale_to_report_ms")}}
 
 
 class _Observer:
@@ -165,22 +169,24 @@ class _Observer:
         return [v for v in out if np.isfinite(v)]
 
 
-def _cut_in_pose(world: Any, traj_msg: Any, q_now: np.ndarray) -> np.ndarray | None:
-    """An other-arm configuration on its sweep that collides with the rest of the running segment
-    but not with the arm where it is now (None: no such pan angle)."""
+def _cut_in_pose(world: Any, traj_msg: Any, t_start: float, now: float) -> np.ndarray | None:
+    """An other-arm configuration on its sweep that blocks the running segment (received at
+    ``t_start``, run from then on) between ``CUT_IN_AHEAD_S`` from ``now`` and its end, but not
+    the arm where it is ``now`` (None: the segment ends too soon, or no pan angle does that)."""
+    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in traj_msg.points])
     pts = np.array([p.positions for p in traj_msg.points], dtype=float)
-    if len(pts) < 2:
+    if len(pts) < 2 or t_start + times[-1] - now < CUT_IN_MIN_LEFT_S:
         return None
-    # dense states along the segment's remaining points
-    dense = np.concatenate([np.linspace(a, b, 8, endpoint=False) for a, b in zip(pts[:-1], pts[1:])] + [pts[-1:]])
-    ahead = dense[np.argmin(np.max(np.abs(dense - q_now), axis=1)):]
+    ts = np.arange(now - t_start + CUT_IN_AHEAD_S, times[-1], 0.02)
+    ahead = np.stack([np.interp(ts, times, pts[:, j]) for j in range(pts.shape[1])], axis=1)
+    q_now = np.array([np.interp(now - t_start, times, pts[:, j]) for j in range(pts.shape[1])])
     for pan in CUT_IN_PANS:
         q_other = np.asarray(OTHER_REST, dtype=float).copy()
         q_other[0] = pan
         world.set_other_arm_q(0, q_other)
         if world.collides(q_now):
             continue
-        if any(world.collides(q) for q in ahead[2:]):
+        if any(world.collides(q) for q in ahead):
             return q_other
     return None
 
@@ -260,28 +266,26 @@ def _goal_events(obs: _Observer, ros: Any, figs: LatencyFigures, events: int) ->
 
 
 def _cut_in_events(obs: _Observer, ros: Any, world: Any, figs: LatencyFigures, events: int) -> None:
+    """Goals alternate between the scenario's ends; the other arm, at rest out of the way, jumps
+    into the rest of the first running segment that has long enough left to run."""
     ends = (sc.G_GOAL, sc.G_START)
     obs.set_other(OTHER_REST)
     _reach(obs, ros, sc.G_START.copy(), 30.0)
-    i = tries = 0
-    while i < events and tries < 3 * events:
-        tries += 1
+    for i in range(events):
         goal = ends[i % 2]
         t0 = obs.send_goal(goal)
-        got = ros.wait_for(lambda: obs.first_trajectory_after(t0, hold=False), 5.0, period_s=0.002)
-        if got is None:
-            figs.skip("cut_in: no trajectory")
-            continue
-        time.sleep(0.15)
-        own = obs.own()
-        seg = obs.first_trajectory_after(t0, hold=False)
-        latest = [m for _t, m in obs.trajs.since(t0)][-1]
-        q_cut = _cut_in_pose(world, latest if len(latest.points) > 1 else seg[1], own[1]) if own else None
+        q_cut = None
+        t_end = time.monotonic() + 10.0
+        while q_cut is None and time.monotonic() < t_end and not obs.at_rest_near(goal):
+            segs = [(t, m) for t, m in obs.trajs.since(t0) if len(m.points) > 1]
+            if segs:
+                t_seg, seg = segs[-1]
+                q_cut = _cut_in_pose(world, seg, t_seg, obs.now())
+            if q_cut is None:
+                time.sleep(0.01)
         if q_cut is None:
-            figs.skip("cut_in: no pose of the other arm blocks the segment")
-            obs.set_other(OTHER_REST)
+            figs.skip("cut_in: no running segment long enough to block")
             _reach(obs, ros, goal, 30.0)
-            i += 1  # the arm reached this end: go on from it
             continue
         t_cut = obs.set_other(q_cut)
         hold = ros.wait_for(lambda: obs.first_trajectory_after(t_cut, hold=True), 3.0, period_s=0.002)
@@ -292,7 +296,6 @@ def _cut_in_events(obs: _Observer, ros: Any, world: Any, figs: LatencyFigures, e
         time.sleep(0.3)
         obs.set_other(OTHER_REST)
         _reach(obs, ros, goal, 30.0)
-        i += 1
 
 
 def _stale_events(obs: _Observer, ros: Any, driver: Any, figs: LatencyFigures, events: int, timeout_s: float) -> None:
