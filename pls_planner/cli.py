@@ -186,6 +186,23 @@ def _cmd_bench_soak(args) -> int:
     return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
 
 
+def _cmd_bench_load(args) -> int:
+    """``pls bench load``: the node as its own process under message load (pls_planner/ros/load_bench.py)."""
+    from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
+
+    r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
+    print(format_load(r))
+    write_json(r, args.json)
+    return 0
+
+
+def _cmd_bag(args) -> int:
+    """``pls bag record|replay``: :func:`pls_planner.ros.bags.main` (rclpy only here)."""
+    from .ros import bags
+
+    return bags.run(args)
+
+
 def _cmd_problems(args) -> int:
     from .problem_sets import generate_problems
     from .scene import write_problems
@@ -520,6 +537,13 @@ def _add_bench(sub) -> None:
                    "node.executor multi)")
     p.add_argument("--out", help="latency.json and the logs (default out/bench_latency)")
 
+    p = bench("load", _cmd_bench_load, "the node as its own process under message load (1 kHz joint states, "
+              "5,000 extra names, goals at 100 Hz, the other arm at 1 kHz), each beside phases without load")
+    p.add_argument("--duration-s", type=_positive_float, default=15.0, help="each phase [s] (15)")
+    p.add_argument("--extra-hz", type=_positive_float, default=100.0,
+                   help="rate of the joint states with 5,000 extra names [Hz] (100)")
+    p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="pls", description="PLS planner tools for the UR10e")
@@ -542,6 +566,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_plan)
 
     _add_bench(sub)
+
+    p = sub.add_parser("bag", help="record topics into an MCAP bag, or replay one (optionally with /clock)")
+    from .ros.bag_args import add_bag_arguments  # rclpy-free
+
+    add_bag_arguments(p)
+    p.set_defaults(fn=_cmd_bag)
 
     p = sub.add_parser("problems", help="generate a seeded problem set")
     p.add_argument("--family", type=_family, default="mixed", help="a scene family, or 'hard': shelf-to-shelf reaching "
