@@ -119,6 +119,11 @@ class PlannerCore:
         return self.goal_state.reached
 
     @property
+    def goal_seq(self) -> int:
+        """How many goals arrived (accepted or not)."""
+        return self.goal_state.seq
+
+    @property
     def goal_status(self) -> tuple[Level, str]:
         return self.goal_state.status
 

@@ -17,7 +17,7 @@ soak``). The run is split into phases of ``phase_s`` seconds; in each, one load 
 Per phase: the messages sent and their rate, the node process's CPU time (``/proc/PID/stat``)
 and from it the cost per message (CPU above the baseline's rate, divided by the messages sent),
 and the cycle p50/p95/max and the worst gap between cycles, from the node's own per-cycle
-figures on ``/diagnostics`` (``cycle_ms``; gaps between the stamps of consecutive cycles by
+figures on its cycle topic (``~/cycle``: ``cycle_ms``; gaps between the stamps of consecutive cycles by
 their number ``cycle``, on the node's clock; diagnostics lost on the way are counted apart). Beside
 that, the decoding cost per message in this process (the name lookup the node does per
 message, cached against uncached). Targets: worst gap <= 0.2 s and cycle p95 <= 1.5x the
@@ -176,7 +176,7 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
 
     from ..robot import UR_JOINTS
     from ..sim import scenario as sc
-    from .node import RELIABLE
+    from .node import CYCLE_TOPIC, RELIABLE
     from .sim import OtherArmSim, SimDriver
     from .testing import NodeProcess, RosHarness
 
@@ -205,7 +205,7 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
             if "goal reached" in st.message:
                 reached.set()
 
-        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE)
+        probe.create_subscription(DiagnosticArray, CYCLE_TOPIC, on_diag, RELIABLE)
         goal_pub = probe.create_publisher(JointState, "/pls_planner/goal_joints", RELIABLE)
         own_pub = probe.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
         other_pub = probe.create_publisher(JointState, sc.OTHER_TOPIC, qos_profile_sensor_data)
