@@ -36,7 +36,7 @@ RELIABILITY_TESTS := test/test_reliability.py
 # of their own, as they did when some failed after test_node.py in the same process (before the
 # pinning and the settle rule for holds; not retried together since).
 test: $(STAMP) $(COLCON_STAMP)
-	PLS_COLCON=$(COLCON_VENV)/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
+	PLS_COLCON=$(abspath $(COLCON_VENV))/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(RELIABILITY_TESTS)
 

@@ -6,6 +6,7 @@ executable (``make test`` sets it), else ``colcon`` on PATH."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -54,7 +55,11 @@ def test_colcon_installs_the_share_files_and_executables(installed):
     models = sorted(p.parent.name for p in (ROOT / "models").glob("*/model.json"))
     assert models
     for m in models:
-        for f in ("model.json", "weights.pt", "onnx/manifest.json", "onnx/env.onnx", "onnx/sample.onnx"):
+        geometry = json.loads((ROOT / "models" / m / "model.json").read_text()).get("format") == "pls-geometry-model"
+        # the geometry estimator runs on numpy (weights.npz); the CVAE + estimators on their ONNX export
+        need = ("model.json", "weights.npz") if geometry else (
+            "model.json", "weights.pt", "onnx/manifest.json", "onnx/env.onnx", "onnx/sample.onnx")
+        for f in need:
             assert (share / "models" / m / f).is_file(), f"models/{m}/{f}"
     launch = sorted(p.name for p in (ROOT / "launch").glob("*.launch.py")) if (ROOT / "launch").is_dir() else []
     for f in launch:
