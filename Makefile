@@ -35,7 +35,7 @@ RELIABILITY_TESTS := $(wildcard test/test_reliability_*.py)
 # summary (R), and a test that keeps failing still fails. The reliability tests (the core under
 # random input, and the node over DDS under bad input) get a process of their own.
 test: $(STAMP) $(COLCON_STAMP)
-	PLS_COLCON=$(COLCON_VENV)/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
+	PLS_COLCON=$(abspath $(COLCON_VENV))/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(RELIABILITY_TESTS)
 
