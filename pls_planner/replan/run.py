@@ -57,10 +57,10 @@ class CycleRun:
         return latest if latest is not None else pred
 
     def recovery(self) -> Recovery:
-        s = self.core.settings
-        return Recovery(self.core.robot, self.core.world, self.core.static_world, self.core.cfg, self.check_params(), s.threat_horizon_s,
-                        s.fallback_time_limit_s, s.escape_budget_s, s.escape_candidates, s.escape_tries, self.core.clock,
-                        self.core.rng, self.core.log)
+        c, s = self.core, self.core.settings
+        return Recovery(c.robot, c.world, c.static_world, c.cfg, self.check_params(), s.threat_horizon_s,
+                        s.fallback_time_limit_s, s.escape_budget_s, s.escape_candidates, s.escape_tries, c.clock, c.rng,
+                        c.log)
 
     def running(self, now: float) -> bool:
         """A segment (not a hold) of ours is being executed."""
@@ -320,7 +320,8 @@ class CycleRun:
         seg, s = self.core.segment, self.core.settings
         if seg is None or not seg.is_hold:
             return q_now
-        st = start_state(self.core.own, seg.target, seg.start_s, self.core.clock(), s.start_tolerance_rad, s.hold_settle_timeout_s)
+        st = start_state(self.core.own, seg.target, seg.start_s, self.core.clock(), s.start_tolerance_rad,
+                         s.hold_settle_timeout_s)
         if st.hold_why:
             self.hold(q_now, st.hold_why)
             out.level, out.message = WARN, st.hold_why
@@ -330,14 +331,14 @@ class CycleRun:
         return st.q
 
     def plan(self, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None) -> None:
-        s = self.core.settings
+        c, s = self.core, self.core.settings
         # every RRTConnect run of this cycle shares one budget: the cycle stays short, a plan that
         # does not fit is given up (held at rest) and tried again next cycle
-        budget = s.plan_budget_s if self.core.pls is not None else min(s.plan_budget_s, s.fallback_time_limit_s)
+        budget = s.plan_budget_s if c.pls is not None else min(s.plan_budget_s, s.fallback_time_limit_s)
         out.values["plan_budget_s"] = budget
-        sweep = self.core.worlds.swept(pred, q_start, self.core.goal, self.core.clock(), s.plan_sweep_samples, s.plan_sweep_s)
-        a = Attempts(self.core.robot, self.core.cfg, self.core.pls, self.core.world, sweep, self.check_params(), self.core.clock, self.core.rng,
-                     self.core.allow_direct, self.core.last_step)
+        sweep = c.worlds.swept(pred, q_start, c.goal, c.clock(), s.plan_sweep_samples, s.plan_sweep_s)
+        a = Attempts(c.robot, c.cfg, c.pls, c.world, sweep, self.check_params(), c.clock, c.rng, c.allow_direct,
+                     c.last_step)
         reasons: list[str] = []
         try:
             planned = plan_segment(a, out, q_start, self.core.goal, pred, lambda: self.latest_prediction(pred),
