@@ -60,6 +60,7 @@ from visualization_msgs.msg import MarkerArray
 
 import pls_msgs_py as pm
 
+from ..cpu_affinity import parse_cpu_list, pin_process
 from ..config import resolve_model_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
@@ -69,7 +70,7 @@ from ..replan.inputs import Arm
 from ..replan.report import CycleOutput, DiagnosticsRate, Level
 from ..replan.segments import Command, CommandKind
 from ..replan.settings import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
-from .spin import parse_cpu_list, pin_process, spin_node
+from .spin import spin_node
 
 NODE_NAME = "pls_planner"
 CYCLE_TOPIC = f"/{NODE_NAME}/cycle"  # node.cycle_topic's default, resolved

@@ -2,8 +2,9 @@
 
 Every node spins on one Python thread by default (``single``: rclpy's SingleThreadedExecutor).
 Several executor threads in one Python process hand the GIL to each other thousands of times a
-second; on a virtual machine a handoff to an idle vCPU costs milliseconds, which made the node
-answer a goal in 0.6-4.9 s where one thread answers in one cycle (``pls bench latency``).
+second; on a virtual machine a handoff to an idle vCPU costs milliseconds: with three threads the
+node answered a goal in 0.86 s (median; 2.8 s at most), with one in 12 ms (``pls bench latency``,
+docs/latency.md).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-from ..cpu_affinity import parse_cpu_list, pin_process  # noqa: F401 - re-exported for the node
 from ..errors import ConfigError, PlsError
 
 # what a bad configuration raises while the node is built: our typed errors, rclpy's parameter
