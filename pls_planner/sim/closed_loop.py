@@ -67,6 +67,24 @@ def _apply_command(follower: TrajectoryFollower, names: Sequence[str], core: Pla
         follower.set_trajectory(t_cmd, names, tr.times_s, tr.positions, tr.velocities)
         log.segments.append((t_cmd - t0, tr))
 
+def _feed_states(core: PlannerCore, follower: TrajectoryFollower, script: OtherArmScript | None, t0: float,
+                 t_fed: float, until_s: float, dt_state: float) -> float:
+    """Deliver both arms' states every ``dt_state`` after ``t_fed`` up to ``until_s`` [s], as the
+    driver and the other arm publish them; returns the time of the last state delivered."""
+    f = as_factory(None)
+    names = core.robot.joint_names
+    t = t_fed + dt_state
+    while t <= until_s:
+        q, v = follower.state(t)
+        deliver_joint_state(core, Arm.OWN, joint_state(f, names, q, v, stamp_s=t), t)
+        if script is not None:
+            qo, vo = script.at(t - t0)
+            deliver_joint_state(core, Arm.OTHER, joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), t)
+        t_fed = t
+        t += dt_state
+    return t_fed
+
+
 def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, script: OtherArmScript | None,
                     duration_s: float, goal_at_s: float = 0.0, state_rate_hz: float = 125.0,
                     stop_when_reached: bool = True, command_delay_s: float = 0.0) -> ClosedLoopLog:
@@ -74,7 +92,6 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
     ``script`` (times relative to the run's start), in real time; the goal is given at
     ``goal_at_s``; commands reach the simulated controller ``command_delay_s`` after they are
     issued (latency). The core's clock must be ``time.monotonic``."""
-    f = as_factory(None)
     names = core.robot.joint_names
     follower = TrajectoryFollower(names, start)
     t0 = core.clock()
@@ -105,15 +122,7 @@ def run_closed_loop(core: PlannerCore, start: np.ndarray, goal: np.ndarray, scri
         if now - t0 > duration_s:
             break
         # states up to now at the state rate
-        t = t_fed + dt_state
-        while t <= now:
-            q, v = follower.state(t)
-            deliver_joint_state(core, Arm.OWN, joint_state(f, names, q, v, stamp_s=t), t)
-            if script is not None:
-                qo, vo = script.at(t - t0)
-                deliver_joint_state(core, Arm.OTHER, joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), t)
-            t_fed = t
-            t += dt_state
+        t_fed = _feed_states(core, follower, script, t0, t_fed, now, dt_state)
         if not goal_given and now - t0 >= goal_at_s:
             core.set_goal_q(goal)
             goal_given = True
@@ -180,7 +189,6 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
     clock = core.clock
     if not isinstance(clock, SimClock):
         raise TypeError("run_closed_loop_simulated: core.clock must be a SimClock")
-    f = as_factory(None)
     names = core.robot.joint_names
     follower = TrajectoryFollower(names, start)
     t0 = clock()
@@ -206,15 +214,7 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
             log.other_q.append(script.at(t - t0)[0] if script is not None else np.zeros(6))
             t_rec = t
             t += dt_rec
-        t = t_fed + dt_state
-        while t <= now + 1e-12:
-            q, v = follower.state(t)
-            deliver_joint_state(core, Arm.OWN, joint_state(f, names, q, v, stamp_s=t), t)
-            if script is not None:
-                qo, vo = script.at(t - t0)
-                deliver_joint_state(core, Arm.OTHER, joint_state(f, OTHER_JOINTS, qo, vo, stamp_s=t), t)
-            t_fed = t
-            t += dt_state
+        t_fed = _feed_states(core, follower, script, t0, t_fed, now + 1e-12, dt_state)
         if now - t0 > duration_s or now >= stop_at:
             break
         if not goal_given and now - t0 >= goal_at_s:
