@@ -157,7 +157,7 @@ def generate_detour_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: s
     of ``runs`` full-range RRTConnect runs lies in [``min_median_s``, ``max_median_s``] with every
     run solved within ``solve_time_limit_s``. Different seeds give disjoint scenes (held-out and
     training splits)."""
-    from .scene_families import detour_scene, line_blocked_inside, sample_reach_start_goal
+    from .scene_families import sample_detour_pair
 
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
@@ -167,26 +167,21 @@ def generate_detour_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: s
     while len(out) < count and attempts < max_attempts:
         scene_seed = seed * 1_000_003 + attempts
         attempts += 1
-        rng = np.random.default_rng(scene_seed)
-        scene, slots_a, slots_b, kind = detour_scene(rng, robot)
-        world = CollisionWorld(robot, scene, cfg.collision)
-        sg = sample_reach_start_goal(rng, world, slots_a, slots_b, cfg.ik)
-        if sg is None:
+        drawn = sample_detour_pair(np.random.default_rng(scene_seed), robot, cfg.collision, cfg.ik)
+        if drawn is None:
             continue
-        if rng.random() < 0.5:
-            sg = type(sg)(sg.goal, sg.start, sg.tries)
-        blocked = line_blocked_inside(world, sg.start, sg.goal)
+        scene, world, start, goal, kind, blocked = drawn
         if blocked < min_line_blocked:
             continue
         times = []
         for k in range(runs):
-            res = plan(world, sg.start, sg.goal, pcfg)
+            res = plan(world, start, goal, pcfg)
             if not res.solved or (k == 0 and res.time_s < 0.5 * min_median_s):
                 break
             times.append(res.time_s)
         if len(times) < runs or not (min_median_s <= float(np.median(times)) <= max_median_s):
             continue
-        out.append(Problem(f"{prefix}{len(out):03d}", scene, tuple(map(float, sg.start)), tuple(map(float, sg.goal)),
+        out.append(Problem(f"{prefix}{len(out):03d}", scene, tuple(map(float, start)), tuple(map(float, goal)),
                            meta={"family": "detour", "kind": kind, "scene_seed": scene_seed,
                                  "line_blocked": round(blocked, 3), "rrt_times_s": [round(t, 4) for t in times]}))
         bar.update(1)

@@ -40,13 +40,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..collision import CollisionWorld
 from ..config import PlsConfig
 from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha256, read_manifest
 from ..errors import ConfigError
 from ..planning import densify, plan, shaped_bounds
 from ..robot import Robot
-from .scene_families import detour_scene, line_blocked_inside, sample_reach_start_goal
+from .scene_families import sample_detour_pair
 
 log = logging.getLogger(__name__)
 
@@ -136,13 +135,11 @@ def make_request(index: int, pc: ProposalDatasetConfig, cfg: PlsConfig, robot: R
     for attempt in range(pc.max_attempts):
         scene_seed = pc.seed * 1_000_003 + index * 1000 + attempt
         rng = np.random.default_rng(scene_seed)
-        scene, slots_a, slots_b, kind = detour_scene(rng, robot)
-        world = CollisionWorld(robot, scene, cfg.collision)
-        sg = sample_reach_start_goal(rng, world, slots_a, slots_b, cfg.ik)
-        if sg is None:
+        drawn = sample_detour_pair(rng, robot, cfg.collision, cfg.ik)
+        if drawn is None:
             continue
-        start, goal = (sg.goal, sg.start) if rng.random() < 0.5 else (sg.start, sg.goal)
-        if line_blocked_inside(world, start, goal) < pc.min_line_blocked:
+        scene, world, start, goal, kind, blocked = drawn
+        if blocked < pc.min_line_blocked:
             continue
         feas = plan(world, start, goal, replace(label_cfg, time_limit_s=pc.feasibility_time_limit_s))
         if not feas.solved or feas.time_s < pc.min_rrt_s:

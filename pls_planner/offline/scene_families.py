@@ -334,3 +334,16 @@ def line_blocked_inside(world: CollisionWorld, start: np.ndarray, goal: np.ndarr
     u = np.linspace(0.5 - inner / 2, 0.5 + inner / 2, n)[:, None]
     qs = start[None] + u * (goal - start)[None]
     return float(1.0 - np.mean(world.valid_batch(qs)))
+
+
+def sample_detour_pair(rng: np.random.Generator, robot: Robot, collision_cfg, ik_cfg: IkConfig):
+    """A ``detour`` scene and a start/goal pair in it, in random order: ``(scene, world, start,
+    goal, kind, blocked)`` with ``blocked`` the :func:`line_blocked_inside` of the pair, or None
+    when no pair was found in the scene."""
+    scene, slots_a, slots_b, kind = detour_scene(rng, robot)
+    world = CollisionWorld(robot, scene, collision_cfg)
+    sg = sample_reach_start_goal(rng, world, slots_a, slots_b, ik_cfg)
+    if sg is None:
+        return None
+    start, goal = (sg.goal, sg.start) if rng.random() < 0.5 else (sg.start, sg.goal)
+    return scene, world, start, goal, kind, line_blocked_inside(world, start, goal)
