@@ -392,6 +392,60 @@ def test_training_data_concatenates_several_datasets(tiny_ds, tmp_path, robot):
         load_splits(f"{tiny_ds}:99", cfg, enc)
 
 
+def _as_proposal_dir(src: Path, out: Path) -> Path:
+    """The tiny dataset rewritten as a proposal-label directory: each request gets two reference
+    paths (its waypoints, and the same shifted by 0.1 rad), each label the proposal columns."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from pls_planner.offline import proposal_dataset as pd
+
+    req, lab = ds.read_dataset(src)
+    rows = req.to_pylist()
+    for r in rows:
+        path = [r["start"], *r["waypoints"], r["goal"]]
+        r["references"] = [path, [path[0], *[[v + 0.1 for v in w] for w in path[1:-1]], path[-1]]]
+    labels = [{**r, "source": "line", "line_free": False, "weight": 1.0} for r in lab.to_pylist()]
+    out.mkdir()
+    paths = [out / f"shard-00000.{t}.parquet" for t in ("requests", "labels")]
+    pq.write_table(pa.Table.from_pylist(rows, schema=pd.PROPOSAL_REQUEST_SCHEMA), paths[0])
+    pq.write_table(pa.Table.from_pylist(labels, schema=pd.PROPOSAL_LABEL_SCHEMA), paths[1])
+    manifest = {"schema_version": pd.SCHEMA_VERSION, "format": "pls-proposal-labels",
+                "config": {"label_time_limit_s": 0.3},
+                "shards": {"0": {"requests": len(rows), "labels": len(labels),
+                                 "files": {p.name: ds.file_sha256(p) for p in paths}}}}
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    return out
+
+
+def test_training_data_reads_a_proposal_label_directory(tiny_ds, tmp_path, robot):
+    """A proposal-label directory: its CVAE targets are every inner waypoint of every reference
+    path (no time filter), in both directions; its labels are censored at its own limit."""
+    import pyarrow.compute as pc
+
+    from pls_planner.learning.training.data import label_time_limit, load_splits
+
+    prop = _as_proposal_dir(tiny_ds, tmp_path / "prop")
+    assert label_time_limit(prop) == 0.3
+    cfg = tiny_config(train={"subgoal_max_time_s": 1e-9})  # the dataset's waypoints would all fail this filter
+    enc = VoxelEncoder(cfg.grid, robot.copy())
+    plain, props = load_splits(tiny_ds, cfg, enc), load_splits(prop, cfg, enc)
+    req, _ = ds.read_dataset(tiny_ds)
+    n_wp = {s: 0 for s in props}
+    for r in req.to_pylist():
+        n_wp[r["split"]] += 2 * len(r["waypoints"])
+    for s, d in props.items():
+        assert plain[s].n_targets == 0 and d.n_pairs == plain[s].n_pairs
+        assert d.n_targets == n_wp[s] and torch.equal(d.rev_x, d.sg_x)
+        assert not bool((d.censored & (d.times != 0.3)).any())
+    tr = props["train"]
+    if tr.n_targets:
+        first = req.filter(pc.equal(req["split"], "train")).to_pylist()[0]
+        k = len(first["waypoints"])
+        assert np.allclose(tr.sg_x[:k].numpy(), first["waypoints"], atol=1e-6)
+        assert np.allclose(tr.sg_x[k:2 * k].numpy(), np.asarray(first["waypoints"]) + 0.1, atol=1e-6)
+
+
 def test_model_samples_and_t95(model, tiny_ds):
     req, _ = ds.read_dataset(tiny_ds)
     row = req.to_pylist()[0]

@@ -8,6 +8,11 @@ and every labelled pair (kinds start, goal and sub) with its runs for the time e
 (III-C). Runs are padded to the longest run list with a mask; a failed run is right-censored
 at the dataset's ``label_time_limit_s`` (its time) and at its recorded count (its checks: a
 lower bound when the planner was stopped).
+
+A proposal-label directory (:mod:`pls_planner.offline.proposal_dataset`, several BIT* reference
+paths per request) reads the same way, except for its CVAE targets: every inner waypoint of every
+reference path, forwards and reversed. Its labels are the deployed proposals, not the waypoints,
+so no waypoint has its own time label to filter on.
 """
 
 from __future__ import annotations
@@ -70,12 +75,15 @@ class SplitData:
         return hashlib.sha256("\n".join(self.request_ids).encode()).hexdigest()[:16]
 
 
+PROPOSAL_FORMAT = "pls-proposal-labels"
+
+
 def label_time_limit(data_dir: str | Path) -> float:
     m = read_manifest(Path(data_dir))
     try:
-        return float(m["dataset_config"]["label_time_limit_s"])
+        return float(m["config" if m.get("format") == PROPOSAL_FORMAT else "dataset_config"]["label_time_limit_s"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"{data_dir}: manifest.json has no dataset_config.label_time_limit_s") from exc
+        raise ConfigError(f"{data_dir}: manifest.json has no label_time_limit_s") from exc
 
 
 def _pad(rows: list[list], fill: float, dtype) -> np.ndarray:
@@ -99,7 +107,8 @@ def subgoal_mask(times: np.ndarray, success: np.ndarray, mask: np.ndarray, max_t
 def read_verified(data_dir: str | Path, max_shards: int | None = None):
     """(requests, labels) tables of every shard of the manifest whose files match their sha256.
 
-    Like :func:`pls_planner.offline.dataset.read_dataset`, except that a shard whose checksum differs
+    Like :func:`pls_planner.offline.dataset.read_dataset` (or, for a proposal-label directory,
+    :func:`pls_planner.offline.proposal_dataset.read_proposals`), except that a shard whose checksum differs
     (a shard rewritten after the manifest named it, e.g. by a second generator on the same
     directory) is skipped with a warning instead of failing the whole read. Schema versions are
     checked as there. ``max_shards``: only the first N shards of the manifest (a fixed snapshot
@@ -109,13 +118,17 @@ def read_verified(data_dir: str | Path, max_shards: int | None = None):
     import pyarrow.parquet as pq
 
     from ...offline import dataset as ds
+    from ...offline import proposal_dataset as prop
 
     d = Path(data_dir)
     manifest = read_manifest(d)
     if not manifest:
         raise ConfigError(f"{d}: no {ds.MANIFEST}; not a dataset directory")
-    if manifest.get("schema_version") != ds.SCHEMA_VERSION:
-        raise ConfigError(f"{d}: schema version {manifest.get('schema_version')} != {ds.SCHEMA_VERSION}")
+    proposals = manifest.get("format") == PROPOSAL_FORMAT
+    version, schemas = ((prop.SCHEMA_VERSION, (prop.PROPOSAL_REQUEST_SCHEMA, prop.PROPOSAL_LABEL_SCHEMA)) if proposals
+                        else (ds.SCHEMA_VERSION, (ds.REQUEST_SCHEMA, ds.LABEL_SCHEMA)))
+    if manifest.get("schema_version") != version:
+        raise ConfigError(f"{d}: schema version {manifest.get('schema_version')} != {version}")
     reqs, labs, bad = [], [], []
     keys = sorted(manifest.get("shards", {}), key=int)
     if max_shards is not None:
@@ -128,15 +141,15 @@ def read_verified(data_dir: str | Path, max_shards: int | None = None):
         if not all(p.is_file() and hashlib.sha256(p.read_bytes()).hexdigest() == files.get(p.name) for p in paths):
             bad.append(int(key))
             continue
-        for path, schema, dest in zip(paths, (ds.REQUEST_SCHEMA, ds.LABEL_SCHEMA), (reqs, labs)):
+        for path, schema, dest in zip(paths, schemas, (reqs, labs)):
             table = pq.read_table(path)
             if not table.schema.remove_metadata().equals(schema.remove_metadata()):
-                raise ConfigError(f"{path}: columns differ from schema v{ds.SCHEMA_VERSION}")
+                raise ConfigError(f"{path}: columns differ from schema v{version}")
             dest.append(table)
     if bad:
         log.warning("%s: skipped %d shard(s) whose files differ from the manifest's sha256: %s", d, len(bad), bad[:20])
-    req = pa.concat_tables(reqs) if reqs else ds.REQUEST_SCHEMA.empty_table()
-    lab = pa.concat_tables(labs) if labs else ds.LABEL_SCHEMA.empty_table()
+    req = pa.concat_tables(reqs) if reqs else schemas[0].empty_table()
+    lab = pa.concat_tables(labs) if labs else schemas[1].empty_table()
     return req, lab
 
 
@@ -238,23 +251,36 @@ def _split(split: str, req, lab, limit: float, cfg: LearningConfig, encoder: Vox
     censored = mask & ~success
     times = np.where(censored, limit, times)
 
-    # CVAE targets: waypoints whose start -> waypoint label passes the time filter (III-B)
-    keep = subgoal_mask(np.array(times), success, mask, cfg.train.subgoal_max_time_s, cfg.train.subgoal_time_quantile)
-    # and, for the reversed request (goal -> start), waypoints whose goal -> waypoint label passes
-    ok = {(r["kind"], r["request_id"], r["to_index"]) for r, k in zip(labels, keep) if k}
     sg_req, sg_x, rev_req, rev_x, n_wp = [], [], [], [], 0
-    for i, r in enumerate(rows):
-        for j, w in enumerate(r["waypoints"]):
-            n_wp += 1
-            if ("start", r["request_id"], j) in ok:
-                sg_req.append(i)
-                sg_x.append(w)
-            if ("goal", r["request_id"], j) in ok:
-                rev_req.append(i)
-                rev_x.append(w)
-    log.info("split %s: %d requests, %d labelled pairs, %d of %d waypoints pass the %.3g s filter (q=%.2f)",
-             split, len(rows), len(labels), len(sg_x), n_wp, cfg.train.subgoal_max_time_s,
-             cfg.train.subgoal_time_quantile)
+    if rows and "references" in rows[0]:
+        # proposal labels: every inner waypoint of every reference path, both directions
+        for i, r in enumerate(rows):
+            for path in r["references"]:
+                inner = path[1:-1]
+                n_wp += len(inner)
+                sg_req += [i] * len(inner)
+                sg_x += inner
+        rev_req, rev_x = list(sg_req), list(sg_x)
+        log.info("split %s: %d requests, %d labelled pairs, %d reference-path waypoints", split, len(rows),
+                 len(labels), len(sg_x))
+    else:
+        # CVAE targets: waypoints whose start -> waypoint label passes the time filter (III-B)
+        keep = subgoal_mask(np.array(times), success, mask, cfg.train.subgoal_max_time_s,
+                            cfg.train.subgoal_time_quantile)
+        # and, for the reversed request (goal -> start), waypoints whose goal -> waypoint label passes
+        ok = {(r["kind"], r["request_id"], r["to_index"]) for r, k in zip(labels, keep) if k}
+        for i, r in enumerate(rows):
+            for j, w in enumerate(r["waypoints"]):
+                n_wp += 1
+                if ("start", r["request_id"], j) in ok:
+                    sg_req.append(i)
+                    sg_x.append(w)
+                if ("goal", r["request_id"], j) in ok:
+                    rev_req.append(i)
+                    rev_x.append(w)
+        log.info("split %s: %d requests, %d labelled pairs, %d of %d waypoints pass the %.3g s filter (q=%.2f)",
+                 split, len(rows), len(labels), len(sg_x), n_wp, cfg.train.subgoal_max_time_s,
+                 cfg.train.subgoal_time_quantile)
     f32 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
     return SplitData(
         name=split, request_ids=ids, voxels=torch.from_numpy(vox), starts=f32(starts), goals=f32(goals),
