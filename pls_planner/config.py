@@ -170,6 +170,9 @@ class SubgoalConfig:
     batch_size: int = param(64, "CVAE candidates generated per trial.", low=1, high=100000)
     max_trials: int = param(10, "Generation trials per problem (the paper's limit).", low=1, high=100000)
     direct_to_goal: bool = param(True, "Plan straight to the goal when its predicted t95 fits t_d.")
+    direct_attempt_s: float = param(0.0, "Before the model is asked, each step plans range-shaped straight to the "
+                                         "goal for up to this long; when that succeeds the step needs no inference "
+                                         "(beyond the paper; 0: off; the -D variants use t_d when 0).", unit="s", low=0.0, high=60.0)
     subgoal_time_limit_s: float = param(0.1, "RRTConnect's budget for one subgoal or goal plan; a plan past it is "
                                              "in the heavy tail and another subgoal is tried.", unit="s", low=1e-6,
                                         high=60.0)

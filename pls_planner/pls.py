@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -49,7 +49,8 @@ class Variant:
     smallest predicted median current->candidate plus candidate->goal time; ``Line-S`` is the
     no-network baseline (straight-line proposals, distance-only times, goal-oriented selection;
     :mod:`pls_planner.offline.line_baseline`). ``proposer``: which proposal/estimate source the variant
-    uses ("model": the learned model; "line": the baseline)."""
+    uses ("model": the learned model; "line": the baseline). The suffix D (``direct_attempt``):
+    each step first plans straight to the goal for ``pls.direct_attempt_s`` (t_d when that is 0)."""
 
     name: str
     selection: Selection | None  # None: plain RRTConnect to the goal
@@ -57,12 +58,14 @@ class Variant:
     shaping: bool = True
     line_check: bool = False  # V (ours): straight segments to the goal and the best candidates before RRTConnect
     proposer: str = "model"  # "model" | "line"
+    direct_attempt: bool = False  # D (ours): each step plans straight to the goal before the model is asked
 
     @staticmethod
     def parse(name: str) -> "Variant":
         n = name.strip()
-        if n.endswith("-V") and n[:-2].lower() not in ("rrtconnect", "rrtconnect-s"):
-            return replace(Variant.parse(n[:-2]), name=n, line_check=True)
+        for suffix, flag in (("-V", "line_check"), ("-D", "direct_attempt")):
+            if n.endswith(suffix) and n[:-2].lower() not in ("rrtconnect", "rrtconnect-s"):
+                return replace(Variant.parse(n[:-2]), name=n, **{flag: True})
         if n.lower() == "rrtconnect":
             return Variant("RRTConnect", None, shaping=False)
         if n.lower() == "rrtconnect-s":  # range-shaped RRTConnect straight to the goal (ablation)
@@ -75,7 +78,7 @@ class Variant:
         if len(parts) not in (2, 3) or parts[0] not in ("B", "G", "T") or parts[1] not in ("L", "N") or (
                 len(parts) == 3 and parts[2] != "S"):
             raise ValueError(f"unknown variant {name!r}; use RRTConnect, RRTConnect-S, Line-S, Random or "
-                             "B|G|T-L|N[-S][-V], e.g. G-L-S")
+                             "B|G|T-L|N[-S][-V][-D], e.g. G-L-S")
         sel = {"B": Selection.BEST_EFFORT, "G": Selection.GOAL_ORIENTED, "T": Selection.TOTAL_TIME}[parts[0]]
         return Variant(n, sel, "lognormal" if parts[1] == "L" else "normal", len(parts) == 3)
 
@@ -151,14 +154,27 @@ class PlsResult:
         return path_length(self.path)
 
 
-@dataclass
 class Context:
-    """Per-scene state: the collision world, the environment embedding and what computing it
-    took [s] (counted once in every rollout that uses this context)."""
+    """Per-scene state: the collision world and the environment embedding, computed by
+    ``encode(scene)`` when first asked for; ``encode_s``: what computing it took [s] (0 until
+    then; counted once in every rollout that uses the model)."""
 
-    world: CollisionWorld
-    embedding: Any
-    encode_s: float = 0.0
+    def __init__(self, world: CollisionWorld, scene: Scene, encode: Callable[[Scene], Any]):
+        self.world = world
+        self.scene = scene
+        self._encode = encode
+        self._embedding: Any = None
+        self.encoded = False
+        self.encode_s = 0.0
+
+    @property
+    def embedding(self) -> Any:
+        if not self.encoded:
+            t0 = time.perf_counter()
+            self._embedding = self._encode(self.scene)
+            self.encode_s = time.perf_counter() - t0
+            self.encoded = True
+        return self._embedding
 
 
 class PlsPlanner:
@@ -174,9 +190,7 @@ class PlsPlanner:
 
     def context(self, scene: Scene, world: CollisionWorld | None = None) -> Context:
         w = world if world is not None else CollisionWorld(self.robot, scene, self.cfg.collision)
-        t0 = time.perf_counter()
-        emb = self.model.encode(scene)
-        return Context(w, emb, time.perf_counter() - t0)
+        return Context(w, scene, self.model.encode)
 
     def plan_to(self, ctx: Context, current: np.ndarray, target: np.ndarray, shaping: bool,
                 time_limit_s: float, fallback_full_range: bool = False, shaped_for_s: float | None = None) -> PlanResult:
@@ -214,12 +228,31 @@ class PlsPlanner:
         and then to up to ``pls.line_check_candidates`` collision-free candidates, in the
         selection's order of preference, are checked first; the first free one is the step's
         path. Those checks are planning work: their time and checks count in the step's plan,
-        also when none is free and RRTConnect plans to the selected candidate."""
+        also when none is free and RRTConnect plans to the selected candidate.
+
+        With the variant's ``direct_attempt`` (beyond the paper; the config's when
+        ``pls.direct_attempt_s`` > 0) the step first plans straight to the goal for up to
+        ``pls.direct_attempt_s`` (t_d when 0), before the model is asked anything: a solved attempt is a goal
+        step without inference; a failed one is planning work of this step, which then goes on as
+        without it (to the goal when its t95 fits, else to a subgoal)."""
         p = pcfg or self.cfg.pls
         limit_s = p.subgoal_time_limit_s if time_limit_s is None else float(time_limit_s)
         v = variant or self.config_variant(p)
         cur = np.asarray(current, dtype=float)
         g = np.asarray(goal, dtype=float)
+        first: PlanResult | None = None
+        if allow_direct and v.direct_attempt:
+            first = self.plan_to(ctx, cur, g, v.shaping, min(p.direct_attempt_s or p.t_d_s, limit_s))
+            if first.solved:
+                return Step("goal", g, np.nan, np.nan, True, 1, 1, 0.0, first)
+            limit_s = max(limit_s - first.time_s, 1e-3)
+        st = self._model_step(ctx, cur, g, rng, v, p, allow_direct, avoid, limit_s)
+        return st if first is None else replace(st, plan=_added(st.plan, first))
+
+    def _model_step(self, ctx: Context, cur: np.ndarray, g: np.ndarray, rng: np.random.Generator, v: Variant,
+                    p: SubgoalConfig, allow_direct: bool, avoid: Sequence[np.ndarray], limit_s: float) -> Step:
+        """:meth:`step` once the model is asked: the goal when its t95 fits, else a subgoal."""
+        ctx.embedding  # encoded here on first use; its time is the context's encode_s, not this step's
         t0 = time.perf_counter()
         t_goal = float(self.model.t95(ctx.embedding, cur[None], g[None], v.distribution, p.confidence, p.conformal)[0])
         if allow_direct and p.direct_to_goal and t_goal <= p.t_d_s:
@@ -283,7 +316,8 @@ class PlsPlanner:
     def config_variant(self, p: SubgoalConfig | None = None) -> Variant:
         """The variant the config describes (what the node runs)."""
         p = p or self.cfg.pls
-        return Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled, p.line_check)
+        return Variant("config", Selection(p.selection), p.distribution, self.cfg.range_shaping.enabled, p.line_check,
+                       direct_attempt=p.direct_attempt_s > 0)
 
     def solve(self, problem: Problem, rng: np.random.Generator, variant: Variant | None = None,
               ctx: Context | None = None) -> PlsResult:
@@ -348,12 +382,13 @@ class PlsPlanner:
                 path.extend(res.path[1:])
                 reached = True
         raw = np.array(path)
+        enc = ctx.encode_s if any(s.inference_s > 0 for s in steps) else 0.0  # the model was asked
         if not (reached and p.shortcut_path):
-            return PlsResult(reached, tuple(steps), raw, trials, time.perf_counter() - t0, encode_s=ctx.encode_s)
+            return PlsResult(reached, tuple(steps), raw, trials, time.perf_counter() - t0, encode_s=enc)
         ts = time.perf_counter()
         short = skip_vertices(ctx.world, raw, self.cfg.planning.resolution_rad)
         return PlsResult(reached, tuple(steps), short, trials, time.perf_counter() - t0, raw,
-                         time.perf_counter() - ts, encode_s=ctx.encode_s)
+                         time.perf_counter() - ts, encode_s=enc)
 
 
 def subgoal_time_limit(p: SubgoalConfig, t95_s: float, limit_s: float | None = None) -> float:
@@ -410,3 +445,9 @@ class _LineChecks:
             return res
         return replace(res, time_s=res.time_s + self.time_s, checks=res.checks + self.checks,
                        motions=res.motions + self.motions, planner=f"line+{res.planner}" if res.planner else "line")
+
+
+def _added(res: PlanResult, before: PlanResult) -> PlanResult:
+    """``res`` with the time, checks and motions of the failed plan ``before`` it added."""
+    return replace(res, time_s=res.time_s + before.time_s, checks=res.checks + before.checks,
+                   motions=res.motions + before.motions, planner=f"direct+{res.planner}")

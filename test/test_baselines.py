@@ -106,11 +106,12 @@ def test_models_evaluate_on_held_out_problems_writes_the_figures(tmp_path):
     one = tmp_path / "one.jsonl"
     one.write_text("".join(src.read_text().splitlines(keepends=True)[:2]))
     out = tmp_path / "m.json"
-    assert main(["models", "evaluate", "--problems", str(one), "--model", "models/pls_v0", "--measured", "3",
-                 "--runs", "1", "--candidates", "16", "--json", str(out)]) == 0
+    assert main(["models", "evaluate", "--problems", str(one), "--model", "models/pls_v0", "--measured", "4",
+                 "--runs", "2", "--candidates", "16", "--json", str(out)]) == 0
     r = json.loads(out.read_text())
     for k in ("cvae_nearest_waypoint_rad", "line_nearest_waypoint_rad", "env_swap_shift_rad", "active_latent_dims",
               "spearman_within_request", "spearman_distance_within_request", "t95_coverage_deployed"):
         assert k in r
     assert r["problems"] == 2 and 0 <= r["active_latent_dims"] <= 8 and r["env_swap_shift_rad"] >= 0
-    assert 0.0 <= r["t95_coverage_deployed"] <= 1.0 and r["deployed_runs"] >= 3
+    assert 0.0 <= r["t95_coverage_deployed"] <= 1.0 and r["deployed_runs"] >= 6
+    assert "spearman_retest_within_request" in r and "spearman_ceiling_within_request" in r

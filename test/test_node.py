@@ -793,6 +793,28 @@ def test_node_without_a_model_falls_back_to_rrtconnect(ros, tmp_path):
             node.destroy_node()
 
 
+def test_node_loads_the_geometry_model_and_reaches_a_goal_with_it(ros, stack):
+    """``pls.model_dir`` may name a geometry model (``load_any``); the node plans with it over DDS,
+    direct attempt and total-time selection on."""
+    from rclpy.parameter import Parameter
+
+    from pls_planner.config import share_dir
+    from pls_planner.learning.geometry_runtime import GeometryModel, load_any
+    from pls_planner.ros.node import PlsPlannerNode
+
+    geo = str(share_dir() / "models" / "pls_geo")
+    node = PlsPlannerNode(parameter_overrides=[Parameter("pls.model_dir", value=geo),
+                                               Parameter("node.model_fallback", value=False)], context=ros.context)
+    try:
+        assert isinstance(node.core.model, GeometryModel) and node.core.pls is not None
+    finally:
+        node.destroy_node()
+    s = stack(model=load_any(geo), overrides=[("pls.selection", "total_time"), ("pls.direct_attempt_s", 0.02)])
+    t0 = s.send_joint_goal(sc.G_GOAL)
+    assert s.ros.wait_for(lambda: s.succeeded_since(t0), 15.0), [d.message for _t, d in s.diags_since(t0)][-5:]
+    assert len(s.traj.since(t0)) >= 1
+
+
 def test_node_pls_mode_plans_through_a_subgoal(stack):
     s = stack(model=FakeModel(), overrides=[("node.seed", 3)])
     t0 = s.send_joint_goal(sc.G_GOAL)

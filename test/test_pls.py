@@ -329,3 +329,32 @@ def test_stored_reference_is_used_by_eval(tmp_path):
     assert g["raw_path_length_rad"] >= summary["variants"]["G-L-S"]["table2"]["path_length_rad"] - 1e-9
     assert sum(g["path_time_breakdown_s"].values()) == pytest.approx(summary["variants"]["G-L-S"]["table2"]["path_time_s"])
     assert "stored in the problem file" in (out / "tables.md").read_text()
+
+
+def test_direct_attempt_skips_the_model_when_it_solves_and_counts_its_time_when_not(robot, model):
+    """``pls.direct_attempt_s``: an easy goal is reached by the attempt alone, with no inference
+    and no scene encoding; on a hard problem the failed attempt's time is part of the step that
+    goes on to a subgoal, and the rollout still reaches the goal."""
+    from dataclasses import replace
+
+    from pls_planner.scene import Scene
+
+    cfg = load_config()
+    easy = replace(cfg, pls=replace(cfg.pls, direct_attempt_s=0.5))
+    planner = PlsPlanner(robot, model, easy)
+    ctx = planner.context(Scene())
+    a = np.array([1.2, -1.2, 1.2, -1.57, -1.57, 0.0])
+    b = np.array([-1.2, -1.2, 1.2, -1.57, -1.57, 0.0])
+    assert planner.config_variant().direct_attempt and Variant.parse("Line-S-D").proposer == "line"
+    st = planner.step(ctx, a, b, np.random.default_rng(0), Variant.parse("T-L-S-D"))
+    assert st.kind == "goal" and st.solved and st.inference_s == 0.0 and not ctx.encoded
+    prob = load_problems(HARD)[0][0]
+    short = replace(cfg, pls=replace(cfg.pls, direct_attempt_s=1e-4))  # too short to solve a hard problem
+    planner = PlsPlanner(robot, model, short)
+    ctx = planner.context(prob.scene)
+    st = planner.step(ctx, prob.start, prob.goal, np.random.default_rng(1), Variant.parse("G-L-S-D"))
+    assert st.kind == "subgoal" and st.plan.planner.startswith("direct+") and st.inference_s > 0
+    assert ctx.encoded and ctx.encode_s > 0
+    res = planner.solve(prob, np.random.default_rng(2), Variant.parse("G-L-S-D"), ctx)
+    assert res.reached_goal and res.encode_s == ctx.encode_s
+    assert not Variant.parse("G-L-S").direct_attempt and Variant.parse("G-L-S-V-D").line_check

@@ -102,17 +102,18 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 def load_model(cfg: Any, logger: Any, fallback: bool = True) -> Any:
-    """The SubgoalModel of ``cfg.pls.model_dir``. When it is missing, corrupt or for another
+    """The model of ``cfg.pls.model_dir`` (either kind: :func:`learning.geometry_runtime.load_any`).
+    When it is missing, corrupt or for another
     robot: None with a WARN (``fallback``: plain range-shaped RRTConnect), else
     :class:`ModelFileError` naming the directory and the reason."""
     path = resolve_model_dir(cfg.pls.model_dir)
     try:
         if not path.exists():
             raise ModelFileError(f"PLS model {path}: no such directory")
-        from ..learning.inference import SubgoalModel
+        from ..learning.geometry_runtime import load_any
 
         try:
-            return SubgoalModel.load(path)
+            return load_any(path)
         except ModelFileError:
             raise
         except (PlsError, OSError, RuntimeError, ValueError) as exc:

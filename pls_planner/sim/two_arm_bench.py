@@ -28,7 +28,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import PlsConfig, read_parameters, share_dir
+from ..config import PlsConfig, read_parameters, resolve_model_dir
 from ..robot import Robot
 from .closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
 from ..replan.cycle import PlannerCore
@@ -49,10 +49,9 @@ def node_settings(config: str | None = None) -> NodeSettings:
 
 
 def load_model(cfg: PlsConfig) -> Any:
-    from ..learning.inference import SubgoalModel
+    from ..learning.geometry_runtime import load_any
 
-    p = Path(cfg.pls.model_dir)
-    return SubgoalModel.load(p if p.is_absolute() or p.exists() else share_dir() / p)
+    return load_any(resolve_model_dir(cfg.pls.model_dir))
 
 
 def run_scenario(scn: sc.TwoArmScenario, robot: Robot, cfg: PlsConfig, settings: NodeSettings, model: Any,

@@ -20,7 +20,12 @@ Per held-out problem (its scene, start and goal):
   time (a failed run counts as ``time_limit_s``), per problem, averaged;
   ``spearman_distance_within_request``: the same for the joint-space distance;
   ``t95_coverage_deployed``: the fraction of those runs that finish within the predicted t95 (a
-  failed run is not covered).
+  failed run is not covered);
+- how well the measurement itself ranks (``runs`` >= 2): ``spearman_retest_within_request`` is
+  Spearman's rho between the mean time of the even-numbered runs and of the odd-numbered runs of
+  the same candidates, per problem, averaged; ``spearman_ceiling_within_request`` is
+  sqrt(2r / (1 + r)) of it (Spearman-Brown for the mean of all runs): about the best rho any
+  predictor can reach against a measured mean this noisy.
 """
 
 from __future__ import annotations
@@ -100,7 +105,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
     embs = [model.encode(pr.scene) for pr in problems]
     base_embs = [sm.encode(pr.scene) for pr in problems] if sm is not None and sm is not model else embs
     near_cvae, near_prop, near_line, swap, kls = [], [], [], [], []
-    rho, rho_d, covered = [], [], []
+    rho, rho_d, covered, retest = [], [], [], []
     it = range(len(problems))
     if progress:
         from tqdm import tqdm
@@ -138,23 +143,25 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
         if len(pick) >= 3:
             c = cands[pick]
             t95 = model.t95(embs[i], np.repeat(s[None], len(c), 0), c, p.distribution, p.confidence, p.conformal)
-            mean_t = []
+            times = np.zeros((len(c), runs))
             for k, q in enumerate(c):
-                ts = []
-                for _ in range(runs):
+                for j in range(runs):
                     r = plan(world, s, q, pcfg, shaping=shaping, time_limit_s=time_limit_s)
-                    ts.append(r.time_s if r.solved else time_limit_s)
+                    times[k, j] = r.time_s if r.solved else time_limit_s
                     covered.append(bool(r.solved and r.time_s <= t95[k]))
-                mean_t.append(float(np.mean(ts)))
-            mean_t = np.asarray(mean_t)
+            mean_t = times.mean(axis=1)
             rho.append(_spearman(t95, mean_t))
             rho_d.append(_spearman(np.linalg.norm(c - s, axis=1), mean_t))
+            if runs >= 2:
+                retest.append(_spearman(times[:, 0::2].mean(axis=1), times[:, 1::2].mean(axis=1)))
 
     def m(x):
         x = [v for v in x if v is not None and np.isfinite(v)]
         return float(np.mean(x)) if x else math.nan
 
     kl = np.mean(kls, axis=0) if kls else np.zeros(0)
+    r_half = m(retest)
+    ceiling = math.sqrt(2 * r_half / (1 + r_half)) if np.isfinite(r_half) and r_half > 0 else math.nan
     return {"problems": len(problems), "samples": n, "measured_per_problem": measured, "runs": runs,
             "time_limit_s": time_limit_s, "confidence": p.confidence, "range_shaping": bool(shaping),
             "cvae_nearest_waypoint_rad": m(near_cvae) if sm is not None else None,
@@ -164,6 +171,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
             "active_latent_dims": int(np.sum(kl > 0.1)) if sm is not None else None,
             "kl_per_latent_dim": [round(float(v), 4) for v in kl],
             "spearman_within_request": m(rho), "spearman_distance_within_request": m(rho_d),
+            "spearman_retest_within_request": r_half, "spearman_ceiling_within_request": ceiling,
             "t95_coverage_deployed": float(np.mean(covered)) if covered else math.nan,
             "deployed_runs": len(covered)}
 
@@ -171,7 +179,8 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
 def format_model_metrics(r: dict[str, Any]) -> str:
     keys = ("cvae_nearest_waypoint_rad", "proposal_nearest_waypoint_rad", "line_nearest_waypoint_rad",
             "env_swap_shift_rad", "active_latent_dims", "spearman_within_request",
-            "spearman_distance_within_request", "t95_coverage_deployed")
+            "spearman_distance_within_request", "spearman_retest_within_request", "spearman_ceiling_within_request",
+            "t95_coverage_deployed")
     lines = [f"{r['problems']} held-out problems, {r['samples']} samples, {r['measured_per_problem']} measured "
              f"candidates x {r['runs']} runs ({r['time_limit_s']:g} s limit)"]
     for k in keys:
