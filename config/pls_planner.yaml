@@ -58,7 +58,7 @@
       subgoal_limit_t95_factor: 0.0  # A subgoal plan's budget is this many times its predicted t95, within [subgoal_limit_min_s, subgoal_time_limit_s] (0: subgoal_time_limit_s).
       subgoal_limit_min_s: 0.02  # The least budget of a subgoal plan under subgoal_limit_t95_factor. [s]
       avoid_failed_rad: 0.0  # Candidates this near a subgoal that failed from the same state are not chosen again (0: off). [rad]
-      shortcut_path: true  # A whole planned problem (pls eval, PlsPlanner.solve) is shortened by greedy vertex skipping; the time counts in the path time.
+      shortcut_path: true  # A whole problem planned through subgoals (pls eval, PlsPlanner.solve) is shortened by greedy vertex skipping; the time counts in the path time.
       line_check: false  # Before RRTConnect, try the straight segments to the goal and to the best candidates (the -V variants).
       line_check_candidates: 16  # Candidates whose straight segment from the current state is checked, best first.
       inference_threads: 1  # Intra-op threads of the model backend (onnxruntime or torch); 0: the backend's default.

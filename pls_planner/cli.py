@@ -270,7 +270,7 @@ def _cmd_models(args) -> int:
         cfg = load_config(args.config)
         r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
-                dataset_weight=args.dataset_weight)
+                dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on)
         print(json.dumps(r, indent=1))
         return 0
     if args.what == "fit-distance":
@@ -399,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=COUNT, default=60)
     p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "
                    "labels (proposal labels carry their own)")
+    p.add_argument("--calibrate-on", choices=["all", "proposals"], default="all",
+                   help="train-geometry: the validation runs the conformal correction is fitted on (proposals: only "
+                   "those of proposal-label directories, the candidates deployed PLS produces)")
     p.add_argument("--out", help="fit-distance, train-geometry: output")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")

@@ -194,8 +194,8 @@ class SubgoalConfig:
                                        unit="s", low=1e-6, high=60.0)
     avoid_failed_rad: float = param(0.0, "Candidates this near a subgoal that failed from the same state are not "
                                          "chosen again (0: off).", unit="rad", low=0.0, high=10.0)
-    shortcut_path: bool = param(True, "A whole planned problem (pls eval, PlsPlanner.solve) is shortened by greedy "
-                                      "vertex skipping; the time counts in the path time.")
+    shortcut_path: bool = param(True, "A whole problem planned through subgoals (pls eval, PlsPlanner.solve) is "
+                                      "shortened by greedy vertex skipping; the time counts in the path time.")
     line_check: bool = param(False, "Before RRTConnect, try the straight segments to the goal and to the best "
                                     "candidates (the -V variants).")
     line_check_candidates: int = param(16, "Candidates whose straight segment from the current state is checked, "

@@ -330,8 +330,9 @@ class PlsPlanner:
         ``pls.fallback_after_failures`` failed plans in a row, full-range RRTConnect plans from
         where the rollout stands to the goal; its time counts in the path time. When the trials
         ran out (not after failures), ``pls.final_fallback_shaped_s`` > 0 plans range-shaped
-        for that long first. With ``pls.shortcut_path`` the reached path is shortened
-        (:func:`planning.skip_vertices`), and that time counts too."""
+        for that long first. With ``pls.shortcut_path`` a path reached through subgoals is
+        shortened (:func:`planning.skip_vertices`), and that time counts too; a path of one plan
+        is left as RRTConnect returned it."""
         t0 = time.perf_counter()
         ctx = ctx or self.context(problem.scene)
         p = self.cfg.pls
@@ -383,7 +384,8 @@ class PlsPlanner:
                 reached = True
         raw = np.array(path)
         enc = ctx.encode_s if any(s.inference_s > 0 for s in steps) else 0.0  # the model was asked
-        if not (reached and p.shortcut_path):
+        through_subgoals = sum(s.solved for s in steps) > 1  # one plan's path is RRTConnect's own
+        if not (reached and p.shortcut_path and through_subgoals):
             return PlsResult(reached, tuple(steps), raw, trials, time.perf_counter() - t0, encode_s=enc)
         ts = time.perf_counter()
         short = skip_vertices(ctx.world, raw, self.cfg.planning.resolution_rad)

@@ -181,3 +181,26 @@ def test_the_shipped_geometry_model_runs_without_torch_or_scipy(tmp_path):
                          env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=120)
     assert "OK (16, 6) True True" in out.stdout, out.stderr[-2000:]
     assert "RUNTIME_ONLY_LEAKS []" in out.stdout
+
+
+def test_conformal_correction_on_the_proposal_labels_only(robot):
+    """``--calibrate-on proposals`` fits the conformal quantiles on the proposal labels' validation
+    runs alone: slower runs there give a larger z than all runs together."""
+    from pls_planner.learning.training.train_geometry import PairData, calibrate
+
+    net = GeometryEstimator(robot, hidden=(8,), sigma_min=0.05)
+    n, r = 400, 4
+    rng = np.random.default_rng(0)
+    feat = rng.normal(size=(n, net.feat_loc.numel())).astype(np.float32)
+    proposal = np.arange(n) < n // 2
+    with torch.no_grad():
+        mu, sigma = net.head(torch.from_numpy(feat))
+    log_t = (mu.numpy()[:, None] + sigma.numpy()[:, None] * rng.normal(size=(n, r))).astype(np.float32)
+    log_t[proposal] += 1.0  # the deployed candidates are slower than predicted
+    data = PairData(feat, log_t, np.ones((n, r), bool), np.ones((n, r), bool), np.zeros(n, np.float32),
+                    np.ones(n, np.float32), np.arange(n), proposal)
+    k = LEVELS.index(0.95)
+    z_all, z_prop = calibrate(net, data)["z"][k], calibrate(net, data, "proposals")["z"][k]
+    assert z_prop > z_all
+    with pytest.raises(ValueError):
+        calibrate(net, data, "nowhere")

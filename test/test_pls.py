@@ -348,6 +348,12 @@ def test_direct_attempt_skips_the_model_when_it_solves_and_counts_its_time_when_
     assert planner.config_variant().direct_attempt and Variant.parse("Line-S-D").proposer == "line"
     st = planner.step(ctx, a, b, np.random.default_rng(0), Variant.parse("T-L-S-D"))
     assert st.kind == "goal" and st.solved and st.inference_s == 0.0 and not ctx.encoded
+    from pls_planner.scene import Problem
+
+    res = planner.solve(Problem("easy", Scene(), tuple(a), tuple(b)), np.random.default_rng(0),
+                        Variant.parse("T-L-S-D"), ctx)
+    assert res.reached_goal and len(res.steps) == 1 and res.inference_s == 0.0 and not ctx.encoded
+    assert res.raw_path is None and res.shortcut_time_s == 0.0  # one plan: RRTConnect's own path, not shortened
     prob = load_problems(HARD)[0][0]
     short = replace(cfg, pls=replace(cfg.pls, direct_attempt_s=1e-4))  # too short to solve a hard problem
     planner = PlsPlanner(robot, model, short)

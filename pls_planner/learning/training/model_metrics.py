@@ -18,6 +18,7 @@ Per held-out problem (its scene, start and goal):
   planned ``runs`` times from the start with the deployed range shaping and ``time_limit_s``;
   ``spearman_within_request``: Spearman's rho between the predicted t95 and the mean measured
   time (a failed run counts as ``time_limit_s``), per problem, averaged;
+  ``spearman_median_within_request``: the same for the predicted median;
   ``spearman_distance_within_request``: the same for the joint-space distance;
   ``t95_coverage_deployed``: the fraction of those runs that finish within the predicted t95 (a
   failed run is not covered);
@@ -105,7 +106,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
     embs = [model.encode(pr.scene) for pr in problems]
     base_embs = [sm.encode(pr.scene) for pr in problems] if sm is not None and sm is not model else embs
     near_cvae, near_prop, near_line, swap, kls = [], [], [], [], []
-    rho, rho_d, covered, retest = [], [], [], []
+    rho, rho_50, rho_d, covered, retest = [], [], [], [], []
     it = range(len(problems))
     if progress:
         from tqdm import tqdm
@@ -143,6 +144,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
         if len(pick) >= 3:
             c = cands[pick]
             t95 = model.t95(embs[i], np.repeat(s[None], len(c), 0), c, p.distribution, p.confidence, p.conformal)
+            t50 = model.t95(embs[i], np.repeat(s[None], len(c), 0), c, p.distribution, 0.5, p.conformal)
             times = np.zeros((len(c), runs))
             for k, q in enumerate(c):
                 for j in range(runs):
@@ -151,6 +153,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
                     covered.append(bool(r.solved and r.time_s <= t95[k]))
             mean_t = times.mean(axis=1)
             rho.append(_spearman(t95, mean_t))
+            rho_50.append(_spearman(t50, mean_t))
             rho_d.append(_spearman(np.linalg.norm(c - s, axis=1), mean_t))
             if runs >= 2:
                 retest.append(_spearman(times[:, 0::2].mean(axis=1), times[:, 1::2].mean(axis=1)))
@@ -170,7 +173,8 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
             "env_swap_shift_rad": m(swap) if sm is not None else None,
             "active_latent_dims": int(np.sum(kl > 0.1)) if sm is not None else None,
             "kl_per_latent_dim": [round(float(v), 4) for v in kl],
-            "spearman_within_request": m(rho), "spearman_distance_within_request": m(rho_d),
+            "spearman_within_request": m(rho), "spearman_median_within_request": m(rho_50),
+            "spearman_distance_within_request": m(rho_d),
             "spearman_retest_within_request": r_half, "spearman_ceiling_within_request": ceiling,
             "t95_coverage_deployed": float(np.mean(covered)) if covered else math.nan,
             "deployed_runs": len(covered)}
@@ -179,7 +183,7 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
 def format_model_metrics(r: dict[str, Any]) -> str:
     keys = ("cvae_nearest_waypoint_rad", "proposal_nearest_waypoint_rad", "line_nearest_waypoint_rad",
             "env_swap_shift_rad", "active_latent_dims", "spearman_within_request",
-            "spearman_distance_within_request", "spearman_retest_within_request", "spearman_ceiling_within_request",
+            "spearman_median_within_request", "spearman_distance_within_request", "spearman_retest_within_request", "spearman_ceiling_within_request",
             "t95_coverage_deployed")
     lines = [f"{r['problems']} held-out problems, {r['samples']} samples, {r['measured_per_problem']} measured "
              f"candidates x {r['runs']} runs ({r['time_limit_s']:g} s limit)"]

@@ -42,6 +42,7 @@ class PairData:
     log_limit: np.ndarray  # (N,) float32
     weight: np.ndarray  # (N,) float32
     request: np.ndarray  # (N,) int: request index (for within-request figures)
+    proposal: np.ndarray  # (N,) bool: from a proposal-label directory (the deployed candidates)
 
 
 def _read(d: Path, split: str):
@@ -61,7 +62,7 @@ def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, 
                 max_requests: Sequence[int | None] | None = None, dataset_weight: float = 0.5,
                 seed: int = 0) -> PairData:
     grid = DistanceGrid(FINE_GRID, robot.copy())
-    feats, lts, sol, msk, lim, wts, rq = [], [], [], [], [], [], []
+    feats, lts, sol, msk, lim, wts, rq, prop = [], [], [], [], [], [], [], []
     rng = np.random.default_rng(seed)
     r_base = 0
     for di, d in enumerate(dirs):
@@ -102,9 +103,11 @@ def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, 
             lim.append(np.full(len(rows), math.log(limit), np.float32))
             wts.append(w_all[rows] if w_all is not None else np.full(len(rows), dataset_weight, np.float32))
             rq.append(np.full(len(rows), r_base + ri))
+            prop.append(np.full(len(rows), proposals))
         r_base += len(order)
     return PairData(np.concatenate(feats).astype(np.float32), np.stack(lts), np.stack(sol), np.stack(msk),
-                    np.concatenate(lim), np.concatenate(wts).astype(np.float32), np.concatenate(rq))
+                    np.concatenate(lim), np.concatenate(wts).astype(np.float32), np.concatenate(rq),
+                    np.concatenate(prop))
 
 
 def _loss(net, feat, lt, sol, msk, lim, w):
@@ -157,18 +160,28 @@ def train_geometry(train: PairData, val: PairData, net: GeometryEstimator, *, ep
             "history": history}
 
 
-def calibrate(net: GeometryEstimator, val: PairData) -> dict:
+CALIBRATE_ON = ("all", "proposals")
+
+
+def calibrate(net: GeometryEstimator, val: PairData, on: str = "all") -> dict:
+    """Split-conformal quantiles of the standardized residuals of the validation runs (``on``:
+    "all" of them, or only the proposal labels', the candidates deployed PLS produces)."""
+    if on not in CALIBRATE_ON:
+        raise ValueError(f"calibrate on: one of {CALIBRATE_ON}, got {on!r}")
+    rows = val.proposal if on == "proposals" else np.ones(len(val.feat), bool)
+    if not rows.any():
+        raise ValueError("calibrate on proposals: no proposal-label validation pairs")
     with torch.no_grad():
-        mu, sigma = net.head(torch.from_numpy(val.feat))
-    s = (val.log_t - mu.numpy()[:, None]) / sigma.numpy()[:, None]
-    s = np.where(val.solved, s, np.inf)[val.mask]
+        mu, sigma = net.head(torch.from_numpy(val.feat[rows]))
+    s = (val.log_t[rows] - mu.numpy()[:, None]) / sigma.numpy()[:, None]
+    s = np.where(val.solved[rows], s, np.inf)[val.mask[rows]]
     srt = np.sort(s)
     n = srt.size
     z = []
     for q in LEVELS:
         k = math.ceil((n + 1) * q)
         z.append(float(srt[k - 1]) if k <= n else math.inf)
-    return {"levels": LEVELS, "z": [x if math.isfinite(x) else None for x in z], "runs": int(n)}
+    return {"levels": LEVELS, "z": [x if math.isfinite(x) else None for x in z], "runs": int(n), "on": on}
 
 
 def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibration: dict, training: dict,
@@ -187,7 +200,7 @@ def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibratio
 
 def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
         cvae_from: str | None = None, mixture: dict | None = None, epochs: int = 60, seed: int = 0,
-        hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5) -> dict:
+        hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5, calibrate_on: str = "all") -> dict:
     """Build the pairs of every directory (train and val splits), train, calibrate, save."""
     torch.manual_seed(seed)
     architecture = {"hidden": list(hidden), "sigma_min": 0.05}
@@ -199,7 +212,7 @@ def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Seque
     t_feat = time.perf_counter() - t0
     log.info("pairs: %d train, %d val (features %.0f s)", len(tr.feat), len(va.feat), t_feat)
     res = train_geometry(tr, va, net, epochs=epochs, seed=seed)
-    cal = calibrate(net, va)
+    cal = calibrate(net, va, calibrate_on)
     extra = {"cvae_from": cvae_from, "mixture": mixture or ({"line": 0.34, "box": 0.33, "cvae": 0.33} if cvae_from
                                                             else {"line": 0.5, "box": 0.5}),
              "data": {"dirs": list(map(str, data_dirs)), "max_requests": list(max_requests or []),
