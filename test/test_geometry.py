@@ -204,3 +204,23 @@ def test_conformal_correction_on_the_proposal_labels_only(robot):
     assert z_prop > z_all
     with pytest.raises(ValueError):
         calibrate(net, data, "nowhere")
+
+
+def test_train_geometry_on_the_first_shards_of_a_proposal_directory(tmp_path):
+    """``--data DIR:N`` trains on a fixed snapshot of a growing proposal-label directory, and
+    ``--calibrate-on proposals`` is recorded in the model, which then loads and predicts."""
+    import json
+
+    from pls_planner.cli import main
+    from pls_planner.config import share_dir
+
+    out = tmp_path / "geo"
+    data = f"{share_dir() / 'data' / 'dataset' / 'proposals'}:2"
+    assert main(["models", "train-geometry", "--data", data, "--epochs", "1", "--out", str(out),
+                 "--calibrate-on", "proposals"]) == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["calibration"]["on"] == "proposals" and meta["calibration"]["runs"] > 0
+    assert list(meta["data"]["proposal_requests"].values()) == [{"shards": 2, "requests": 8}]
+    m = load_any(out)
+    q = np.zeros((1, 6))
+    assert np.isfinite(m.t95(m.encode(_scene()), q, q + 0.3)).all()

@@ -247,14 +247,21 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
     return manifest
 
 
-def read_proposals(out: str | Path, split: str | None = None) -> tuple[pa.Table, pa.Table]:
-    """(requests, labels) of every complete shard (checksums verified); ``split`` filters."""
+def read_proposals(out: str | Path, split: str | None = None, max_shards: int | None = None
+                   ) -> tuple[pa.Table, pa.Table]:
+    """(requests, labels) of every complete shard (checksums verified), or of the first
+    ``max_shards`` (a fixed snapshot of a directory that is still growing); ``split`` filters."""
     out = Path(out)
     manifest = read_manifest(out)
     if not manifest:
         raise ConfigError(f"{out}: no {MANIFEST}; not a proposal-label directory")
+    keys = sorted(manifest["shards"], key=int)
+    if max_shards is not None:
+        if len(keys) < max_shards:
+            raise ConfigError(f"{out}: {max_shards} shards asked for, the manifest has {len(keys)}")
+        keys = keys[:max_shards]
     reqs, labs = [], []
-    for key in sorted(manifest["shards"], key=int):
+    for key in keys:
         info = manifest["shards"][key]
         for path, dest in zip(_paths(out, int(key)), (reqs, labs)):
             if file_sha256(path) != info["files"][path.name]:

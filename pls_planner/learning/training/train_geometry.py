@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from ...offline.dataset import read_manifest
+from .data import data_dirs, read_verified, shard_limits
 from ...scene import parse_scene
 from ..geometry import (FINE_GRID, FORMAT, FORMAT_VERSION, WEIGHTS_NPZ, DistanceGrid, GeometryEstimator,
                         censored_lognormal_nll, numpy_arrays)
@@ -45,28 +46,30 @@ class PairData:
     proposal: np.ndarray  # (N,) bool: from a proposal-label directory (the deployed candidates)
 
 
-def _read(d: Path, split: str):
+def _read(d: Path, split: str, max_shards: int | None = None):
     m = read_manifest(d)
     if m.get("format") == "pls-proposal-labels":
         from ...offline.proposal_dataset import read_proposals
 
-        req, lab = read_proposals(d, split)
+        req, lab = read_proposals(d, split, max_shards)
         return req, lab, float(m["config"]["label_time_limit_s"]), True
-    from ...offline.dataset import read_dataset
+    import pyarrow.compute as pc
 
-    req, lab = read_dataset(d, split)
-    return req, lab, float(m["dataset_config"]["label_time_limit_s"]), False
+    req, lab = read_verified(d, max_shards)
+    return (req.filter(pc.equal(req["split"], split)), lab.filter(pc.equal(lab["split"], split)),
+            float(m["dataset_config"]["label_time_limit_s"]), False)
 
 
 def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, robot, *,
                 max_requests: Sequence[int | None] | None = None, dataset_weight: float = 0.5,
                 seed: int = 0) -> PairData:
+    """The labelled pairs of ``split`` of every directory (``DIR`` or ``DIR:N``, its first N shards)."""
     grid = DistanceGrid(FINE_GRID, robot.copy())
     feats, lts, sol, msk, lim, wts, rq, prop = [], [], [], [], [], [], [], []
     rng = np.random.default_rng(seed)
     r_base = 0
-    for di, d in enumerate(dirs):
-        req, lab, limit, proposals = _read(Path(d), split)
+    for di, (d, n_shards) in enumerate(zip(data_dirs(dirs), shard_limits(dirs))):
+        req, lab, limit, proposals = _read(d, split, n_shards)
         if req.num_rows == 0:
             continue
         ids = req.column("request_id").to_pylist()
@@ -198,7 +201,7 @@ def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibratio
     return o
 
 
-def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
+def run(dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
         cvae_from: str | None = None, mixture: dict | None = None, epochs: int = 60, seed: int = 0,
         hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5, calibrate_on: str = "all") -> dict:
     """Build the pairs of every directory (train and val splits), train, calibrate, save."""
@@ -206,8 +209,8 @@ def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Seque
     architecture = {"hidden": list(hidden), "sigma_min": 0.05}
     net = GeometryEstimator(robot, **architecture)
     t0 = time.perf_counter()
-    tr = build_pairs(net, data_dirs, "train", robot, max_requests=max_requests, seed=seed, dataset_weight=dataset_weight)
-    va = build_pairs(net, data_dirs, "val", robot, max_requests=max_requests, seed=seed + 1,
+    tr = build_pairs(net, dirs, "train", robot, max_requests=max_requests, seed=seed, dataset_weight=dataset_weight)
+    va = build_pairs(net, dirs, "val", robot, max_requests=max_requests, seed=seed + 1,
                      dataset_weight=dataset_weight)
     t_feat = time.perf_counter() - t0
     log.info("pairs: %d train, %d val (features %.0f s)", len(tr.feat), len(va.feat), t_feat)
@@ -215,9 +218,9 @@ def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Seque
     cal = calibrate(net, va, calibrate_on)
     extra = {"cvae_from": cvae_from, "mixture": mixture or ({"line": 0.34, "box": 0.33, "cvae": 0.33} if cvae_from
                                                             else {"line": 0.5, "box": 0.5}),
-             "data": {"dirs": list(map(str, data_dirs)), "max_requests": list(max_requests or []),
+             "data": {"dirs": list(map(str, dirs)), "max_requests": list(max_requests or []),
                       "dataset_weight": dataset_weight,
-                      "proposal_requests": _proposal_requests(data_dirs),
+                      "proposal_requests": _proposal_requests(dirs),
                       "train_pairs": int(len(tr.feat)), "val_pairs": int(len(va.feat)),
                       "feature_seconds": round(t_feat, 1)}}
     save(out, net, architecture, cal, res, extra)
@@ -226,10 +229,11 @@ def run(data_dirs: Sequence[str], out: str | Path, robot, *, max_requests: Seque
 
 
 def _proposal_requests(dirs: Sequence[str | Path]) -> dict:
-    """Requests of each proposal-label directory at training time (they may still grow)."""
+    """Shards and requests read from each proposal-label directory (``DIR:N``: its first N)."""
     out = {}
-    for d in dirs:
-        m = read_manifest(Path(d))
+    for d, n in zip(data_dirs(dirs), shard_limits(dirs)):
+        m = read_manifest(d)
         if m.get("format") == "pls-proposal-labels":
-            out[str(d)] = {"shards": len(m["shards"]), "requests": sum(s["requests"] for s in m["shards"].values())}
+            keys = sorted(m["shards"], key=int)[:n]
+            out[str(d)] = {"shards": len(keys), "requests": sum(m["shards"][k]["requests"] for k in keys)}
     return out
