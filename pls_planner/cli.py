@@ -157,6 +157,11 @@ def _cmd_dataset(args) -> int:
         pairs = sum(s["labels"] for s in m["shards"].values())
         print(f"{args.out}: {len(m['shards'])} shards, {n} requests, {pairs} labelled pairs")
         return 0
+    if dataset.read_manifest(Path(args.out)).get("format") == "pls-proposal-labels":
+        from .offline import proposal_dataset as pd
+
+        print(json.dumps(pd.summary(args.out), indent=2))
+        return 0
     r = dataset.stats(args.out, png=args.png or str(Path(args.out) / "planning_times.png"))
     print(json.dumps(r, indent=2))
     return 0

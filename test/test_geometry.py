@@ -112,6 +112,9 @@ def test_proposal_labels_one_request(tmp_path):
     assert all(r["weight"] == (pc.line_free_weight if r["line_free"] else 1.0) for r in rows)
     assert all(len(r["times_s"]) == 1 for r in rows)
     assert pd.generate(out, 1, pc, cfg, "models/pls_v0")["shards"].keys() == {"0"}  # resumes: nothing to do
+    from pls_planner.cli import main
+
+    assert main(["dataset", "stats", str(out)]) == 0  # the proposal-label summary
 
 
 def test_numpy_estimator_matches_the_torch_module(robot):
