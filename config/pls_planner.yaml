@@ -40,8 +40,8 @@
       rotation_tolerance_rad: 0.001  # An IK solution's largest rotation error. [rad]
       damping: 1.0e-06  # Damping of the least-squares IK step.
     pls:
-      model_dir: "models/pls_v0"  # The PLS model directory; a relative path resolves against the package's share directory.
-      selection: "goal_oriented"  # How a subgoal is chosen among the candidates whose t95 fits t_d (paper III-D; total_time: the least predicted time to the subgoal and on to the goal).
+      model_dir: "models/pls_geo2"  # The PLS model directory (a geometry model or a CVAE with its estimators); a relative path resolves against the package's share directory.
+      selection: "total_time"  # How a subgoal is chosen among the candidates whose t95 fits t_d (paper III-D; total_time: the least predicted time to the subgoal and on to the goal).
       distribution: "lognormal"  # The distribution family of the learned planning-time estimate.
       t_d_s: 0.05  # The time budget t_d that a subgoal plan's predicted t95 must fit (paper III-D). [s]
       confidence: 0.95  # The quantile of the predicted planning time that must fit t_d (0.95: t95).
@@ -49,7 +49,7 @@
       batch_size: 64  # CVAE candidates generated per trial.
       max_trials: 10  # Generation trials per problem (the paper's limit).
       direct_to_goal: true  # Plan straight to the goal when its predicted t95 fits t_d.
-      direct_attempt_s: 0.0  # Before the model is asked, each step plans range-shaped straight to the goal for up to this long; when that succeeds the step needs no inference (beyond the paper; 0: off; the -D variants use t_d when 0). [s]
+      direct_attempt_s: 0.01  # Before the model is asked, each step plans range-shaped straight to the goal for up to this long; when that succeeds the step needs no inference (beyond the paper; 0: off; the -D variants use t_d when 0). [s]
       subgoal_time_limit_s: 0.1  # RRTConnect's budget for one subgoal or goal plan; a plan past it is in the heavy tail and another subgoal is tried. [s]
       shaping_fallback_s: 0.2  # A range-shaped plan to the goal continues over the full range after this long (beyond the paper; 0: never). [s]
       final_fallback_s: 1.0  # When the trials are spent, plan to the goal with full-range RRTConnect for up to this long (beyond the paper; 0: off). [s]

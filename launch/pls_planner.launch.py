@@ -26,8 +26,9 @@ def _node(context, *args, **kwargs):
     }
     if value("cpu"):
         overrides["node.cpu_affinity"] = text("cpu")
+    # one BLAS thread: the geometry model's dense layers run in numpy where torch is not installed
     return [Node(package="pls_planner", executable="pls_planner", name="pls_planner", output="screen",
-                 parameters=[value("params_file"), overrides])]
+                 parameters=[value("params_file"), overrides], additional_env={"OPENBLAS_NUM_THREADS": "1"})]
 
 
 def generate_launch_description():

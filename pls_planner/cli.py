@@ -142,7 +142,7 @@ def _cmd_dataset(args) -> int:
 
         cfg = load_config(args.config)
         pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
-        pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or cfg.pls.model_dir),
+        pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
                     max_shards=args.max_shards)
         print(json.dumps(pd.summary(args.out), indent=1))
         return 0
@@ -365,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=["generate", "stats", "proposals"],
                    help="proposals: label the deployed proposals on hard (detour) scenes into --out, resumable "
                    "(pls_planner/offline/proposal_dataset.py); one process")
-    p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default pls.model_dir)")
+    p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default models/pls_v0)")
     p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")

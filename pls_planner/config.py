@@ -154,9 +154,10 @@ class IkConfig:
 class SubgoalConfig:
     """The PLS loop (paper III-D, III-E, IV-A)."""
 
-    model_dir: str = param("models/pls_v0", "The PLS model directory; a relative path resolves against the "
-                                            "package's share directory.")
-    selection: str = param("goal_oriented", "How a subgoal is chosen among the candidates whose t95 fits t_d "
+    model_dir: str = param("models/pls_geo2", "The PLS model directory (a geometry model or a CVAE with its "
+                                              "estimators); a relative path resolves against the package's share "
+                                              "directory.")
+    selection: str = param("total_time", "How a subgoal is chosen among the candidates whose t95 fits t_d "
                                             "(paper III-D; total_time: the least predicted time to the subgoal "
                                             "and on to the goal).",
                            choices=("goal_oriented", "best_effort", "random", "total_time"))
@@ -170,7 +171,7 @@ class SubgoalConfig:
     batch_size: int = param(64, "CVAE candidates generated per trial.", low=1, high=100000)
     max_trials: int = param(10, "Generation trials per problem (the paper's limit).", low=1, high=100000)
     direct_to_goal: bool = param(True, "Plan straight to the goal when its predicted t95 fits t_d.")
-    direct_attempt_s: float = param(0.0, "Before the model is asked, each step plans range-shaped straight to the "
+    direct_attempt_s: float = param(0.01, "Before the model is asked, each step plans range-shaped straight to the "
                                          "goal for up to this long; when that succeeds the step needs no inference "
                                          "(beyond the paper; 0: off; the -D variants use t_d when 0).", unit="s", low=0.0, high=60.0)
     subgoal_time_limit_s: float = param(0.1, "RRTConnect's budget for one subgoal or goal plan; a plan past it is "

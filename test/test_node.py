@@ -296,8 +296,11 @@ def test_closed_loop_pls_mode_without_ros(robot, cfg):
     """The cycle with a model, against a simulated arm (no other arm): subgoal, then goal."""
     from pls_planner.sim.closed_loop import run_closed_loop
 
+    from dataclasses import replace
+
     settings = NodeSettings(other_arm_enabled=False, seed=1)
-    core = PlannerCore(robot, cfg, settings, (sc.TABLE,), model=FakeModel(), clock=time.monotonic)
+    no_attempt = replace(cfg, pls=replace(cfg.pls, direct_attempt_s=0.0))  # the goal is easy: ask the model at once
+    core = PlannerCore(robot, no_attempt, settings, (sc.TABLE,), model=FakeModel(), clock=time.monotonic)
     log = run_closed_loop(core, sc.G_START, sc.G_GOAL, None, 8.0)
     assert core.goal_reached, log.messages
     kinds = [m for m in log.messages if "new" in m]
@@ -816,7 +819,7 @@ def test_node_loads_the_geometry_model_and_reaches_a_goal_with_it(ros, stack):
 
 
 def test_node_pls_mode_plans_through_a_subgoal(stack):
-    s = stack(model=FakeModel(), overrides=[("node.seed", 3)])
+    s = stack(model=FakeModel(), overrides=[("node.seed", 3), ("pls.direct_attempt_s", 0.0)])
     t0 = s.send_joint_goal(sc.G_GOAL)
     assert s.ros.wait_for(lambda: s.succeeded_since(t0), 10.0), \
         [d.message for _t, d in s.diags_since(t0)][-5:]

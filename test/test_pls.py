@@ -22,8 +22,7 @@ HARD = share_dir() / "data" / "problems" / "hard40.jsonl"
 def model():
     from pls_planner.learning.inference import SubgoalModel
 
-    cfg = load_config()
-    return SubgoalModel.load(share_dir() / cfg.pls.model_dir)
+    return SubgoalModel.load(share_dir() / "models" / "pls_v0")  # the CVAE and its estimators
 
 
 def test_selection_rules():

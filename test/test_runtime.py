@@ -115,7 +115,8 @@ def mode(**params):
         node.destroy_node()
 
 rclpy.init()
-modes = {"default": mode(), "fallback": mode(**{"node.fallback_rrtconnect": True}),
+modes = {"default": mode(), "cvae": mode(**{"pls.model_dir": sys.argv[3]}),
+         "fallback": mode(**{"node.fallback_rrtconnect": True}),
          "missing": mode(**{"pls.model_dir": sys.argv[1]}), "no_export": mode(**{"pls.model_dir": sys.argv[2]})}
 rclpy.shutdown()
 print("MODES", json.dumps(modes))
@@ -125,11 +126,11 @@ print("MODES", json.dumps(modes))
 def test_every_node_mode_builds_without_the_training_stack(tmp_path):
     no_export = _copy(SHIPPED[0], tmp_path / "no_export")
     shutil.rmtree(no_export / ONNX_DIR)
-    out = _run(["-c", BUILD_NODES, str(tmp_path / "missing"), str(no_export)], tmp_path)
+    out = _run(["-c", BUILD_NODES, str(tmp_path / "missing"), str(no_export), str(SHIPPED[0])], tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     modes = json.loads(out.stdout.split("MODES", 1)[1].splitlines()[0])
-    assert modes == {"default": [True, "onnxruntime"], "fallback": [False, None], "missing": [False, None],
-                     "no_export": [False, None]}
+    assert modes == {"default": [True, "numpy"], "cvae": [True, "onnxruntime"], "fallback": [False, None],
+                     "missing": [False, None], "no_export": [False, None]}
     assert "torch is not installed and it has no ONNX export" in out.stderr  # the WARN of the fallback
     assert "RUNTIME_ONLY_LEAKS []" in out.stdout
     assert "Traceback" not in out.stderr

@@ -112,8 +112,12 @@ def test_plan_attempts_share_the_cycle_budget(robot, cfg, monkeypatch, fallback)
     deliver_joint_state(core, Arm.OWN, joint_state(as_factory(None), robot.joint_names, sc.G_START, np.zeros(6), stamp_s=0.0), 0.0)
     core.set_goal_q(sc.G_GOAL)
     out = core.cycle()
-    assert limits and limits[0] == pytest.approx(0.03) and sum(0.6 * x for x in limits) <= 0.03 + 1e-12
-    assert all(b < a for a, b in zip(limits, limits[1:]))
+    first = 0.03 if fallback else min(cfg.pls.direct_attempt_s, 0.03)  # PLS: the direct attempt comes first
+    assert limits and limits[0] == pytest.approx(first) and sum(0.6 * x for x in limits) <= 0.03 + 1e-12
+    spent = 0.0
+    for x in limits:  # each run gets at most what the runs before it left
+        assert x <= 0.03 - spent + 1e-12
+        spent += 0.6 * x
     assert "no collision-free segment" in out.message and "budget" in out.message
     assert out.values["plan_budget_s"] == pytest.approx(0.03) and out.values["plan_time_s"] <= 0.03 + 1e-12
     assert not [c for c in out.commands if c.kind == "trajectory"]

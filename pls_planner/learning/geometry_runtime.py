@@ -183,6 +183,10 @@ class NumpyEstimator:
         self._torch_layers = [(torch.from_numpy(w.T.copy()), torch.from_numpy(b)) for w, b in zip(self.w, self.b)]
         return True
 
+    @property
+    def uses_torch(self) -> bool:
+        return self._torch_layers is not None
+
     def dense(self, h: np.ndarray) -> np.ndarray:
         if self._torch_layers is not None:
             import torch
@@ -264,6 +268,11 @@ class GeometryModel:
         self.base = base  # a SubgoalModel for the CVAE part of the mixture (None: line and box only)
         if self.base is None:
             self.mixture.pop("cvae", None)
+
+    @property
+    def backend(self) -> str:
+        """Where the dense layers run: "torch" where it is installed, else "numpy"."""
+        return "torch" if self.fast.uses_torch else "numpy"
 
     # -- loading -------------------------------------------------------------------------
     @classmethod

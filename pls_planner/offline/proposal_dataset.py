@@ -52,6 +52,7 @@ log = logging.getLogger(__name__)
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
 SOURCES = ("line", "box", "cvae", "waypoint")
+LABELLED_CVAE = "models/pls_v0"  # the model whose CVAE samples are labelled, unless another is named
 
 PROPOSAL_LABEL_SCHEMA = pa.schema(list(LABEL_SCHEMA) + [
     ("source", pa.string()), ("line_free", pa.bool_()), ("weight", pa.float64())],
