@@ -142,7 +142,7 @@ def _cmd_dataset(args) -> int:
 
         cfg = load_config(args.config)
         pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
-        pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or cfg.pls.model_dir),
+        pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
                     max_shards=args.max_shards)
         print(json.dumps(pd.summary(args.out), indent=1))
         return 0
@@ -156,6 +156,11 @@ def _cmd_dataset(args) -> int:
         n = sum(s["requests"] for s in m["shards"].values())
         pairs = sum(s["labels"] for s in m["shards"].values())
         print(f"{args.out}: {len(m['shards'])} shards, {n} requests, {pairs} labelled pairs")
+        return 0
+    if dataset.read_manifest(Path(args.out)).get("format") == "pls-proposal-labels":
+        from .offline import proposal_dataset as pd
+
+        print(json.dumps(pd.summary(args.out), indent=2))
         return 0
     r = dataset.stats(args.out, png=args.png or str(Path(args.out) / "planning_times.png"))
     print(json.dumps(r, indent=2))
@@ -270,7 +275,7 @@ def _cmd_models(args) -> int:
         cfg = load_config(args.config)
         r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
-                dataset_weight=args.dataset_weight)
+                dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on)
         print(json.dumps(r, indent=1))
         return 0
     if args.what == "fit-distance":
@@ -360,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=["generate", "stats", "proposals"],
                    help="proposals: label the deployed proposals on hard (detour) scenes into --out, resumable "
                    "(pls_planner/offline/proposal_dataset.py); one process")
-    p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default pls.model_dir)")
+    p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default models/pls_v0)")
     p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
@@ -399,6 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=COUNT, default=60)
     p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "
                    "labels (proposal labels carry their own)")
+    p.add_argument("--calibrate-on", choices=["all", "proposals"], default="all",
+                   help="train-geometry: the validation runs the conformal correction is fitted on (proposals: only "
+                   "those of proposal-label directories, the candidates deployed PLS produces)")
     p.add_argument("--out", help="fit-distance, train-geometry: output")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--data", action="append", help="dataset directory (repeatable; default data/dataset/v1 and reach)")

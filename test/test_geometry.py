@@ -112,6 +112,9 @@ def test_proposal_labels_one_request(tmp_path):
     assert all(r["weight"] == (pc.line_free_weight if r["line_free"] else 1.0) for r in rows)
     assert all(len(r["times_s"]) == 1 for r in rows)
     assert pd.generate(out, 1, pc, cfg, "models/pls_v0")["shards"].keys() == {"0"}  # resumes: nothing to do
+    from pls_planner.cli import main
+
+    assert main(["dataset", "stats", str(out)]) == 0  # the proposal-label summary
 
 
 def test_numpy_estimator_matches_the_torch_module(robot):
@@ -181,3 +184,46 @@ def test_the_shipped_geometry_model_runs_without_torch_or_scipy(tmp_path):
                          env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=120)
     assert "OK (16, 6) True True" in out.stdout, out.stderr[-2000:]
     assert "RUNTIME_ONLY_LEAKS []" in out.stdout
+
+
+def test_conformal_correction_on_the_proposal_labels_only(robot):
+    """``--calibrate-on proposals`` fits the conformal quantiles on the proposal labels' validation
+    runs alone: slower runs there give a larger z than all runs together."""
+    from pls_planner.learning.training.train_geometry import PairData, calibrate
+
+    net = GeometryEstimator(robot, hidden=(8,), sigma_min=0.05)
+    n, r = 400, 4
+    rng = np.random.default_rng(0)
+    feat = rng.normal(size=(n, net.feat_loc.numel())).astype(np.float32)
+    proposal = np.arange(n) < n // 2
+    with torch.no_grad():
+        mu, sigma = net.head(torch.from_numpy(feat))
+    log_t = (mu.numpy()[:, None] + sigma.numpy()[:, None] * rng.normal(size=(n, r))).astype(np.float32)
+    log_t[proposal] += 1.0  # the deployed candidates are slower than predicted
+    data = PairData(feat, log_t, np.ones((n, r), bool), np.ones((n, r), bool), np.zeros(n, np.float32),
+                    np.ones(n, np.float32), np.arange(n), proposal)
+    k = LEVELS.index(0.95)
+    z_all, z_prop = calibrate(net, data)["z"][k], calibrate(net, data, "proposals")["z"][k]
+    assert z_prop > z_all
+    with pytest.raises(ValueError):
+        calibrate(net, data, "nowhere")
+
+
+def test_train_geometry_on_the_first_shards_of_a_proposal_directory(tmp_path):
+    """``--data DIR:N`` trains on a fixed snapshot of a growing proposal-label directory, and
+    ``--calibrate-on proposals`` is recorded in the model, which then loads and predicts."""
+    import json
+
+    from pls_planner.cli import main
+    from pls_planner.config import share_dir
+
+    out = tmp_path / "geo"
+    data = f"{share_dir() / 'data' / 'dataset' / 'proposals'}:2"
+    assert main(["models", "train-geometry", "--data", data, "--epochs", "1", "--out", str(out),
+                 "--calibrate-on", "proposals"]) == 0
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["calibration"]["on"] == "proposals" and meta["calibration"]["runs"] > 0
+    assert list(meta["data"]["proposal_requests"].values()) == [{"shards": 2, "requests": 8}]
+    m = load_any(out)
+    q = np.zeros((1, 6))
+    assert np.isfinite(m.t95(m.encode(_scene()), q, q + 0.3)).all()

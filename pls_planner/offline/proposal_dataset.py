@@ -52,6 +52,7 @@ log = logging.getLogger(__name__)
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
 SOURCES = ("line", "box", "cvae", "waypoint")
+LABELLED_CVAE = "models/pls_v0"  # the model whose CVAE samples are labelled, unless another is named
 
 PROPOSAL_LABEL_SCHEMA = pa.schema(list(LABEL_SCHEMA) + [
     ("source", pa.string()), ("line_free", pa.bool_()), ("weight", pa.float64())],
@@ -247,14 +248,21 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
     return manifest
 
 
-def read_proposals(out: str | Path, split: str | None = None) -> tuple[pa.Table, pa.Table]:
-    """(requests, labels) of every complete shard (checksums verified); ``split`` filters."""
+def read_proposals(out: str | Path, split: str | None = None, max_shards: int | None = None
+                   ) -> tuple[pa.Table, pa.Table]:
+    """(requests, labels) of every complete shard (checksums verified), or of the first
+    ``max_shards`` (a fixed snapshot of a directory that is still growing); ``split`` filters."""
     out = Path(out)
     manifest = read_manifest(out)
     if not manifest:
         raise ConfigError(f"{out}: no {MANIFEST}; not a proposal-label directory")
+    keys = sorted(manifest["shards"], key=int)
+    if max_shards is not None:
+        if len(keys) < max_shards:
+            raise ConfigError(f"{out}: {max_shards} shards asked for, the manifest has {len(keys)}")
+        keys = keys[:max_shards]
     reqs, labs = [], []
-    for key in sorted(manifest["shards"], key=int):
+    for key in keys:
         info = manifest["shards"][key]
         for path, dest in zip(_paths(out, int(key)), (reqs, labs)):
             if file_sha256(path) != info["files"][path.name]:
