@@ -135,7 +135,6 @@ class NumpyEstimator:
         self.feat_scale = np.asarray(arrays["feat_scale"], dtype=np.float32)
         self.loc, self.scale = float(arrays["loc"]), float(arrays["scale"])
         self.sigma_min = float(arrays["sigma_min"])
-        self._torch_layers = None  # see use_torch
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """(n, 6) -> (n, P, 3). Every product is a (3n, 3) @ (3, 3) product with a constant:
@@ -170,34 +169,7 @@ class NumpyEstimator:
                  positional_encoding(to_q, self.pe_levels)]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
-    def use_torch(self, threads: int = 1) -> bool:
-        """Run the dense layers in torch with ``threads`` intra-op threads when torch is
-        installed: numpy's BLAS may use every core, which on a loaded machine costs tens of ms
-        per call (set ``OPENBLAS_NUM_THREADS=1`` where torch is absent). False: numpy."""
-        try:
-            import torch
-        except ImportError:
-            return False
-        if torch.get_num_threads() != threads:
-            torch.set_num_threads(threads)
-        self._torch_layers = [(torch.from_numpy(w.T.copy()), torch.from_numpy(b)) for w, b in zip(self.w, self.b)]
-        return True
-
-    @property
-    def uses_torch(self) -> bool:
-        return self._torch_layers is not None
-
     def dense(self, h: np.ndarray) -> np.ndarray:
-        if self._torch_layers is not None:
-            import torch
-
-            with torch.inference_mode():
-                x = torch.from_numpy(h)
-                for i, (w, b) in enumerate(self._torch_layers):
-                    x = torch.nn.functional.linear(x, w, b)
-                    if i < len(self._torch_layers) - 1:
-                        x = torch.nn.functional.silu(x)
-                return x.numpy()
         for i, (w, bias) in enumerate(zip(self.w, self.b)):
             h = h @ w + bias
             if i < len(self.w) - 1:
@@ -248,12 +220,24 @@ class Calibration:
         return float(z[k])
 
 
+def limit_blas_threads(n: int) -> bool:
+    """Limit numpy's BLAS to ``n`` threads for the whole process (threadpoolctl): its default of
+    one thread per core costs tens of milliseconds per call on a loaded machine. False where
+    threadpoolctl is not installed (then set ``OPENBLAS_NUM_THREADS``)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return False
+    threadpool_limits(limits=n, user_api="blas")
+    return True
+
+
 class GeometryModel:
     """The loaded ``models/NAME/`` of the geometry estimator (see the module docstring)."""
 
     def __init__(self, estimator: NumpyEstimator, meta: dict, robot, base=None, path: Path | None = None):
         self.fast = estimator
-        self.fast.use_torch(1)
+        limit_blas_threads(1)
         self.meta = meta
         self.robot = robot
         self.path = path
@@ -269,10 +253,7 @@ class GeometryModel:
         if self.base is None:
             self.mixture.pop("cvae", None)
 
-    @property
-    def backend(self) -> str:
-        """Where the dense layers run: "torch" where it is installed, else "numpy"."""
-        return "torch" if self.fast.uses_torch else "numpy"
+    backend = "numpy"  # where the dense layers run
 
     # -- loading -------------------------------------------------------------------------
     @classmethod
@@ -310,9 +291,10 @@ class GeometryModel:
         return cls(est, meta, robot, base, d)
 
     def set_threads(self, n: int) -> None:
-        """The dense layers run in torch on ``n`` threads where torch is installed (else numpy);
-        the base model's runtime (the CVAE part of the mixture) gets the same."""
-        self.fast.use_torch(n)
+        """numpy's BLAS (the dense layers) on ``n`` threads (0: its default); the base model's
+        runtime (the CVAE part of the mixture) gets the same."""
+        if n > 0:
+            limit_blas_threads(n)
         if self.base is not None:
             self.base.set_threads(n)
 
