@@ -232,9 +232,9 @@ class PlsPlanner:
 
         With the variant's ``direct_attempt`` (beyond the paper; the config's when
         ``pls.direct_attempt_s`` > 0) the step first plans straight to the goal for up to
-        ``pls.direct_attempt_s`` (t_d when 0), before the model is asked anything: a solved attempt is a goal
-        step without inference; a failed one is planning work of this step, which then goes on as
-        without it (to the goal when its t95 fits, else to a subgoal)."""
+        ``pls.direct_attempt_s`` (t_d when 0), before the model is asked anything: a solved
+        attempt is a goal step without inference; a failed one is planning work of this step,
+        which then goes on as without it (to the goal when its t95 fits, else to a subgoal)."""
         p = pcfg or self.cfg.pls
         limit_s = p.subgoal_time_limit_s if time_limit_s is None else float(time_limit_s)
         v = variant or self.config_variant(p)
