@@ -403,14 +403,27 @@ def _check_schema(table: pa.Table, expected: pa.Schema, path: Path) -> None:
         raise ConfigError(f"{path}: columns differ from schema v{SCHEMA_VERSION}")
 
 
-def read_dataset(out: str | Path, split: str | None = None, verify: bool = True) -> tuple[pa.Table, pa.Table]:
-    """(requests, labels) of every complete shard, schema checked; ``split`` filters."""
+def shard_keys(manifest: dict[str, Any], where: str | Path, max_shards: int | None = None) -> list[str]:
+    """The manifest's shard keys in order, or its first ``max_shards`` (a fixed snapshot of a
+    directory that is still growing; fewer than that is a :class:`ConfigError`)."""
+    keys = sorted(manifest.get("shards", {}), key=int)
+    if max_shards is None:
+        return keys
+    if len(keys) < max_shards:
+        raise ConfigError(f"{where}: {max_shards} shards asked for, the manifest has {len(keys)}")
+    return keys[:max_shards]
+
+
+def read_dataset(out: str | Path, split: str | None = None, verify: bool = True, max_shards: int | None = None
+                 ) -> tuple[pa.Table, pa.Table]:
+    """(requests, labels) of every complete shard (or of the first ``max_shards``), schema
+    checked; ``split`` filters."""
     out = Path(out)
     manifest = read_manifest(out)
     if not manifest:
         raise ConfigError(f"{out}: no {MANIFEST}; not a dataset directory")
     reqs, labs = [], []
-    for key in sorted(manifest["shards"], key=int):
+    for key in shard_keys(manifest, out, max_shards):
         info = manifest["shards"][key]
         for path, schema, dest in zip(shard_paths(out, int(key)), (REQUEST_SCHEMA, LABEL_SCHEMA), (reqs, labs)):
             if verify and file_sha256(path) != info["files"][path.name]:

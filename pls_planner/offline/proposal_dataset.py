@@ -41,7 +41,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..config import PlsConfig
-from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha256, read_manifest
+from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha256, read_manifest, shard_keys
 from ..errors import ConfigError
 from ..planning import densify, plan, shaped_bounds
 from ..robot import Robot
@@ -256,13 +256,8 @@ def read_proposals(out: str | Path, split: str | None = None, max_shards: int | 
     manifest = read_manifest(out)
     if not manifest:
         raise ConfigError(f"{out}: no {MANIFEST}; not a proposal-label directory")
-    keys = sorted(manifest["shards"], key=int)
-    if max_shards is not None:
-        if len(keys) < max_shards:
-            raise ConfigError(f"{out}: {max_shards} shards asked for, the manifest has {len(keys)}")
-        keys = keys[:max_shards]
     reqs, labs = [], []
-    for key in keys:
+    for key in shard_keys(manifest, out, max_shards):
         info = manifest["shards"][key]
         for path, dest in zip(_paths(out, int(key)), (reqs, labs)):
             if file_sha256(path) != info["files"][path.name]:

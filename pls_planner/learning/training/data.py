@@ -130,12 +130,7 @@ def read_verified(data_dir: str | Path, max_shards: int | None = None):
     if manifest.get("schema_version") != version:
         raise ConfigError(f"{d}: schema version {manifest.get('schema_version')} != {version}")
     reqs, labs, bad = [], [], []
-    keys = sorted(manifest.get("shards", {}), key=int)
-    if max_shards is not None:
-        if len(keys) < max_shards:
-            raise ConfigError(f"{d}: {max_shards} shards asked for, the manifest has {len(keys)}")
-        keys = keys[:max_shards]
-    for key in keys:
+    for key in ds.shard_keys(manifest, d, max_shards):
         files = manifest["shards"][key]["files"]
         paths = [d / f"shard-{int(key):05d}.{t}.parquet" for t in ("requests", "labels")]
         if not all(p.is_file() and hashlib.sha256(p.read_bytes()).hexdigest() == files.get(p.name) for p in paths):

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ...offline.dataset import read_manifest
-from .data import data_dirs, read_verified, shard_limits
+from .data import data_dirs, shard_limits
 from ...scene import parse_scene
 from ..geometry import (FINE_GRID, FORMAT, FORMAT_VERSION, WEIGHTS_NPZ, DistanceGrid, GeometryEstimator,
                         censored_lognormal_nll, numpy_arrays)
@@ -53,11 +53,10 @@ def _read(d: Path, split: str, max_shards: int | None = None):
 
         req, lab = read_proposals(d, split, max_shards)
         return req, lab, float(m["config"]["label_time_limit_s"]), True
-    import pyarrow.compute as pc
+    from ...offline.dataset import read_dataset
 
-    req, lab = read_verified(d, max_shards)
-    return (req.filter(pc.equal(req["split"], split)), lab.filter(pc.equal(lab["split"], split)),
-            float(m["dataset_config"]["label_time_limit_s"]), False)
+    req, lab = read_dataset(d, split, max_shards=max_shards)
+    return req, lab, float(m["dataset_config"]["label_time_limit_s"]), False
 
 
 def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, robot, *,
