@@ -258,16 +258,10 @@ class GeometryModel:
     # -- loading -------------------------------------------------------------------------
     @classmethod
     def load(cls, path: str | Path, robot=None) -> "GeometryModel":
+        from .model_file import read_meta
+
         d = Path(path)
-        meta_path = d / "model.json"
-        if not meta_path.is_file():
-            raise ModelFileError(f"model {d}: model.json is missing")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ModelFileError(f"model {d}: model.json is not valid JSON: {exc}") from exc
-        if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
-            raise ModelFileError(f"model {d}: not a {FORMAT} v{FORMAT_VERSION} directory")
+        meta = read_meta(d, FORMAT, FORMAT_VERSION)
         if robot is None:
             from ..robot import Robot
 

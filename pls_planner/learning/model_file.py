@@ -112,8 +112,9 @@ def _fail(path: Path, reason: str) -> ModelFileError:
     return ModelFileError(f"model {path}: {reason}")
 
 
-def read_meta(path: str | Path) -> dict[str, Any]:
-    """The parsed ``model.json`` of a model directory (format and version checked)."""
+def read_meta(path: str | Path, fmt: str = FORMAT, version: int = FORMAT_VERSION) -> dict[str, Any]:
+    """The parsed ``model.json`` of a model directory, its format ``fmt`` and ``version`` checked
+    (the default: this module's CVAE models; the geometry model passes its own)."""
     d = Path(path)
     if not d.is_dir():
         raise _fail(d, "no such model directory" if not d.exists() else "not a directory")
@@ -124,10 +125,10 @@ def read_meta(path: str | Path) -> dict[str, Any]:
         meta = json.loads(meta_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise _fail(d, f"{META} is not valid JSON (corrupt?): {exc}") from exc
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise _fail(d, f"{META} is not a {FORMAT} file")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise _fail(d, f"format version {meta.get('format_version')!r}; this code reads version {FORMAT_VERSION}")
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise _fail(d, f"{META} is not a {fmt} file")
+    if meta.get("format_version") != version:
+        raise _fail(d, f"format version {meta.get('format_version')!r}; this code reads version {version}")
     return meta
 
 
