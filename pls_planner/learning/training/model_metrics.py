@@ -183,8 +183,8 @@ def evaluate_model(model: Any, problems: Sequence, cfg: PlsConfig, robot: Any, *
 def format_model_metrics(r: dict[str, Any]) -> str:
     keys = ("cvae_nearest_waypoint_rad", "proposal_nearest_waypoint_rad", "line_nearest_waypoint_rad",
             "env_swap_shift_rad", "active_latent_dims", "spearman_within_request",
-            "spearman_median_within_request", "spearman_distance_within_request", "spearman_retest_within_request", "spearman_ceiling_within_request",
-            "t95_coverage_deployed")
+            "spearman_median_within_request", "spearman_distance_within_request", "spearman_retest_within_request",
+            "spearman_ceiling_within_request", "t95_coverage_deployed")
     lines = [f"{r['problems']} held-out problems, {r['samples']} samples, {r['measured_per_problem']} measured "
              f"candidates x {r['runs']} runs ({r['time_limit_s']:g} s limit)"]
     for k in keys:
