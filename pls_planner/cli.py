@@ -136,10 +136,9 @@ def _cmd_problems(args) -> int:
 
 def _cmd_dataset(args) -> int:
     from .offline import dataset
+    from .offline import proposal_dataset as pd
 
     if args.action == "proposals":
-        from .offline import proposal_dataset as pd
-
         cfg = load_config(args.config)
         pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
         pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
@@ -157,9 +156,7 @@ def _cmd_dataset(args) -> int:
         pairs = sum(s["labels"] for s in m["shards"].values())
         print(f"{args.out}: {len(m['shards'])} shards, {n} requests, {pairs} labelled pairs")
         return 0
-    if dataset.read_manifest(Path(args.out)).get("format") == "pls-proposal-labels":
-        from .offline import proposal_dataset as pd
-
+    if dataset.read_manifest(Path(args.out)).get("format") == pd.FORMAT:
         print(json.dumps(pd.summary(args.out), indent=2))
         return 0
     r = dataset.stats(args.out, png=args.png or str(Path(args.out) / "planning_times.png"))

@@ -50,6 +50,7 @@ from .scene_families import sample_detour_pair
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
+FORMAT = "pls-proposal-labels"  # the manifest's "format"
 MANIFEST = "manifest.json"
 SOURCES = ("line", "box", "cvae", "waypoint")
 LABELLED_CVAE = "models/pls_v0"  # the model whose CVAE samples are labelled, unless another is named
@@ -211,7 +212,7 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
         if manifest.get("config") != json.loads(json.dumps(rec)):
             raise ConfigError(f"{out}: was generated with another config; use a new directory")
     else:
-        manifest = {"schema_version": SCHEMA_VERSION, "format": "pls-proposal-labels", "config": rec, "shards": {},
+        manifest = {"schema_version": SCHEMA_VERSION, "format": FORMAT, "config": rec, "shards": {},
                     "machine": {"cores": os.cpu_count(), "platform": platform.platform()}}
         _write_json_atomic(out / MANIFEST, manifest)
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)

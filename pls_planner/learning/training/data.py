@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from ...offline import proposal_dataset as prop
 from ...offline.dataset import read_manifest, scene_of
 from ...errors import ConfigError
 from ..config import LearningConfig
@@ -75,13 +76,10 @@ class SplitData:
         return hashlib.sha256("\n".join(self.request_ids).encode()).hexdigest()[:16]
 
 
-PROPOSAL_FORMAT = "pls-proposal-labels"
-
-
 def label_time_limit(data_dir: str | Path) -> float:
     m = read_manifest(Path(data_dir))
     try:
-        return float(m["config" if m.get("format") == PROPOSAL_FORMAT else "dataset_config"]["label_time_limit_s"])
+        return float(m["config" if m.get("format") == prop.FORMAT else "dataset_config"]["label_time_limit_s"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{data_dir}: manifest.json has no label_time_limit_s") from exc
 
@@ -118,13 +116,12 @@ def read_verified(data_dir: str | Path, max_shards: int | None = None):
     import pyarrow.parquet as pq
 
     from ...offline import dataset as ds
-    from ...offline import proposal_dataset as prop
 
     d = Path(data_dir)
     manifest = read_manifest(d)
     if not manifest:
         raise ConfigError(f"{d}: no {ds.MANIFEST}; not a dataset directory")
-    proposals = manifest.get("format") == PROPOSAL_FORMAT
+    proposals = manifest.get("format") == prop.FORMAT
     version, schemas = ((prop.SCHEMA_VERSION, (prop.PROPOSAL_REQUEST_SCHEMA, prop.PROPOSAL_LABEL_SCHEMA)) if proposals
                         else (ds.SCHEMA_VERSION, (ds.REQUEST_SCHEMA, ds.LABEL_SCHEMA)))
     if manifest.get("schema_version") != version:

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from ...offline.dataset import read_manifest
+from ...offline.proposal_dataset import FORMAT as PROPOSAL_FORMAT
 from .data import data_dirs, shard_limits
 from ...scene import parse_scene
 from ..geometry import (FINE_GRID, FORMAT, FORMAT_VERSION, WEIGHTS_NPZ, DistanceGrid, GeometryEstimator,
@@ -48,7 +49,7 @@ class PairData:
 
 def _read(d: Path, split: str, max_shards: int | None = None):
     m = read_manifest(d)
-    if m.get("format") == "pls-proposal-labels":
+    if m.get("format") == PROPOSAL_FORMAT:
         from ...offline.proposal_dataset import read_proposals
 
         req, lab = read_proposals(d, split, max_shards)
@@ -232,7 +233,7 @@ def _proposal_requests(dirs: Sequence[str | Path]) -> dict:
     out = {}
     for d, n in zip(data_dirs(dirs), shard_limits(dirs)):
         m = read_manifest(d)
-        if m.get("format") == "pls-proposal-labels":
+        if m.get("format") == PROPOSAL_FORMAT:
             keys = sorted(m["shards"], key=int)[:n]
             out[str(d)] = {"shards": len(keys), "requests": sum(m["shards"][k]["requests"] for k in keys)}
     return out
