@@ -40,7 +40,7 @@ test: $(STAMP) $(COLCON_STAMP)
 	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(RELIABILITY_TESTS)
 
 demo: $(STAMP)
-	$(PY) -m pls_planner.ros.demo --out out/demo
+	$(PY) -m pls_planner.lab.bench.ros.demo --out out/demo
 
 # one line per benchmark; `pls bench NAME --help` lists each one's options
 bench: $(STAMP)

@@ -99,12 +99,12 @@ def _cmd_params(args: argparse.Namespace) -> int:
 
 
 def _cmd_problems(args) -> int:
-    from .offline.problem_sets import generate_problems
+    from .lab.data.problem_sets import generate_problems
     from .scene import write_problems
 
     cfg = load_config(args.config)
     if args.add_reference:
-        from .offline.problem_sets import add_references
+        from .lab.data.problem_sets import add_references
         from .scene import load_problems
 
         problems, errors = load_problems(args.add_reference)
@@ -118,11 +118,11 @@ def _cmd_problems(args) -> int:
         print(f"wrote {len(problems)} problems with references ({solved} solved) to {args.out}")
         return 0
     if args.family == "detour":
-        from .offline.problem_sets import generate_detour_problems
+        from .lab.data.problem_sets import generate_detour_problems
 
         problems = generate_detour_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs)
     elif args.family == "hard":
-        from .offline.problem_sets import generate_hard_problems
+        from .lab.data.problem_sets import generate_hard_problems
 
         problems = generate_hard_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
                                           min_time_s=args.min_time_s)
@@ -135,8 +135,8 @@ def _cmd_problems(args) -> int:
 
 
 def _cmd_dataset(args) -> int:
-    from .offline import dataset
-    from .offline import proposal_dataset as pd
+    from .lab.data import dataset
+    from .lab.data import proposal_dataset as pd
 
     if args.action == "proposals":
         cfg = load_config(args.config)
@@ -185,7 +185,7 @@ def _set_overrides(items: list[str] | None) -> dict:
 
 def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
-    from .offline.evaluation import DEFAULT_VARIANTS, evaluate
+    from .lab.evaluation.variants import DEFAULT_VARIANTS, evaluate
     from .learning.config import merge
     from .learning.geometry_runtime import load_any
     from .scene import load_problems
@@ -236,9 +236,9 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    """Train the PLS CVAE and estimators (pls_planner.learning.training.train) into a model directory."""
+    """Train the PLS CVAE and estimators (pls_planner.lab.training.train) into a model directory."""
     from .learning.config import load_learning_config
-    from .learning.training.train import format_metrics, train
+    from .lab.training.train import format_metrics, train
     from .robot import Robot
 
     lcfg = load_learning_config(args.learning_config, _set_overrides(args.set))
@@ -247,7 +247,7 @@ def _cmd_train(args) -> int:
     r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
     print(f"{r.model_dir}: {r.stopped}")
     print(format_metrics(r.metrics))
-    from .learning.training.export import export_onnx
+    from .lab.training.export import export_onnx
 
     print(f"ONNX export for the node's runtime: {export_onnx(r.model_dir).parent}")
     return 0
@@ -255,18 +255,18 @@ def _cmd_train(args) -> int:
 
 def _cmd_models(args) -> int:
     """``pls models evaluate``: held-out quality of the generated candidates (model card);
-    ``pls models export``: (re)write the ONNX export that the node runs (learning/training/export.py)."""
+    ``pls models export``: (re)write the ONNX export that the node runs (lab/training/export.py)."""
     if args.what == "export":
-        from .learning.training.export import export_onnx
+        from .lab.training.export import export_onnx
 
         print(f"wrote {export_onnx(resolve_model_dir(args.model or 'models/pls_v0')).parent}")
         return 0
-    from .learning.training.candidates import evaluate_candidates, format_candidates
+    from .lab.training.candidates import evaluate_candidates, format_candidates
     from .learning.inference import SubgoalModel
     from .robot import Robot
 
     if args.what == "train-geometry":
-        from .learning.training.train_geometry import run
+        from .lab.training.train_geometry import run
         from .robot import Robot
 
         cfg = load_config(args.config)
@@ -276,7 +276,8 @@ def _cmd_models(args) -> int:
         print(json.dumps(r, indent=1))
         return 0
     if args.what == "fit-distance":
-        from .offline.line_baseline import default_distance_model_path, fit_distance_model
+        from .lab.training.line_fit import fit_distance_model
+        from .learning.line_baseline import default_distance_model_path
 
         m = fit_distance_model(args.data or [str(share_dir() / "data" / "dataset" / "shaped")])
         out = Path(args.out) if args.out else default_distance_model_path()
@@ -287,11 +288,11 @@ def _cmd_models(args) -> int:
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     if args.problems:  # held-out hard problems: the learned layer against a line and a distance
         from .learning.geometry_runtime import load_any
-        from .learning.training.model_metrics import evaluate_model, format_model_metrics
+        from .lab.training.model_metrics import evaluate_model, format_model_metrics
         from .scene import load_problems
 
         if args.model == "line":
-            from .offline.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+            from .learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
 
             model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
         else:
@@ -361,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("dataset", help="generate a dataset or print its statistics")
     p.add_argument("action", choices=["generate", "stats", "proposals"],
                    help="proposals: label the deployed proposals on hard (detour) scenes into --out, resumable "
-                   "(pls_planner/offline/proposal_dataset.py); one process")
+                   "(pls_planner/lab/data/proposal_dataset.py); one process")
     p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default models/pls_v0)")
     p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
@@ -410,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test")
     p.add_argument("--problems", help="evaluate: held-out problem file (e.g. data/problems/detour_heldout30.jsonl): "
                    "nearest-waypoint, latent, environment-swap, ranking and coverage figures "
-                   "(learning/training/model_metrics.py); --model line: the Line-S baseline")
+                   "(lab/training/model_metrics.py); --model line: the Line-S baseline")
     p.add_argument("--requests", type=COUNT, default=40, help="held-out requests per dataset")
     p.add_argument("--candidates", type=COUNT, default=64)
     p.add_argument("--measured", type=COUNT0, default=4, help="random collision-free candidates planned to, per request")

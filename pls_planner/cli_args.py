@@ -59,7 +59,7 @@ def variant_list(text: str) -> list[str]:
 
 
 def family(text: str) -> str:
-    from .offline.scene_families import FAMILIES
+    from .lab.data.scene_families import FAMILIES
 
     known = (*FAMILIES, "hard", "detour")
     if text not in known:

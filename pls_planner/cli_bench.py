@@ -19,7 +19,7 @@ log = logging.getLogger("pls")
 
 def _cmd_bench_collision(args) -> int:
     """``pls bench collision``: state checks per second (pls_planner/bench.py)."""
-    from .offline import bench
+    from .lab.bench import collision_plan as bench
 
     r = bench.bench_collision(load_config(args.config), n_states=args.states)
     print(bench.format_collision(r))
@@ -29,7 +29,7 @@ def _cmd_bench_collision(args) -> int:
 
 def _cmd_bench_plan(args) -> int:
     """``pls bench plan``: RRTConnect with and without range shaping on a problem file."""
-    from .offline import bench
+    from .lab.bench import collision_plan as bench
     from .scene import load_problems
 
     cfg = load_config(args.config)
@@ -45,8 +45,8 @@ def _cmd_bench_plan(args) -> int:
 
 
 def _cmd_bench_soak(args) -> int:
-    """``pls bench soak``: the node over DDS for a long run (pls_planner/ros/soak.py)."""
-    from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
+    """``pls bench soak``: the node over DDS for a long run (pls_planner/lab/bench/ros/soak.py)."""
+    from .lab.bench.ros.soak import format_soak, main_json, run_soak  # rclpy only here
 
     r = run_soak(args.duration_s, fallback=args.fallback, config=args.config, in_process=args.in_process, logs=args.out)
     print(format_soak(r))
@@ -55,8 +55,8 @@ def _cmd_bench_soak(args) -> int:
 
 
 def _cmd_bench_load(args) -> int:
-    """``pls bench load``: the node under message load, as its own process (pls_planner/ros/load_bench.py)."""
-    from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
+    """``pls bench load``: the node under message load, as its own process (pls_planner/lab/bench/ros/load.py)."""
+    from .lab.bench.ros.load import format_load, run_load_bench, write_json  # rclpy only here
 
     r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
     print(format_load(r))
@@ -66,8 +66,8 @@ def _cmd_bench_load(args) -> int:
 
 def _cmd_bench_two_arm(args) -> int:
     """``pls bench two-arm``: the node's cycle in closed loop on randomized two-arm scenarios, PLS
-    and the RRTConnect fallback (baseline) on the same scenarios (pls_planner/ros/two_arm_bench.py)."""
-    from .sim.two_arm_bench import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
+    and the RRTConnect fallback (baseline) on the same scenarios (pls_planner/lab/bench/two_arm.py)."""
+    from .lab.bench.two_arm import CORE_LOG, MODES, bench_two_arm, format_two_arm, node_settings
 
     cfg = load_config(args.config)
     settings = node_settings(args.config)
@@ -77,7 +77,7 @@ def _cmd_bench_two_arm(args) -> int:
         CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
     model = None
     if "pls" in modes and args.model:
-        from .sim.two_arm_bench import load_model
+        from .lab.bench.two_arm import load_model
 
         model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(resolve_model_dir(args.model)))))
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
@@ -92,9 +92,9 @@ def _cmd_bench_two_arm(args) -> int:
 def _cmd_bench_latency(args) -> int:
     """``pls bench latency``: the node's reaction times as its own process, unpinned and pinned."""
     from .errors import ConfigError
-    from .ros.latency_bench import format_table, run  # rclpy only here
+    from .lab.bench.ros.latency import format_table, run  # rclpy only here
 
-    from .ros.latency_bench import MODES
+    from .lab.bench.ros.latency import MODES
 
     if args.events < 1:
         raise ConfigError(f"--events must be >= 1, got {args.events}")
@@ -111,7 +111,7 @@ def _cmd_bench_latency(args) -> int:
 
 def _cmd_bench_models(args) -> int:
     """``pls bench models``: scene-encoding and 64-candidate timings of a model directory."""
-    from .learning.training.bench import bench_models, format_bench
+    from .lab.bench.models import bench_models, format_bench
 
     model = args.model or str(share_dir() / "models" / "pls_v0")
     r = bench_models(model, n=args.candidates, repeats=args.repeats, backend=args.backend)

@@ -48,7 +48,7 @@ class Variant:
     Beyond the paper: T (total) selects, among the candidates with t95 <= t_d, the one with the
     smallest predicted median current->candidate plus candidate->goal time; ``Line-S`` is the
     no-network baseline (straight-line proposals, distance-only times, goal-oriented selection;
-    :mod:`pls_planner.offline.line_baseline`). ``proposer``: which proposal/estimate source the variant
+    :mod:`pls_planner.learning.line_baseline`). ``proposer``: which proposal/estimate source the variant
     uses ("model": the learned model; "line": the baseline). The suffix D (``direct_attempt``):
     each step first plans straight to the goal for ``pls.direct_attempt_s`` (t_d when that is 0)."""
 

@@ -149,7 +149,7 @@ class Checker:
 
 @pytest.fixture(scope="module")
 def ros():
-    from pls_planner.ros.testing import RosHarness
+    from pls_planner.lab.bench.ros.testing import RosHarness
 
     with RosHarness(threads=4) as h:
         yield h

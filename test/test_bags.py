@@ -25,7 +25,7 @@ TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
 
 @pytest.fixture(scope="module")
 def ros():
-    from pls_planner.ros.testing import RosHarness
+    from pls_planner.lab.bench.ros.testing import RosHarness
 
     with RosHarness(threads=4) as h:
         yield h
@@ -113,7 +113,7 @@ def test_replay_two_arm_bag_into_the_node(ros, robot, tmp_path):
     from pls_planner.sim.closed_loop import check_segments_against, collisions_over_time
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.ros.sim import SimDriver
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     cfg = load_config()
     first_own = pm.joint_state_to_q(read_bag(TWO_ARM, ["/joint_states"])["/joint_states"][0][1], UR_JOINTS)
@@ -276,7 +276,7 @@ def test_bag_replay_cli_publishes_the_bags_clock(ros):
     from rosgraph_msgs.msg import Clock
 
     from pls_planner.ros.bags import raw_messages
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     msgs = raw_messages(TWO_ARM, [sc.OTHER_TOPIC])
     bag0, bag1 = msgs[0][0] * 1e-9, msgs[-1][0] * 1e-9

@@ -10,8 +10,8 @@ import pytest
 
 from pls_planner.cli import main
 from pls_planner.config import load_config, share_dir
-from pls_planner.offline.evaluation import paired_difference
-from pls_planner.offline.line_baseline import (DistanceTimeModel, LineProposer, default_distance_model_path,
+from pls_planner.lab.evaluation.variants import paired_difference
+from pls_planner.learning.line_baseline import (DistanceTimeModel, LineProposer, default_distance_model_path,
                                        fit_distance_arrays)
 from pls_planner.pls import PlsPlanner, Variant
 from pls_planner.scene import load_problems

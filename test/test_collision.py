@@ -9,7 +9,7 @@ import pytest
 from pls_planner.collision import CollisionWorld, always_in_contact_pairs, mounted_segments, validate_problem
 from pls_planner.config import CollisionConfig
 from pls_planner.scene import Obstacle, OtherArm, Problem, Scene
-from pls_planner.offline.scene_families import TABLE, make_scene
+from pls_planner.lab.data.scene_families import TABLE, make_scene
 
 HOME = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
 

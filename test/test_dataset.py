@@ -1,4 +1,4 @@
-"""The PLS dataset (pls_planner.offline.dataset): generation, read-back, determinism, kill/resume,
+"""The PLS dataset (pls_planner.lab.data.dataset): generation, read-back, determinism, kill/resume,
 corruption, the Ray path, config errors and stats. Everything runs for real (OMPL, Parquet,
 Ray, the ``pls`` CLI in a subprocess) on a tiny config so the file stays fast on 2 cores."""
 
@@ -17,12 +17,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pls_planner.offline import dataset as ds
+from pls_planner.lab.data import dataset as ds
 from pls_planner.cli import main
 from pls_planner.collision import CollisionWorld
 from pls_planner.config import load_config
 from pls_planner.errors import ConfigError
-from pls_planner.offline.scene_families import make_scene, sample_start_goal
+from pls_planner.lab.data.scene_families import make_scene, sample_start_goal
 
 ROOT = Path(__file__).resolve().parent.parent
 

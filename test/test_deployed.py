@@ -39,7 +39,7 @@ class Deployed:
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
-        from pls_planner.ros.testing import Collector, NodeProcess, console_script
+        from pls_planner.lab.bench.ros.testing import Collector, NodeProcess, console_script
 
         env = {**os.environ, **ros.env, "RCUTILS_COLORIZED_OUTPUT": "0"}
         env.pop("ROS_LOCALHOST_ONLY", None)
@@ -99,7 +99,7 @@ class Deployed:
 
 @pytest.fixture(scope="module")
 def deployed(tmp_path_factory):
-    from pls_planner.ros.testing import RosHarness
+    from pls_planner.lab.bench.ros.testing import RosHarness
 
     logs = tmp_path_factory.mktemp("deployed")
     with RosHarness(threads=2) as ros:
@@ -192,7 +192,7 @@ def test_recorder_process_records_the_node(deployed, tmp_path):
     import sys
 
     from pls_planner.ros.bags import read_bag
-    from pls_planner.ros.testing import NodeProcess
+    from pls_planner.lab.bench.ros.testing import NodeProcess
 
     env = {**os.environ, **deployed.ros.env}
     env.pop("ROS_LOCALHOST_ONLY", None)

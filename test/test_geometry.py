@@ -12,7 +12,7 @@ import torch
 from pls_planner.config import load_config
 from pls_planner.learning.geometry import FINE_GRID, DistanceGrid, GeometryEstimator, censored_lognormal_nll
 from pls_planner.learning.geometry_runtime import GeometryModel, load_any
-from pls_planner.learning.training.train_geometry import LEVELS, save
+from pls_planner.lab.training.train_geometry import LEVELS, save
 from pls_planner.scene import Obstacle, Scene
 
 
@@ -97,7 +97,7 @@ def test_geometry_estimator_exports_to_onnx_and_runs_without_torch(tmp_path, rob
 
 
 def test_proposal_labels_one_request(tmp_path):
-    from pls_planner.offline import proposal_dataset as pd
+    from pls_planner.lab.data import proposal_dataset as pd
 
     cfg = load_config()
     pc = pd.ProposalDatasetConfig(shard_size=1, runs=1, references=1, reference_time_limit_s=0.3, per_source=1,
@@ -189,7 +189,7 @@ def test_the_shipped_geometry_model_runs_without_torch_or_scipy(tmp_path):
 def test_conformal_correction_on_the_proposal_labels_only(robot):
     """``--calibrate-on proposals`` fits the conformal quantiles on the proposal labels' validation
     runs alone: slower runs there give a larger z than all runs together."""
-    from pls_planner.learning.training.train_geometry import PairData, calibrate
+    from pls_planner.lab.training.train_geometry import PairData, calibrate
 
     net = GeometryEstimator(robot, hidden=(8,), sigma_min=0.05)
     n, r = 400, 4

@@ -19,7 +19,7 @@ import pinocchio as pin
 import pytest
 import torch
 
-from pls_planner.offline import dataset as ds
+from pls_planner.lab.data import dataset as ds
 from pls_planner.config import load_config
 from pls_planner.errors import ConfigError, ModelFileError, ShapeError
 from pls_planner.learning import distributions as dist
@@ -66,7 +66,7 @@ def tiny_ds(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def trained(tiny_ds, tmp_path_factory):
     """A model trained on the tiny dataset: (TrainResult, seconds)."""
-    from pls_planner.learning.training.train import train
+    from pls_planner.lab.training.train import train
 
     out = tmp_path_factory.mktemp("learn_model") / "m"
     t0 = time.perf_counter()
@@ -222,7 +222,7 @@ def test_voxels_include_the_other_arm(robot):
 
 
 def test_voxel_encoding_time_is_measured_not_asserted(robot):
-    from pls_planner.offline.bench import bench_scene
+    from pls_planner.lab.data.scene_families import bench_scene
 
     enc = VoxelEncoder(GridConfig(), robot)
     scene = bench_scene()
@@ -363,7 +363,7 @@ def test_train_writes_metrics_curves_and_a_loadable_model(trained, tiny_ds):
 def test_training_data_concatenates_several_datasets(tiny_ds, tmp_path, robot):
     """Two dataset directories (different runs per label and time limits) read as one: request
     indices offset, runs padded with mask False, each censored run at its own dataset's limit."""
-    from pls_planner.learning.training.data import load_splits
+    from pls_planner.lab.training.data import load_splits
 
     other = tmp_path / "other"
     ds.generate(other, 3, ds.DatasetConfig(**{**TINY_DATASET, "seed": 4, "runs": 2, "label_time_limit_s": 0.2}),
@@ -398,7 +398,7 @@ def _as_proposal_dir(src: Path, out: Path) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from pls_planner.offline import proposal_dataset as pd
+    from pls_planner.lab.data import proposal_dataset as pd
 
     req, lab = ds.read_dataset(src)
     rows = req.to_pylist()
@@ -423,7 +423,7 @@ def test_training_data_reads_a_proposal_label_directory(tiny_ds, tmp_path, robot
     path (no time filter), in both directions; its labels are censored at its own limit."""
     import pyarrow.compute as pc
 
-    from pls_planner.learning.training.data import label_time_limit, load_splits
+    from pls_planner.lab.training.data import label_time_limit, load_splits
 
     prop = _as_proposal_dir(tiny_ds, tmp_path / "prop")
     assert label_time_limit(prop) == 0.3
@@ -478,7 +478,7 @@ def test_model_samples_and_t95(model, tiny_ds):
 
 
 def test_train_resumes_from_its_checkpoint(trained, tiny_ds, tmp_path):
-    from pls_planner.learning.training.train import train
+    from pls_planner.lab.training.train import train
 
     src = trained[0].model_dir
     out = tmp_path / "resume"
@@ -579,7 +579,7 @@ def test_cli_train_and_bench_models(tiny_ds, tmp_path, capsys):
 def test_candidate_evaluation_measures_collision_free_and_planning_time(model, tiny_ds, robot):
     """``pls models evaluate``'s figures on the tiny model: fractions in [0, 1], the measured runs
     counted, and a sampler that only proposes a colliding configuration reads 0 collision-free."""
-    from pls_planner.learning.training.candidates import evaluate_candidates
+    from pls_planner.lab.training.candidates import evaluate_candidates
 
     cfg = load_config(None)
     r = evaluate_candidates(model, [tiny_ds], cfg, robot, split="train", requests=2, candidates=8, measured=1,

@@ -440,7 +440,7 @@ def test_core_goals_in_a_burst_cost_one_validation_and_a_resent_goal_does_not_pr
 # -- the node over DDS -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ros():
-    from pls_planner.ros.testing import RosHarness
+    from pls_planner.lab.bench.ros.testing import RosHarness
 
     with RosHarness(threads=4) as h:
         yield h
@@ -462,7 +462,7 @@ class Stack:
 
         from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, PlsPlannerNode
         from pls_planner.ros.sim import SimDriver
-        from pls_planner.ros.testing import Collector
+        from pls_planner.lab.bench.ros.testing import Collector
 
         self.ros = ros
         self.n_errors = len(ros.errors)
@@ -704,7 +704,7 @@ def test_other_arm_sim_moves_right_to_left_on_start(ros):
     from std_msgs.msg import Empty
 
     from pls_planner.ros.sim import OtherArmSim
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     other = ros.add(OtherArmSim(parameter_overrides=[Parameter("autostart", value=False), Parameter("duration_s", value=1.0),
                                                      Parameter("start_delay_s", value=0.0)], context=ros.context))
@@ -846,7 +846,7 @@ def test_node_on_a_jumping_sim_clock_holds_reports_once_and_reaches_its_goal(ros
 
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.ros.sim import OtherArmSim, SimDriver
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     sim_time = [Parameter("use_sim_time", value=True)]
     probe = ros.node("clock_probe")
@@ -885,7 +885,7 @@ def _jumping_clock_run(ros, probe, base, sim_now, n_err, made):
 
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.ros.sim import OtherArmSim, SimDriver
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     sim_time = [Parameter("use_sim_time", value=True)]
     node = ros.add(PlsPlannerNode(parameter_overrides=sim_time + [Parameter("node.fallback_rrtconnect", value=True)],
@@ -942,7 +942,7 @@ def _jumping_clock_run(ros, probe, base, sim_now, n_err, made):
 def test_load_bench_messages_and_table():
     """``pls bench load``'s pieces without DDS: the patched serialized joint states (5,000 extra
     names) read back as the node reads them; the table and targets from given phase figures."""
-    from pls_planner.ros.load_bench import EXTRA_NAMES, _summarize, _Template, format_load
+    from pls_planner.lab.bench.ros.load import EXTRA_NAMES, _summarize, _Template, format_load
 
     tpl = _Template(list(UR_JOINTS) + [f"device_{i}_joint" for i in range(EXTRA_NAMES)])
     dec = pm.JointStateDecoder(UR_JOINTS)
@@ -966,7 +966,7 @@ def test_load_bench_messages_and_table():
     assert goals["per_message_us"] == pytest.approx(500.0) and not goals["p95_ok"] and not r["targets_met"]
     text = format_load(r)
     assert "joint_states_1khz" in text and "NOT met" in text and "p95/base" in text
-    from pls_planner.ros.load_bench import _phase_figures
+    from pls_planner.lab.bench.ros.load import _phase_figures
 
     # cycles 1, 2, 3, 6, 7 received (4 and 5 lost): the gap 3 -> 6 is not a gap of the node's
     f = _phase_figures("none", [(0.0, 0.1 * k + (0.5 if k >= 6 else 0.0), 5.0, k) for k in (1, 2, 3, 6, 7)],

@@ -20,7 +20,7 @@ RUNTIME_ONLY = str(ROOT / "test" / "runtime_only.py")
 
 @pytest.fixture(scope="module")
 def ros():
-    from pls_planner.ros.testing import RosHarness
+    from pls_planner.lab.bench.ros.testing import RosHarness
 
     with RosHarness(threads=2) as h:
         yield h

@@ -83,7 +83,7 @@ def test_player_leaves_out_the_damaged_records_and_plays_the_rest(ros, tmp_path)
     from sensor_msgs.msg import JointState
 
     from pls_planner.ros.bags import BagPlayer, read_bag_checked
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     bags = _damaged_bags(tmp_path)
     node = ros.node("damaged_player")

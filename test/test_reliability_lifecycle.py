@@ -33,7 +33,7 @@ def test_node_restart_mid_motion_resumes_from_the_measured_state(ros, robot, cfg
 
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.ros.sim import SimDriver
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
 
     n_err = len(ros.errors)
     sim = ros.add(SimDriver(context=ros.context))

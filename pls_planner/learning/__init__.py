@@ -13,11 +13,10 @@ Modules, one concern each:
 - :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class (no torch import);
 - :mod:`.geometry_runtime`: the geometry model (distance-field features along a motion, a
   line/box proposal mixture) on numpy alone; :mod:`.geometry`: its torch modules;
-- :mod:`.training`: the code the node never loads: the dataset as tensors,
-  ``train(cfg, data_dir, out_dir)``, held-out metrics, candidate evaluation, the model bench,
-  the ONNX export of a model directory (``onnx/``, needs torch), the geometry model's training
-  on censored labels and the held-out figures of a model against a line and a distance
-  (``pls models evaluate --problems``).
+- :mod:`.line_baseline`: the no-network Line-S proposer and its distance-only time model.
+
+Runtime only: training, the held-out metrics and the ONNX export are in
+:mod:`pls_planner.lab.training`.
 
 Importing this package imports nothing heavy; torch is imported by the modules that need it.
 """

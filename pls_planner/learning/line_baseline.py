@@ -5,7 +5,7 @@ loop's own (:class:`~pls_planner.pls.PlsPlanner`); only the proposals and the es
 
 :class:`DistanceTimeModel`: log t = a + b log d (d: joint-space L2 distance [rad]) with the
 empirical quantiles of the residuals, failed (time-limited) runs counted as +inf residuals (so a
-quantile is conservative where many runs fail). Fitted by :func:`fit_distance_model` on a
+quantile is conservative where many runs fail). Fitted by :func:`pls_planner.lab.training.line_fit.fit_distance_model` on a
 dataset's labels and stored as a small JSON file (``models/line_distance.json``).
 """
 
@@ -105,25 +105,6 @@ def fit_distance_arrays(dist_rad: np.ndarray, times_s: np.ndarray, solved: np.nd
     rq = tuple(float(srt[min(srt.size - 1, max(0, math.ceil(q * srt.size) - 1))]) for q in LEVELS)
     return DistanceTimeModel(float(a), float(b), float(d_min_rad), LEVELS, rq,
                              {**(fitted_on or {}), "runs": int(d.size), "solved": int(ok.sum())})
-
-
-def fit_distance_model(data_dirs: Sequence[str | Path], split: str = "train") -> DistanceTimeModel:
-    """Fit on every labelled run of ``split`` in the dataset directories (start, goal and
-    sub-path labels alike)."""
-    from .dataset import read_dataset
-
-    ds, ts, ok = [], [], []
-    for dd in data_dirs:
-        _, lab = read_dataset(dd, split=split)
-        f = np.asarray(lab.column("from_q").to_pylist(), dtype=float)
-        t = np.asarray(lab.column("to_q").to_pylist(), dtype=float)
-        dist = np.linalg.norm(t - f, axis=1)
-        for k, (times, succ) in enumerate(zip(lab.column("times_s").to_pylist(), lab.column("success").to_pylist())):
-            ds += [dist[k]] * len(times)
-            ts += times
-            ok += succ
-    return fit_distance_arrays(np.array(ds), np.array(ts), np.array(ok, dtype=bool),
-                               fitted_on={"data": [str(d) for d in data_dirs], "split": split})
 
 
 class LineProposer:

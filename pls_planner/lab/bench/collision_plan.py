@@ -16,27 +16,18 @@ from typing import Iterable
 
 import numpy as np
 
-from ..collision import CollisionWorld, validate_problem
-from ..config import PlsConfig
-from ..planning import plan
-from ..robot import Robot
-from ..scene import OtherArm, Problem, Scene
-from .scene_families import TABLE, clutter, sample_start_goal
+from ...collision import CollisionWorld, validate_problem
+from ...config import PlsConfig
+from ...planning import plan
+from ...robot import Robot
+from ...scene import OtherArm, Problem, Scene
+from ..data.scene_families import bench_scene, sample_start_goal
 
 log = logging.getLogger(__name__)
 
 
 def machine_line() -> str:
     return f"machine: {os.cpu_count()} cores (affinity {len(os.sched_getaffinity(0))}), numpy {np.__version__}"
-
-
-def bench_scene(seed: int = 0) -> Scene:
-    """The benchmark scene: a table plus 9 clutter primitives (10 obstacles) and one other
-    UR10e across the table reaching towards the middle."""
-    rng = np.random.default_rng(seed)
-    obstacles = [TABLE] + clutter(rng, 9)
-    arm = OtherArm((1.5, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0), (0.3, -1.2, 1.0, -1.4, -1.57, 0.0))
-    return Scene(tuple(obstacles), (arm,))
 
 
 def _rate(fn, items) -> float:

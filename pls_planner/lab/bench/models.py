@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..inference import SubgoalModel
+from ...learning.inference import SubgoalModel
 
 
 def _median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 5) -> float:
@@ -37,8 +37,7 @@ def bench_models(model_dir: str | Path, n: int = 64, repeats: int = 200, threads
     """Median milliseconds: ``voxelize_ms`` (benchmark scene), ``voxelize_families_ms`` (mean and
     max over seeded scenes of each family), ``embed_ms``, ``encode_ms`` (both), and
     ``propose_ms`` (n candidates + 2n t95). ``backend``: see :meth:`SubgoalModel.load`."""
-    from ...offline.bench import bench_scene
-    from ...offline.scene_families import FAMILIES, make_scene
+    from ..data.scene_families import FAMILIES, bench_scene, make_scene
 
     model = SubgoalModel.load(model_dir, backend=backend)
     model.set_threads(threads)

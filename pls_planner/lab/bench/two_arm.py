@@ -28,12 +28,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import PlsConfig, read_parameters, resolve_model_dir
-from ..robot import Robot
-from .closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
-from ..replan.cycle import PlannerCore
-from ..replan.settings import NodeSettings, flatten, settings_from
-from . import scenario as sc
+from ...config import PlsConfig, read_parameters, resolve_model_dir
+from ...robot import Robot
+from ...sim.closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
+from ...replan.cycle import PlannerCore
+from ...replan.settings import NodeSettings, flatten, settings_from
+from ...sim import scenario as sc
 
 __all__ = ["MODES", "bench_two_arm", "run_scenario", "format_two_arm", "node_settings", "load_model"]
 
@@ -49,7 +49,7 @@ def node_settings(config: str | None = None) -> NodeSettings:
 
 
 def load_model(cfg: PlsConfig) -> Any:
-    from ..learning.geometry_runtime import load_any
+    from ...learning.geometry_runtime import load_any
 
     return load_any(resolve_model_dir(cfg.pls.model_dir))
 
@@ -96,9 +96,9 @@ def run_scenario(scn: sc.TwoArmScenario, robot: Robot, cfg: PlsConfig, settings:
 
 def _events(robot: Robot, times: np.ndarray, own: np.ndarray, other: np.ndarray) -> int:
     """Contact events (onsets of collision, table or other arm, no padding)."""
-    from ..collision import CollisionWorld
-    from ..config import CollisionConfig
-    from ..scene import OtherArm, Scene
+    from ...collision import CollisionWorld
+    from ...config import CollisionConfig
+    from ...scene import OtherArm, Scene
 
     w = CollisionWorld(robot, Scene((sc.TABLE,), (OtherArm(sc.OTHER_BASE_POSE, tuple(other[0])),)),
                        CollisionConfig(padding_m=0.0))

@@ -32,12 +32,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..collision import CollisionWorld
-from ..config import PlsConfig, RangeShapingConfig, read_yaml_mapping, share_dir
-from ..errors import ConfigError
-from ..planning import densify, plan, reference_path
-from ..robot import Robot
-from ..scene import Scene, parse_scene
+from ...collision import CollisionWorld
+from ...config import PlsConfig, RangeShapingConfig, read_yaml_mapping, share_dir
+from ...errors import ConfigError
+from ...planning import densify, plan, reference_path
+from ...robot import Robot
+from ...scene import Scene, parse_scene
 from .scene_families import FAMILIES, REACH_FAMILY, make_scene, reach_scene, sample_reach_start_goal, sample_start_goal
 
 log = logging.getLogger(__name__)
@@ -272,7 +272,7 @@ def _write_json_atomic(path: Path, data: dict) -> None:
 
 def measure_us_per_check(cfg: PlsConfig, n: int = 4000) -> float:
     """This machine's µs per collision check on the benchmark scene (for rescaling labels)."""
-    from .bench import bench_scene
+    from .scene_families import bench_scene
 
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     world = CollisionWorld(robot, bench_scene(), cfg.collision)

@@ -9,12 +9,12 @@ from dataclasses import replace
 import numpy as np
 from tqdm import tqdm
 
-from ..collision import CollisionWorld
-from ..config import PlsConfig
-from ..errors import ConfigError
-from ..planning import path_length, plan, skip_vertices
-from ..robot import Robot
-from ..scene import Problem
+from ...collision import CollisionWorld
+from ...config import PlsConfig
+from ...errors import ConfigError
+from ...planning import path_length, plan, skip_vertices
+from ...robot import Robot
+from ...scene import Problem
 from .scene_families import make_scene, sample_start_goal
 
 log = logging.getLogger(__name__)

@@ -18,7 +18,7 @@ full-range RRTConnect run slower than ``min_rrt_s``. For it:
 - ``line_free``: the pair's straight segment is free (it solves as a straight line); such pairs
   get ``weight`` ``line_free_weight``, the rest 1.
 
-Storage as :mod:`pls_planner.offline.dataset` (Parquet shards named in ``manifest.json``, a shard complete
+Storage as :mod:`pls_planner.lab.data.dataset` (Parquet shards named in ``manifest.json``, a shard complete
 or absent, a rerun continues with the missing shards); the label table has the dataset's columns
 plus ``source``, ``line_free`` and ``weight``, the request table the dataset's plus ``references``.
 One process, one core: run it with ``nice`` in the background and resume it with the same command.
@@ -40,11 +40,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..config import PlsConfig
+from ...config import PlsConfig
 from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha256, read_manifest, shard_keys
-from ..errors import ConfigError
-from ..planning import densify, plan, shaped_bounds
-from ..robot import Robot
+from ...errors import ConfigError
+from ...planning import densify, plan, shaped_bounds
+from ...robot import Robot
 from .scene_families import sample_detour_pair
 
 log = logging.getLogger(__name__)
@@ -108,7 +108,7 @@ def _runs(world, a, b, pcfg, shaping, runs):
 
 def _proposals(source: str, model, emb, state, goal, n, cfg: PlsConfig, robot, rng) -> np.ndarray:
     if source == "line":
-        from .line_baseline import LineProposer
+        from ...learning.line_baseline import LineProposer
 
         return LineProposer(None, robot.lower, robot.upper).sample(None, state, goal, n, rng)
     if source == "box":
@@ -118,8 +118,8 @@ def _proposals(source: str, model, emb, state, goal, n, cfg: PlsConfig, robot, r
 
 
 def _rollout_states(world, scene, start, goal, model, line_model, cfg: PlsConfig, robot, rng) -> list[np.ndarray]:
-    from ..pls import PlsPlanner, Variant
-    from ..scene import Problem
+    from ...pls import PlsPlanner, Variant
+    from ...scene import Problem
 
     prob = Problem("r", scene, tuple(map(float, start)), tuple(map(float, goal)))
     states = []
@@ -201,8 +201,8 @@ def _paths(out: Path, shard: int) -> tuple[Path, Path]:
 def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: PlsConfig, model_dir: str | Path,
              max_shards: int | None = None) -> dict:
     """Generate (or continue) ``out`` up to ``n_requests`` requests, one shard at a time."""
-    from ..learning.inference import SubgoalModel
-    from .line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+    from ...learning.inference import SubgoalModel
+    from ...learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

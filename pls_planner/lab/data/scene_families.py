@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..collision import CollisionWorld
-from ..config import IkConfig
-from ..robot import Robot
-from ..scene import Obstacle, OtherArm, Scene
+from ...collision import CollisionWorld
+from ...config import IkConfig
+from ...robot import Robot
+from ...scene import Obstacle, OtherArm, Scene
 
 FAMILIES = ("tabletop", "shelf", "two_arm", "cage", "mixed")
 REACH_FAMILY = "shelf_reach"  # two shelves; start and goal reach into compartments (see reach_scene)
@@ -219,7 +219,7 @@ def reach_into(world: CollisionWorld, slots: list[Slot], rng: np.random.Generato
                near: np.ndarray | None, tries: int = 6) -> np.ndarray | None:
     """A collision-free configuration with the tool in one of ``slots`` (tried in random order,
     with a random roll), in the same lift/elbow piece as ``near`` when given; None if none."""
-    from ..ik import solve_ik
+    from ...ik import solve_ik
 
     for k in rng.permutation(len(slots))[:tries]:
         ik = solve_ik(world.robot, slot_pose(slots[int(k)], rng.uniform(-0.6, 0.6)), rng.uniform(-np.pi, np.pi, 6),
@@ -347,3 +347,12 @@ def sample_detour_pair(rng: np.random.Generator, robot: Robot, collision_cfg, ik
         return None
     start, goal = (sg.goal, sg.start) if rng.random() < 0.5 else (sg.start, sg.goal)
     return scene, world, start, goal, kind, line_blocked_inside(world, start, goal)
+
+
+def bench_scene(seed: int = 0) -> Scene:
+    """The benchmark scene: a table plus 9 clutter primitives (10 obstacles) and one other
+    UR10e across the table reaching towards the middle."""
+    rng = np.random.default_rng(seed)
+    obstacles = [TABLE] + clutter(rng, 9)
+    arm = OtherArm((1.5, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0), (0.3, -1.2, 1.0, -1.4, -1.57, 0.0))
+    return Scene(tuple(obstacles), (arm,))

@@ -28,14 +28,14 @@ from typing import Sequence
 import numpy as np
 from tqdm import tqdm
 
-from ..collision import CollisionWorld, validate_problem
-from ..config import PlsConfig
-from ..errors import ConfigError
-from ..planning import plan, reference_path
-from .problem_sets import stored_reference_length
-from ..pls import PlsPlanner, SubgoalModelLike, Variant
-from ..robot import Robot
-from ..scene import Problem
+from ...collision import CollisionWorld, validate_problem
+from ...config import PlsConfig
+from ...errors import ConfigError
+from ...planning import plan, reference_path
+from ..data.problem_sets import stored_reference_length
+from ...pls import PlsPlanner, SubgoalModelLike, Variant
+from ...robot import Robot
+from ...scene import Problem
 
 log = logging.getLogger(__name__)
 
@@ -105,7 +105,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: P
     paper's baseline ran to success (its RRTConnect success is 100%), so a short limit censors
     the slowest runs out of the baseline's path time. ``model``: the learned model (None when
     only baselines are evaluated); ``line_model``: the ``Line-S`` proposer (default: the shipped
-    distance model, :func:`pls_planner.offline.line_baseline.default_distance_model_path`)."""
+    distance model, :func:`pls_planner.learning.line_baseline.default_distance_model_path`)."""
     if baseline_time_limit_s is not None and not (baseline_time_limit_s > 0 and math.isfinite(baseline_time_limit_s)):
         raise ConfigError(f"baseline_time_limit_s must be a positive number of seconds, got {baseline_time_limit_s!r}")
     out = Path(out_dir)
@@ -115,7 +115,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: P
     planners: dict[str, PlsPlanner] = {}
     if any(v.proposer == "line" for v in parsed):
         if line_model is None:
-            from .line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+            from ...learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
 
             line_model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
         planners["line"] = PlsPlanner(robot, line_model, cfg)

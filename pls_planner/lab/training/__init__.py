@@ -1,2 +1,2 @@
-"""Training code the node never loads: the dataset as tensors, training, the held-out metrics,
-the candidate evaluation and the model benchmark."""
+"""Training (the node never loads it): the dataset as tensors, training, the held-out metrics,
+the candidate evaluation, the ONNX export and the geometry model's training."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from ...collision import CollisionWorld
 from ...config import PlsConfig
-from ...offline.dataset import read_dataset, scene_of
+from ..data.dataset import read_dataset, scene_of
 from ...errors import ConfigError
 from ...planning import plan, shaped_bounds
 from ...selection import Selection, select

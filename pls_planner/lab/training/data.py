@@ -1,4 +1,4 @@
-"""The Parquet dataset (:mod:`pls_planner.offline.dataset`) as training tensors.
+"""The Parquet dataset (:mod:`pls_planner.lab.data.dataset`) as training tensors.
 
 Per split: the requests' voxel grids (computed once per request and kept in memory as uint8),
 starts and goals; the CVAE targets (waypoints that pass the subgoal time filter, paper III-B),
@@ -9,7 +9,7 @@ and every labelled pair (kinds start, goal and sub) with its runs for the time e
 at the dataset's ``label_time_limit_s`` (its time) and at its recorded count (its checks: a
 lower bound when the planner was stopped).
 
-A proposal-label directory (:mod:`pls_planner.offline.proposal_dataset`, several BIT* reference
+A proposal-label directory (:mod:`pls_planner.lab.data.proposal_dataset`, several BIT* reference
 paths per request) reads the same way, except for its CVAE targets: every inner waypoint of every
 reference path, forwards and reversed. Its labels are the deployed proposals, not the waypoints,
 so no waypoint has its own time label to filter on.
@@ -26,11 +26,11 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ...offline import proposal_dataset as prop
-from ...offline.dataset import read_manifest, scene_of
+from ..data import proposal_dataset as prop
+from ..data.dataset import read_manifest, scene_of
 from ...errors import ConfigError
-from ..config import LearningConfig
-from ..encoding import VoxelEncoder
+from ...learning.config import LearningConfig
+from ...learning.encoding import VoxelEncoder
 
 log = logging.getLogger(__name__)
 
@@ -105,8 +105,8 @@ def subgoal_mask(times: np.ndarray, success: np.ndarray, mask: np.ndarray, max_t
 def read_verified(data_dir: str | Path, max_shards: int | None = None):
     """(requests, labels) tables of every shard of the manifest whose files match their sha256.
 
-    Like :func:`pls_planner.offline.dataset.read_dataset` (or, for a proposal-label directory,
-    :func:`pls_planner.offline.proposal_dataset.read_proposals`), except that a shard whose checksum differs
+    Like :func:`pls_planner.lab.data.dataset.read_dataset` (or, for a proposal-label directory,
+    :func:`pls_planner.lab.data.proposal_dataset.read_proposals`), except that a shard whose checksum differs
     (a shard rewritten after the manifest named it, e.g. by a second generator on the same
     directory) is skipped with a warning instead of failing the whole read. Schema versions are
     checked as there. ``max_shards``: only the first N shards of the manifest (a fixed snapshot
@@ -115,7 +115,7 @@ def read_verified(data_dir: str | Path, max_shards: int | None = None):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from ...offline import dataset as ds
+    from ..data import dataset as ds
 
     d = Path(data_dir)
     manifest = read_manifest(d)

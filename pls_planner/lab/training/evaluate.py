@@ -17,10 +17,10 @@ import math
 import numpy as np
 import torch
 
-from .. import distributions as dist
-from ..calibration import ConformalCorrection, coverage
+from ...learning import distributions as dist
+from ...learning.calibration import ConformalCorrection, coverage
 from .data import SplitData
-from ..models import PLSNet
+from ...learning.models import PLSNet
 
 
 @torch.no_grad()

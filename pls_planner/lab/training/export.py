@@ -30,8 +30,8 @@ from typing import Any
 
 import torch
 
-from ..model_file import META, WEIGHTS, load_net, sha256_file
-from ..runtime import MANIFEST, ONNX_DIR, ONNX_FORMAT, ONNX_FORMAT_VERSION
+from ...learning.model_file import META, WEIGHTS, load_net, sha256_file
+from ...learning.runtime import MANIFEST, ONNX_DIR, ONNX_FORMAT, ONNX_FORMAT_VERSION
 
 log = logging.getLogger(__name__)
 

@@ -43,7 +43,7 @@ from ...planning import densify, plan
 
 def _cvae_of(model):
     """The SubgoalModel whose CVAE the model's samples come from (None: no CVAE)."""
-    from ..inference import SubgoalModel
+    from ...learning.inference import SubgoalModel
 
     if isinstance(model, SubgoalModel):
         return model
@@ -57,7 +57,7 @@ def _plsnet(sm):
     for cand in (n, getattr(n, "net", None)):
         if cand is not None and hasattr(cand, "cvae"):
             return cand
-    from ..inference import SubgoalModel
+    from ...learning.inference import SubgoalModel
 
     return SubgoalModel.load(sm.path, sm.robot, backend="torch").net.net
 

@@ -38,15 +38,15 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from ...offline.dataset import read_manifest
+from ..data.dataset import read_manifest
 from ...errors import ConfigError
-from ..calibration import ConformalCorrection
-from ..config import LearningConfig
+from ...learning.calibration import ConformalCorrection
+from ...learning.config import LearningConfig
 from .data import SplitData, data_dirs, label_time_limit, load_splits, shard_limits
-from ..encoding import VoxelEncoder
+from ...learning.encoding import VoxelEncoder
 from .evaluate import cvae_metrics, embeddings, head_metrics, predict, scores, targets
-from ..model_file import save_model
-from ..models import PLSNet
+from ...learning.model_file import save_model
+from ...learning.models import PLSNet
 
 log = logging.getLogger(__name__)
 

@@ -1,8 +1,8 @@
 """Training of the geometry estimator (:mod:`.geometry`) on measured planning times.
 
-Data: labelled pairs of one or more directories, either the dataset of :mod:`pls_planner.offline.dataset`
+Data: labelled pairs of one or more directories, either the dataset of :mod:`pls_planner.lab.data.dataset`
 (path waypoints; weight ``dataset_weight``) or the proposal labels of
-:mod:`pls_planner.offline.proposal_dataset` (the deployed proposals; each label's own ``weight``, which
+:mod:`pls_planner.lab.data.proposal_dataset` (the deployed proposals; each label's own ``weight``, which
 down-weights pairs that solve as a straight line). Features are computed once per request scene
 (the distance field is discarded after). Loss: the weighted mean over labels of the right-censored
 log-normal negative log likelihood of their runs (a run that hit the label time limit counts as
@@ -23,11 +23,11 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from ...offline.dataset import read_manifest
-from ...offline.proposal_dataset import FORMAT as PROPOSAL_FORMAT
+from ..data.dataset import read_manifest
+from ..data.proposal_dataset import FORMAT as PROPOSAL_FORMAT
 from .data import data_dirs, shard_limits
 from ...scene import parse_scene
-from ..geometry import (FINE_GRID, FORMAT, FORMAT_VERSION, WEIGHTS_NPZ, DistanceGrid, GeometryEstimator,
+from ...learning.geometry import (FINE_GRID, FORMAT, FORMAT_VERSION, WEIGHTS_NPZ, DistanceGrid, GeometryEstimator,
                         censored_lognormal_nll, numpy_arrays)
 
 log = logging.getLogger(__name__)
@@ -50,11 +50,11 @@ class PairData:
 def _read(d: Path, split: str, max_shards: int | None = None):
     m = read_manifest(d)
     if m.get("format") == PROPOSAL_FORMAT:
-        from ...offline.proposal_dataset import read_proposals
+        from ..data.proposal_dataset import read_proposals
 
         req, lab = read_proposals(d, split, max_shards)
         return req, lab, float(m["config"]["label_time_limit_s"]), True
-    from ...offline.dataset import read_dataset
+    from ..data.dataset import read_dataset
 
     req, lab = read_dataset(d, split, max_shards=max_shards)
     return req, lab, float(m["dataset_config"]["label_time_limit_s"]), False

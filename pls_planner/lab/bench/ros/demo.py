@@ -1,6 +1,6 @@
 """The two-arm demo (paper IV-B, Fig. 3) over real topics.
 
-``python -m pls_planner.ros.demo --out out/demo`` starts three processes on an isolated ROS domain
+``python -m pls_planner.lab.bench.ros.demo --out out/demo`` starts three processes on an isolated ROS domain
 -- the ``pls_planner`` node, the simulated UR10e driver and the second arm -- records every topic
 into ``out/demo/bag`` (MCAP), starts the second arm's right-to-left move, sends the goal, waits
 until the goal is reached (or ``--timeout-s``), stops everything and writes
@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from ..config import PACKAGE_ROOT, default_config_path
-from ..robot import UR_JOINTS, Robot, pose_to_se3
-from ..sim import scenario as sc
+from pls_planner.config import PACKAGE_ROOT, default_config_path
+from pls_planner.robot import UR_JOINTS, Robot, pose_to_se3
+from pls_planner.sim import scenario as sc
 from .testing import Collector, RosHarness, isolated_ros_env
 
 log = logging.getLogger("pls_planner.demo")
@@ -65,8 +65,8 @@ def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Empty
 
-    from ..replan.goal_status import SUCCEEDED, TERMINAL
-    from .node import CYCLE_TOPIC, GOAL_STATUS_TOPIC
+    from pls_planner.replan.goal_status import SUCCEEDED, TERMINAL
+    from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC
 
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"
@@ -153,9 +153,9 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
     """Summary of a recorded demo bag (see the module docstring); draws ``png`` when given."""
     import pls_msgs_py as pm
 
-    from ..config import load_config
-    from .bags import read_bag
-    from ..sim.closed_loop import collisions_over_time
+    from pls_planner.config import load_config
+    from pls_planner.ros.bags import read_bag
+    from pls_planner.sim.closed_loop import collisions_over_time
 
     cfg = load_config()
     robot = Robot()
@@ -171,7 +171,7 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
     goals = data.get("/pls_planner/goal_joints", [])
     t_goal = goals[0][0] * 1e-9 if goals else t_own[0]
     trajs = [(t * 1e-9, m) for t, m in data.get(TRAJ_TOPIC, [])]
-    from .node import CYCLE_TOPIC
+    from pls_planner.ros.node import CYCLE_TOPIC
 
     cycles = data.get(CYCLE_TOPIC) or data.get("/diagnostics", [])  # (bags recorded before the cycle topic)
     diags = [(t * 1e-9, m.status[0]) for t, m in cycles if len(m.status)]
@@ -184,9 +184,9 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
     static = collisions_over_time(robot, (sc.TABLE,), t_own[sel][::10], q_own[sel][::10], None, clearance_every=1)
     hits = np.zeros(int(sel.sum()), dtype=bool)
     if res["collisions"]:
-        from ..collision import CollisionWorld
-        from ..config import CollisionConfig
-        from ..scene import OtherArm, Scene
+        from pls_planner.collision import CollisionWorld
+        from pls_planner.config import CollisionConfig
+        from pls_planner.scene import OtherArm, Scene
 
         w = CollisionWorld(robot, Scene((), (OtherArm(sc.OTHER_BASE_POSE, tuple(q_oth_at[0])),)), CollisionConfig(padding_m=0.0))
         for k, (qa, qb) in enumerate(zip(q_own[sel], q_oth_at)):
@@ -284,7 +284,7 @@ def snapshots(png: Path, robot: Robot, t_own, q_own, t_oth, q_oth, segments, t0:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pls_planner.ros.demo", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m pls_planner.lab.bench.ros.demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/demo")
     ap.add_argument("--timeout-s", type=float, default=40.0, help="give up reaching the goal after this")
     ap.add_argument("--goal-after-s", type=float, default=2.0, help="goal sent this long into the other arm's move")

@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 from rclpy.qos import qos_profile_sensor_data
 
-from ..config import default_config_path, load_config
-from ..robot import UR_JOINTS
-from ..sim import scenario as sc
+from pls_planner.config import default_config_path, load_config
+from pls_planner.robot import UR_JOINTS
+from pls_planner.sim import scenario as sc
 
 log = logging.getLogger("pls_planner.bench.latency")
 
@@ -193,8 +193,8 @@ def _cut_in_pose(world: Any, traj_msg: Any, t_start: float, now: float) -> np.nd
 
 def _measure(mode: str, *, events: int, cpu: int | None, config: Path, logs: Path,
              ready_timeout_s: float = 90.0) -> LatencyFigures:
-    from ..collision import CollisionWorld
-    from ..robot import Robot
+    from pls_planner.collision import CollisionWorld
+    from pls_planner.robot import Robot
     from .testing import NodeProcess, RosHarness, console_script, isolated_ros_env
 
     cfg = load_config(config)
@@ -238,7 +238,7 @@ def _measure(mode: str, *, events: int, cpu: int | None, config: Path, logs: Pat
 
 
 def _node_param(config: Path, name: str, default: float) -> float:
-    from ..config import read_parameters
+    from pls_planner.config import read_parameters
 
     flat = read_parameters(config)
     node = flat.get("node", {}) if isinstance(flat, dict) else {}

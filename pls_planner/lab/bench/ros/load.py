@@ -127,7 +127,7 @@ def decode_costs(repeats: int = 50) -> dict[str, dict[str, float]]:
 
     import pls_msgs_py as pm
 
-    from ..robot import UR_JOINTS
+    from pls_planner.robot import UR_JOINTS
 
     out = {}
     for label, extra in (("6 names", 0), (f"{EXTRA_NAMES + 6} names", EXTRA_NAMES)):
@@ -154,7 +154,7 @@ def decode_costs(repeats: int = 50) -> dict[str, dict[str, float]]:
 
 
 def _node_command(config: str | None, fallback: bool) -> list[str]:
-    from ..config import share_dir
+    from pls_planner.config import share_dir
 
     exe = shutil.which("pls_planner") or str(Path(sys.executable).with_name("pls_planner"))
     cmd = [exe, "--ros-args", "--params-file", config or str(share_dir() / "config" / "pls_planner.yaml")]
@@ -174,10 +174,10 @@ def run_load_bench(phase_s: float = 15.0, *, extra_hz: float = 100.0, fallback: 
 
     import pls_msgs_py as pm
 
-    from ..robot import UR_JOINTS
-    from ..sim import scenario as sc
-    from .node import CYCLE_TOPIC, RELIABLE
-    from .sim import OtherArmSim, SimDriver
+    from pls_planner.robot import UR_JOINTS
+    from pls_planner.sim import scenario as sc
+    from pls_planner.ros.node import CYCLE_TOPIC, RELIABLE
+    from pls_planner.ros.sim import OtherArmSim, SimDriver
     from .testing import NodeProcess, RosHarness
 
     f = pm.as_factory(None)

@@ -54,13 +54,13 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
     import pls_msgs_py as pm
 
-    from ..collision import CollisionWorld
-    from ..config import CollisionConfig, default_config_path, read_parameters
-    from ..robot import UR_JOINTS, Robot
-    from ..sim import scenario as sc
-    from .node import PlsPlannerNode
-    from ..replan.settings import flatten
-    from .sim import OtherArmSim, SimDriver
+    from pls_planner.collision import CollisionWorld
+    from pls_planner.config import CollisionConfig, default_config_path, read_parameters
+    from pls_planner.robot import UR_JOINTS, Robot
+    from pls_planner.sim import scenario as sc
+    from pls_planner.ros.node import PlsPlannerNode
+    from pls_planner.replan.settings import flatten
+    from pls_planner.ros.sim import OtherArmSim, SimDriver
     from .testing import NodeProcess, RosHarness, console_script
 
     f = pm.as_factory(None)
@@ -140,8 +140,8 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
         from action_msgs.msg import GoalStatusArray
 
-        from ..replan.goal_status import SUCCEEDED
-        from .node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, RELIABLE
+        from pls_planner.replan.goal_status import SUCCEEDED
+        from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, RELIABLE
 
         probe.create_subscription(DiagnosticArray, CYCLE_TOPIC, on_diag, RELIABLE)
         probe.create_subscription(GoalStatusArray, GOAL_STATUS_TOPIC, on_goal_status, RELIABLE)

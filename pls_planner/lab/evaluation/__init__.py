@@ -1,0 +1,1 @@
+"""PLS against its baselines on problem sets (:mod:`.variants`, ``pls eval``)."""
