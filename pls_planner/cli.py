@@ -20,36 +20,35 @@ log = logging.getLogger("pls")
 
 
 def _cmd_check(args) -> int:
-    from .collision import CollisionWorld, validate_problem
-    from .robot import Robot
+    from .collision import validate_problem
+    from .planner import Planner
     from .scene import RecordError, iter_problems
 
-    cfg = load_config(args.config)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    planner = Planner.from_config(args.config, model=False)
     bad = 0
     for item in iter_problems(args.problems):
         if isinstance(item, RecordError):
             print(f"{item.problem_id}\tinvalid\t{item}")
             bad += 1
             continue
-        v = validate_problem(CollisionWorld(robot, item.scene, cfg.collision), item)
+        v = validate_problem(planner.world(item.scene), item)
         print(f"{item.id}\t{'valid' if v.ok else 'invalid'}" + ("" if v.ok else f"\t{v.reason}"))
         bad += int(not v.ok)
     return 1 if bad else 0
 
 
 def _cmd_plan(args) -> int:
-    from .collision import CollisionWorld, validate_problem
+    from .collision import validate_problem
+    from .planner import Planner
     from .planning import plan
-    from .robot import Robot
     from .scene import RecordError, iter_problems
 
-    cfg = load_config(args.config)
+    planner = Planner.from_config(args.config, model=False)
+    cfg = planner.cfg
     pcfg = replace(cfg.planning, planner=args.planner or cfg.planning.planner,
                    time_limit_s=args.time_limit_s or cfg.planning.time_limit_s,
                    seed=args.seed if args.seed is not None else cfg.planning.seed)
     shaping = None if args.no_range_shaping else cfg.range_shaping
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
     records = solved = 0
     try:
@@ -59,7 +58,7 @@ def _cmd_plan(args) -> int:
                 rec = {"id": item.problem_id, "run": 0, "status": "invalid", "reason": str(item)}
                 out.write(json.dumps(rec) + "\n")
                 continue
-            world = CollisionWorld(robot, item.scene, cfg.collision)
+            world = planner.world(item.scene)
             v = validate_problem(world, item)
             records += 1
             for run in range(args.runs):
@@ -211,19 +210,18 @@ def _cmd_eval(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    """Plan the bundled example problem and print the result (until the node demo exists)."""
-    from .collision import CollisionWorld
+    """Plan the bundled example problem over the full and the shaped range, and print the results."""
+    from .planner import Planner
     from .planning import plan
-    from .robot import Robot
     from .scene import load_problems
     from .trajectory import time_parameterize
 
-    cfg = load_config(args.config)
+    planner = Planner.from_config(args.config, model=False)
+    cfg, robot = planner.cfg, planner.robot
     path = share_dir() / "data" / "problems" / "example.jsonl"
     problems, _ = load_problems(path)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     for prob in problems:
-        world = CollisionWorld(robot, prob.scene, cfg.collision)
+        world = planner.world(prob.scene)
         for label, shaping in (("full range", None), ("range shaped", cfg.range_shaping)):
             res = plan(world, prob.start, prob.goal, cfg.planning, shaping=shaping)
             print(f"{prob.id} [{label}]: {res.status.value} by {res.planner} in {res.time_s * 1e3:.1f} ms, "
@@ -239,11 +237,11 @@ def _cmd_train(args) -> int:
     """Train the PLS CVAE and estimators (pls_planner.lab.training.train) into a model directory."""
     from .learning.config import load_learning_config
     from .lab.training.train import format_metrics, train
-    from .robot import Robot
+    from .robots import load_robot
 
     lcfg = load_learning_config(args.learning_config, _set_overrides(args.set))
     cfg = load_config(args.config)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
     print(f"{r.model_dir}: {r.stopped}")
     print(format_metrics(r.metrics))
@@ -263,14 +261,13 @@ def _cmd_models(args) -> int:
         return 0
     from .lab.training.candidates import evaluate_candidates, format_candidates
     from .learning.inference import SubgoalModel
-    from .robot import Robot
+    from .robots import load_robot
 
     if args.what == "train-geometry":
         from .lab.training.train_geometry import run
-        from .robot import Robot
 
         cfg = load_config(args.config)
-        r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
+        r = run(args.data, args.out, load_robot(cfg.robot),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
                 dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on)
         print(json.dumps(r, indent=1))
@@ -285,7 +282,7 @@ def _cmd_models(args) -> int:
         print(f"{out}: log t = {m.a:.3f} + {m.b:.3f} log d, t95 residual {m.residual(0.95):.3f} ({m.fitted_on['runs']} runs)")
         return 0
     cfg = load_config(args.config)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     if args.problems:  # held-out hard problems: the learned layer against a line and a distance
         from .learning.geometry_runtime import load_any
         from .lab.training.model_metrics import evaluate_model, format_model_metrics

@@ -57,8 +57,9 @@ class VoxelEncoder:
     def robot(self):
         if self._robot is None:
             from ..robot import Robot
+            from ..robots import load_robot
 
-            self._robot = Robot()
+            self._robot = load_robot()
         return self._robot
 
     # -- index ranges ----------------------------------------------------------------------

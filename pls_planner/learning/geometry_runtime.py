@@ -263,9 +263,9 @@ class GeometryModel:
         d = Path(path)
         meta = read_meta(d, FORMAT, FORMAT_VERSION)
         if robot is None:
-            from ..robot import Robot
+            from ..robots import load_robot
 
-            robot = Robot()
+            robot = load_robot()
         try:
             with np.load(d / WEIGHTS_NPZ) as z:
                 arrays = {k: z[k] for k in z.files}

@@ -88,9 +88,9 @@ class SubgoalModel:
         ``backend``: ``auto`` (the ONNX export when it is there and onnxruntime is installed,
         else torch), ``onnx`` or ``torch``."""
         if robot is None:
-            from ..robot import Robot
+            from ..robots import load_robot
 
-            robot = Robot()
+            robot = load_robot()
         d = Path(path)
         meta = read_meta(d)
         check_robot(d, meta, robot)

@@ -167,9 +167,9 @@ def load_net(path: str | Path, robot=None) -> LoadedModel:
     d = Path(path)
     meta = read_meta(d)
     if robot is None:
-        from ..robot import Robot
+        from ..robots import load_robot
 
-        robot = Robot()
+        robot = load_robot()
     check_robot(d, meta, robot)
     cfg = read_model_config(d, meta)
     try:

@@ -63,7 +63,7 @@ import pls_msgs_py as pm
 from ..cpu_affinity import parse_cpu_list, pin_process
 from ..config import resolve_model_dir
 from ..errors import ConfigError, ModelFileError, PlsError
-from ..robot import Robot
+from ..robots import load_robot
 from ..replan.cycle import PlannerCore
 from ..replan.goal_status import STATUS_NAMES, GoalRecord
 from ..replan.inputs import Arm
@@ -142,7 +142,7 @@ class PlsPlannerNode(Node):
             cfg = config_from(flat)
         except ConfigError as exc:
             raise ConfigError(f"invalid parameters: {exc}") from exc
-        robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+        robot = load_robot(cfg.robot)
         spec = self._specs["node.controller_joint_names"]
         self.declare_parameter(spec.name, list(robot.joint_names), _descriptor(spec))
         flat = self._values()

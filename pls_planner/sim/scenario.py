@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..robot import UR_JOINTS, Robot, pose_to_se3
+from ..robots import load_robot
 from ..scene import Obstacle, OtherArm, Scene
 
 __all__ = ["TABLE", "OTHER_BASE_POSE", "G_START", "G_GOAL", "P_RIGHT", "P_LEFT", "OtherArmScript", "scene",
@@ -142,7 +143,7 @@ def random_scenario(seed: int, robot: Robot | None = None, *, min_clearance_m: f
     from ..config import CollisionConfig, TrajectoryConfig
     from ..trajectory import time_parameterize
 
-    robot = robot or Robot()
+    robot = robot or load_robot()
     tcfg = trajectory_cfg or TrajectoryConfig()
     rng = np.random.default_rng(seed)
     base = pose_to_se3(OTHER_BASE_POSE)

@@ -19,7 +19,7 @@ import numpy as np
 from ...collision import CollisionWorld, validate_problem
 from ...config import PlsConfig
 from ...planning import plan
-from ...robot import Robot
+from ...robots import load_robot
 from ...scene import OtherArm, Problem, Scene
 from ..data.scene_families import bench_scene, sample_start_goal
 
@@ -40,7 +40,7 @@ def _rate(fn, items) -> float:
 def bench_collision(cfg: PlsConfig, n_states: int = 20000, seed: int = 0) -> dict:
     """Returns and logs: µs per state check (single, pooled batch), on uniform and on free
     states, and µs per check inside RRTConnect (wall time / checks on solved problems)."""
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     scene = bench_scene(seed)
     world = CollisionWorld(robot, scene, cfg.collision)
     rng = np.random.default_rng(seed)
@@ -110,7 +110,7 @@ def _stats(times: list[float]) -> dict:
 def bench_plan(problems: Iterable[Problem], cfg: PlsConfig, runs: int = 3) -> dict:
     """RRTConnect on every valid problem, ``runs`` times, with and without range shaping,
     interleaved per problem so both see the same machine load. Timeouts count at the budget."""
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     rows = {"full_range": [], "range_shaped": []}
     checks = {"full_range": [], "range_shaped": []}
     solved = {"full_range": 0, "range_shaped": 0}

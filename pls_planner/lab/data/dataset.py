@@ -37,6 +37,7 @@ from ...config import PlsConfig, RangeShapingConfig, read_yaml_mapping, share_di
 from ...errors import ConfigError
 from ...planning import densify, plan, reference_path
 from ...robot import Robot
+from ...robots import load_robot
 from ...scene import Scene, parse_scene
 from .scene_families import FAMILIES, REACH_FAMILY, make_scene, reach_scene, sample_reach_start_goal, sample_start_goal
 
@@ -237,7 +238,7 @@ def make_request(index: int, dcfg: DatasetConfig, cfg: PlsConfig, robot: Robot) 
 def make_shard(shard: int, dcfg: DatasetConfig, cfg: PlsConfig) -> tuple[pa.Table, pa.Table, float]:
     """All requests of ``shard`` as (requests table, labels table, seconds spent)."""
     t0 = time.perf_counter()
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     rows, labels = [], []
     for index in range(shard * dcfg.shard_size, (shard + 1) * dcfg.shard_size):
         out = make_request(index, dcfg, cfg, robot)
@@ -274,7 +275,7 @@ def measure_us_per_check(cfg: PlsConfig, n: int = 4000) -> float:
     """This machine's µs per collision check on the benchmark scene (for rescaling labels)."""
     from .scene_families import bench_scene
 
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     world = CollisionWorld(robot, bench_scene(), cfg.collision)
     qs = np.random.default_rng(0).uniform(robot.lower, robot.upper, (n, 6))
     t0 = time.perf_counter()

@@ -13,7 +13,7 @@ from ...collision import CollisionWorld
 from ...config import PlsConfig
 from ...errors import ConfigError
 from ...planning import path_length, plan, skip_vertices
-from ...robot import Robot
+from ...robots import load_robot
 from ...scene import Problem
 from .scene_families import make_scene, sample_start_goal
 
@@ -29,7 +29,7 @@ def generate_problems(family: str, count: int, seed: int, cfg: PlsConfig, *, pre
     ``reject_straight``: drop pairs whose straight joint-space line is free (trivial problems)."""
     if count < 0:
         raise ValueError(f"count must be >= 0, got {count}")
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
     out: list[Problem] = []
     attempts = 0
@@ -67,7 +67,7 @@ def generate_hard_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str
     alone (paper III-E) does not make the problem easy."""
     from .scene_families import reach_scene, sample_reach_start_goal
 
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
     out: list[Problem] = []
     bar = tqdm(total=count, desc="hard problems", disable=not progress, unit="problem")
@@ -118,7 +118,7 @@ def add_references(problems: list[Problem], cfg: PlsConfig, *, time_limit_s: flo
     take several times ``time_limit_s`` (``max_run_s`` records the longest)."""
     if not (time_limit_s > 0 and runs >= 1):
         raise ConfigError(f"a reference needs time_limit_s > 0 and runs >= 1, got {time_limit_s!r} and {runs!r}")
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     pcfg = cfg.planning
     out: list[Problem] = []
     for prob in tqdm(problems, desc="references", unit="problem", disable=not progress):
@@ -159,7 +159,7 @@ def generate_detour_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: s
     training splits)."""
     from .scene_families import sample_detour_pair
 
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
     out: list[Problem] = []
     bar = tqdm(total=count, desc="detour problems", disable=not progress, unit="problem")

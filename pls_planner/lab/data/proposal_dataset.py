@@ -45,6 +45,7 @@ from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha2
 from ...errors import ConfigError
 from ...planning import densify, plan, shaped_bounds
 from ...robot import Robot
+from ...robots import load_robot
 from .scene_families import sample_detour_pair
 
 log = logging.getLogger(__name__)
@@ -215,7 +216,7 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
         manifest = {"schema_version": SCHEMA_VERSION, "format": FORMAT, "config": rec, "shards": {},
                     "machine": {"cores": os.cpu_count(), "platform": platform.platform()}}
         _write_json_atomic(out / MANIFEST, manifest)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     model = SubgoalModel.load(model_dir, robot)
     model.set_threads(1)
     line_model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)

@@ -34,7 +34,7 @@ from ...errors import ConfigError
 from ...planning import plan, reference_path
 from ..data.problem_sets import stored_reference_length
 from ...pls import PlsPlanner, SubgoalModelLike, Variant
-from ...robot import Robot
+from ...robots import load_robot
 from ...scene import Problem
 
 log = logging.getLogger(__name__)
@@ -111,7 +111,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: P
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     parsed = [Variant.parse(v) for v in variants]
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = load_robot(cfg.robot)
     planners: dict[str, PlsPlanner] = {}
     if any(v.proposer == "line" for v in parsed):
         if line_model is None:

@@ -280,9 +280,9 @@ def train(cfg: LearningConfig, data_dir: str | Path | Sequence[str | Path], out_
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if robot is None:
-        from ...robot import Robot
+        from ...robots import load_robot
 
-        robot = Robot()
+        robot = load_robot()
     t_start = time.perf_counter()
     encoder = VoxelEncoder(cfg.grid, robot.copy())
     splits = load_splits(data_dir, cfg, encoder)

@@ -31,6 +31,7 @@ import numpy as np
 
 from pls_planner.config import PACKAGE_ROOT, default_config_path
 from pls_planner.robot import UR_JOINTS, Robot, pose_to_se3
+from pls_planner.robots import load_robot
 from pls_planner.sim import scenario as sc
 from .testing import Collector, RosHarness, isolated_ros_env
 
@@ -158,7 +159,7 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
     from pls_planner.sim.closed_loop import collisions_over_time
 
     cfg = load_config()
-    robot = Robot()
+    robot = load_robot()
     data = read_bag(bag)
     own = data.get("/joint_states", [])
     other = data.get(sc.OTHER_TOPIC, [])

@@ -194,12 +194,12 @@ def _cut_in_pose(world: Any, traj_msg: Any, t_start: float, now: float) -> np.nd
 def _measure(mode: str, *, events: int, cpu: int | None, config: Path, logs: Path,
              ready_timeout_s: float = 90.0) -> LatencyFigures:
     from pls_planner.collision import CollisionWorld
-    from pls_planner.robot import Robot
+    from pls_planner.robots import load_robot
     from .testing import NodeProcess, RosHarness, console_script, isolated_ros_env
 
     cfg = load_config(config)
     timeout_s = float(_node_param(config, "joint_state_timeout_s", 0.2))
-    robot = Robot()
+    robot = load_robot()
     world = CollisionWorld(robot, sc.scene(OTHER_REST), cfg.collision)
     figs = LatencyFigures(mode)
     ros_env = isolated_ros_env()

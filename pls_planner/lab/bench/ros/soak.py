@@ -56,7 +56,8 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
 
     from pls_planner.collision import CollisionWorld
     from pls_planner.config import CollisionConfig, default_config_path, read_parameters
-    from pls_planner.robot import UR_JOINTS, Robot
+    from pls_planner.robot import UR_JOINTS
+    from pls_planner.robots import load_robot
     from pls_planner.sim import scenario as sc
     from pls_planner.ros.node import PlsPlannerNode
     from pls_planner.replan.settings import flatten
@@ -150,7 +151,7 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
         probe.create_subscription(JointState, "/joint_states", on_own, qos_profile_sensor_data)
         probe.create_subscription(JointState, sc.OTHER_TOPIC, on_other, qos_profile_sensor_data)
         goal_pub = probe.create_publisher(JointState, "/pls_planner/goal_joints", RELIABLE)
-        robot = Robot()
+        robot = load_robot()
         world = CollisionWorld(robot, sc.scene(), CollisionConfig(padding_m=0.0))
 
         def contact_check() -> None:
