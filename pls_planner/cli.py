@@ -90,10 +90,24 @@ def _cmd_bag(args) -> int:
 
 
 def _cmd_params(args: argparse.Namespace) -> int:
-    """The parameter reference or the default parameter file, from the parameter declarations."""
-    from .replan import parameter_docs
+    """A parameter reference page or a shipped parameter file, from the parameter declarations:
+    ``--file node`` (docs/parameters.md, config/pls_planner.yaml), ``lab`` (docs/lab-parameters.md),
+    ``learning`` or ``dataset`` (config/learning.yaml, config/dataset.yaml)."""
+    which = args.file
+    if args.format == "markdown" and which not in ("node", "lab"):
+        log.error("pls params markdown --file: node or lab, got %s", which)
+        return 2
+    if args.format == "yaml" and which == "lab":
+        log.error("pls params yaml --file: node, learning or dataset")
+        return 2
+    if which == "node":
+        from .replan import parameter_docs
 
-    sys.stdout.write(parameter_docs.markdown() + "\n" if args.format == "markdown" else parameter_docs.yaml_text())
+        sys.stdout.write(parameter_docs.markdown() + "\n" if args.format == "markdown" else parameter_docs.yaml_text())
+        return 0
+    from .lab import parameters
+
+    sys.stdout.write(parameters.markdown() + "\n" if args.format == "markdown" else parameters.yaml_text(which))
     return 0
 
 
@@ -139,7 +153,7 @@ def _cmd_dataset(args) -> int:
 
     if args.action == "proposals":
         cfg = load_config(args.config)
-        pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
+        pc = pd.proposal_config({"shard_size": args.shard_size, **({"seed": args.seed} if args.seed is not None else {})})
         pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
                     max_shards=args.max_shards)
         print(json.dumps(pd.summary(args.out), indent=1))
@@ -185,7 +199,7 @@ def _set_overrides(items: list[str] | None) -> dict:
 def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
     from .lab.evaluation.variants import DEFAULT_VARIANTS, evaluate
-    from .learning.config import merge
+    from .params import merge
     from .learning.geometry_runtime import load_any
     from .scene import load_problems
 
@@ -448,6 +462,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("params", help="print the parameter reference (docs/parameters.md) or the default "
                                       "parameter file (config/pls_planner.yaml), generated from the source")
     p.add_argument("format", choices=["markdown", "yaml"])
+    p.add_argument("--file", choices=["node", "lab", "learning", "dataset"], default="node",
+                   help="node: the node's parameters (default); lab: the lab's reference page; learning, dataset: "
+                        "config/learning.yaml, config/dataset.yaml")
     p.set_defaults(fn=_cmd_params)
     return ap
 

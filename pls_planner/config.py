@@ -1,6 +1,7 @@
 """Configuration: frozen dataclasses loaded from ``config/*.yaml``.
 
-Each field is declared once with :func:`param`: its default, a sentence, its unit and its range.
+Each field is declared once with :func:`~pls_planner.params.param`: its default, a sentence, its
+unit and its range; :func:`~pls_planner.params.build` makes the dataclasses from a mapping.
 
 One file serves the node and the CLIs: ``config/pls_planner.yaml`` is a ROS 2 parameter file
 (``/**: ros__parameters: {...}``); :func:`load_config` reads the same ``ros__parameters``
@@ -10,16 +11,16 @@ mapping without the ROS wrapper is accepted too. Units are in the names.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Mapping
 
 import yaml
 
 from .errors import ConfigError
+from .params import build, param, walk_params  # noqa: F401 - walk_params: for this module's importers
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 NODE_NAME = "pls_planner"
@@ -50,17 +51,6 @@ def resolve_model_dir(path: str | Path) -> Path:
 
 def default_config_path() -> Path:
     return share_dir() / "config" / "pls_planner.yaml"
-
-
-def param(default: Any, doc: str, *, unit: str = "", low: float | None = None, high: float | None = None,
-          choices: tuple[str, ...] = (), read_only: bool = False, check: Any = None) -> Any:
-    """A configuration field: its one default, a sentence saying what it does, its unit and its
-    range (``low``/``high`` inclusive, None: open; ``choices``: the allowed strings);
-    ``read_only``: a node parameter fixed after start-up; ``check``: a function of the value that
-    returns why it is refused (None: accepted). The node's parameter descriptors,
-    ``docs/parameters.md`` and ``config/pls_planner.yaml`` are generated from these."""
-    return field(default=default, metadata={"doc": doc, "unit": unit, "low": low, "high": high,
-                                            "choices": tuple(choices), "read_only": read_only, "check": check})
 
 
 @dataclass(frozen=True)
@@ -219,47 +209,6 @@ class PlsConfig:
         _validate(self)
 
 
-def walk_params(cls: type, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field, Any]]:
-    """(dotted name, field, default) of every :func:`param` field of ``cls`` and of the
-    dataclasses nested in it, in declaration order."""
-    for f in fields(cls):
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if dataclasses.is_dataclass(default):
-            yield from walk_params(type(default), f"{prefix}{f.name}.")
-        else:
-            yield f"{prefix}{f.name}", f, default
-
-
-def _build(cls, data: Mapping[str, Any], where: str):
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        f = known[name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _build(type(default), value, f"{where}.{name}")
-        elif isinstance(default, tuple):
-            if not isinstance(value, (list, tuple)):
-                raise ConfigError(f"{where}.{name}: expected a list, got {value!r}")
-            kwargs[name] = tuple(float(v) for v in value)
-        elif isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ConfigError(f"{where}.{name}: expected true/false, got {value!r}")
-            kwargs[name] = value
-        elif isinstance(default, (int, float)) and not isinstance(default, bool):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{where}.{name}: expected a number, got {value!r}")
-            kwargs[name] = type(default)(value)
-        else:
-            kwargs[name] = str(value)
-    return cls(**kwargs)
-
-
 def _validate(cfg: PlsConfig) -> None:
     def positive(where: str, value: float) -> None:
         if not (math.isfinite(value) and value > 0):
@@ -322,7 +271,7 @@ def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> PlsCo
     """Build a :class:`PlsConfig` from a mapping; unknown sections beyond the core's (the node's
     own ``node`` section, for example) are left to their readers."""
     core = {k: v for k, v in data.items() if k in {f.name for f in fields(PlsConfig)}}
-    return _build(PlsConfig, core, where)
+    return build(PlsConfig, core, where)
 
 
 def read_yaml_mapping(path: Path, what: str = "config file") -> dict[str, Any]:

@@ -371,7 +371,7 @@ def test_ray_matches_local(ray_session, small_ds, dcfg, cfg, tmp_path):
     ({"shard_size": 2.5}, "shard_size"),
     ({"runs": "3"}, "runs"),
     ({"families": ["tabletop"]}, "families"),
-    ({"shards": 3}, "unknown dataset key"),
+    ({"shards": 3}, "dataset: unknown key"),
     ({"label_shaping_padding_rad": [1.0] * 5}, "label_shaping_padding_rad"),
     ({"label_shaping_padding_rad": [1.0, 1.0, 1.0, 1.0, 1.0, -1.0]}, "label_shaping_padding_rad"),
 ])

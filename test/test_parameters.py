@@ -63,3 +63,46 @@ def test_the_markdown_lists_every_parameter_once():
     for s in all_specs():
         assert md.count(f"| `{s.name}` |") == 1, s.name
     assert yaml.safe_load(parameter_docs.yaml_text())["/**"]["ros__parameters"]["pls"]["t_d_s"] == 0.05
+
+
+def test_the_lab_reference_and_its_files_are_generated_from_the_source():
+    from pls_planner.lab import parameters
+
+    assert (ROOT / "docs" / "lab-parameters.md").read_text() == parameters.markdown() + "\n", \
+        "docs/lab-parameters.md is out of date: pls params markdown --file lab > docs/lab-parameters.md"
+    for which in parameters.FILES:
+        assert (ROOT / "config" / f"{which}.yaml").read_text() == parameters.yaml_text(which), \
+            f"config/{which}.yaml is out of date: pls params yaml --file {which} > config/{which}.yaml"
+
+
+def test_every_config_is_declared_with_param_and_its_file_holds_the_defaults():
+    from pls_planner.lab.data.dataset import DatasetConfig, load_dataset_config
+    from pls_planner.lab.data.proposal_dataset import ProposalDatasetConfig, proposal_config
+    from pls_planner.learning.config import LearningConfig, load_learning_config
+
+    for cls in (PlsConfig, NodeSettings, LearningConfig, DatasetConfig, ProposalDatasetConfig):
+        for name, f, _default in walk_params(cls):
+            doc = f.metadata.get("doc", "")
+            assert doc[:1].isupper() and doc.endswith("."), (cls.__name__, name)
+            if name.endswith("_s"):
+                assert f.metadata["unit"] == "s", (cls.__name__, name)
+    assert load_learning_config() == LearningConfig()
+    assert load_dataset_config() == DatasetConfig()
+    assert proposal_config({"shard_size": 3}) == dataclasses.replace(ProposalDatasetConfig(), shard_size=3)
+
+
+def test_one_builder_refuses_what_does_not_fit_and_names_the_key():
+    import pytest
+
+    from pls_planner.errors import ConfigError
+    from pls_planner.lab.data.proposal_dataset import proposal_config
+    from pls_planner.learning.config import learning_config_from_mapping
+    from pls_planner.params import build
+
+    with pytest.raises(ConfigError, match=r"proposals\.runs: expected an integer"):
+        proposal_config({"runs": 2.5})
+    with pytest.raises(ConfigError, match=r"learning\.model\.fk_points\[0\]: expected 4 values"):
+        learning_config_from_mapping({"model": {"fk_points": [["tool0", 0.0]]}})
+    with pytest.raises(ConfigError, match=r"planning\.seed: expected an integer"):
+        build(PlsConfig, {"planning": {"seed": "x"}}, "c")
+    assert build(PlsConfig, {"planning": {"seed": 3.0}}, "c").planning.seed == 3

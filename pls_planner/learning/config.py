@@ -1,5 +1,9 @@
 """Configuration of the learned components: frozen dataclasses read from ``config/learning.yaml``.
 
+Every field is a :func:`~pls_planner.params.param` (its default, a sentence, its unit and range),
+built by :func:`~pls_planner.params.build`; ``docs/parameters.md`` and ``config/learning.yaml``
+are generated from them (``pls params markdown``, ``pls params yaml --file learning``).
+
 Sections (all optional in the file; missing keys take the defaults below):
 
 - ``grid``: the workspace occupancy grid (:mod:`.encoding`);
@@ -16,13 +20,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 
 from ..config import read_yaml_mapping, share_dir
 from ..errors import ConfigError
+from ..params import build, merge, param
 
 DECODER_OUTPUTS = ("absolute", "midpoint", "interp")
 FK_POINTS_DEFAULT: tuple[tuple[str, float, float, float], ...] = (
@@ -40,10 +45,13 @@ class GridConfig:
     corners [m]; ``shape``: (nx, ny, nz) cells. A cell is occupied when a primitive comes within
     half a cell diagonal of its centre (``inflate_cells`` x the half diagonal)."""
 
-    lower_m: tuple[float, ...] = (-1.5, -1.5, -0.1)
-    upper_m: tuple[float, ...] = (1.5, 1.5, 1.5)
-    shape: tuple[int, ...] = (24, 24, 16)
-    inflate_cells: float = 1.0
+    lower_m: tuple[float, ...] = param((-1.5, -1.5, -0.1), "Lower corner of the grid (x, y, z), robot base frame.",
+                                       unit="m")
+    upper_m: tuple[float, ...] = param((1.5, 1.5, 1.5), "Upper corner of the grid (x, y, z).", unit="m")
+    shape: tuple[int, ...] = param((24, 24, 16), "Cells along x, y, z (at least 4 each: three stride-2 "
+                                                 "convolutions).", low=4)
+    inflate_cells: float = param(1.0, "A cell is occupied when a primitive comes within this many half cell "
+                                      "diagonals of its centre.", low=0.0)
 
     def __post_init__(self) -> None:
         if len(self.lower_m) != 3 or len(self.upper_m) != 3 or len(self.shape) != 3:
@@ -69,17 +77,23 @@ class ModelConfig:
     ``head_pe_levels``: l of the estimators' positional encoding of from/to;
     ``head_delta_features``: also feed them (to - from) and its norm [rad]."""
 
-    latent_dim: int = 8
-    pe_levels: int = 4
-    env_channels: tuple[int, ...] = (8, 16, 32)
-    env_dim: int = 64
-    cvae_hidden: tuple[int, ...] = (256, 256)
-    head_hidden: tuple[int, ...] = (128, 128)
-    fk_points: tuple[tuple[str, float, float, float], ...] = FK_POINTS_DEFAULT
-    decoder_output: str = "interp"
-    head_dropout: float = 0.1
-    head_pe_levels: int = 1
-    head_delta_features: bool = True
+    latent_dim: int = param(8, "Dimension m of the CVAE's latent code (paper III-B).", low=1)
+    pe_levels: int = param(4, "Levels l of g_joint's positional encoding: frequencies 2^0..2^l (paper III-B).", low=0,
+                           high=12)
+    env_channels: tuple[int, ...] = param((8, 16, 32), "Channels of the three stride-2 3D convolutions of the "
+                                                       "environment encoder.", low=1)
+    env_dim: int = param(64, "Size of the environment embedding.", low=1)
+    cvae_hidden: tuple[int, ...] = param((256, 256), "Hidden layer widths of the CVAE's encoder and decoder.", low=1)
+    head_hidden: tuple[int, ...] = param((128, 128), "Hidden layer widths of the four estimator heads.", low=1)
+    fk_points: tuple[tuple[str, float, float, float], ...] = param(
+        FK_POINTS_DEFAULT, "Points whose base-frame positions form g_FK: [frame, x, y, z], the offset in the frame.",
+        unit="m")
+    decoder_output: str = param("interp", "What the decoder outputs: absolute (x), midpoint ((start + goal) / 2 + "
+                                          "o) or interp (a point along the straight segment plus a deviation).",
+                                choices=DECODER_OUTPUTS)
+    head_dropout: float = param(0.1, "Dropout after each hidden layer of the estimator heads.", low=0.0, high=0.999)
+    head_pe_levels: int = param(1, "Levels l of the estimators' positional encoding of from and to.", low=0, high=12)
+    head_delta_features: bool = param(True, "The estimators also see (to - from) and its norm.")
 
     def __post_init__(self) -> None:
         for name in ("latent_dim", "env_dim"):
@@ -112,15 +126,22 @@ class LossConfig:
     ``sigma_min_*``: floors of the predicted standard deviations (seconds, log-seconds, checks,
     log-checks): the runs of an easy pair are near identical and an unfloored NLL diverges."""
 
-    alpha: float = 0.5
-    beta: float = 0.5
-    param_weight: float = 0.1
-    sigma_min_time_s: float = 2e-5
-    sigma_min_log_time: float = 0.02
-    sigma_min_checks: float = 0.5
-    sigma_min_log_checks: float = 0.02
-    free_bits_nats: float = 0.0  # per latent dimension: KL below this is not penalized (against posterior collapse; 0: off)
-    kl_warmup_epochs: int = 0  # the KL weight rises linearly from 0 to beta over this many CVAE epochs (0: off)
+    alpha: float = param(0.5, "Weight of g_FK against g_joint in the reconstruction loss (paper III-B).", low=0.0,
+                         high=1.0)
+    beta: float = param(0.5, "Weight of the KL term (paper III-B).", low=0.0)
+    param_weight: float = param(0.1, "Weight w of the parameter MSE in the estimators' loss (paper III-C), on the head's "
+                                     "normalized scale.", low=0.0)
+    sigma_min_time_s: float = param(2e-5, "Floor of the predicted standard deviation of the time.", unit="s",
+                                    low=1e-12)
+    sigma_min_log_time: float = param(0.02, "Floor of the predicted standard deviation of the log time.", low=1e-12)
+    sigma_min_checks: float = param(0.5, "Floor of the predicted standard deviation of the collision checks.",
+                                    low=1e-12)
+    sigma_min_log_checks: float = param(0.02, "Floor of the predicted standard deviation of the log checks.",
+                                        low=1e-12)
+    free_bits_nats: float = param(0.0, "Per latent dimension, KL below this is not penalized (against posterior "
+                                       "collapse; 0: off).", unit="nats", low=0.0)
+    kl_warmup_epochs: int = param(0, "The KL weight rises linearly from 0 to beta over this many CVAE epochs (0: "
+                                     "off).", low=0)
 
     def __post_init__(self) -> None:
         if not (self.free_bits_nats >= 0 and self.kl_warmup_epochs >= 0):
@@ -152,25 +173,32 @@ class TrainConfig:
     most this many requests of each split (0: all). ``time_budget_s``: stop after this wall
     time (0: none). ``threads``: torch intra-op threads."""
 
-    seed: int = 1
-    epochs: int = 60
-    patience: int = 8
-    batch_size: int = 256
-    lr: float = 1e-3
-    head_epochs: int = 200
-    head_patience: int = 15
-    head_lr: float = 3e-4
-    head_weight_decay: float = 1e-4
-    swap_augment: bool = True
-    reverse_augment: bool = True
-    weight_decay: float = 1e-5
-    grad_clip: float = 10.0
-    subgoal_max_time_s: float = 0.05
-    subgoal_time_quantile: float = 0.95
-    max_requests: int = 0
-    time_budget_s: float = 0.0
-    threads: int = 1
-    progress: bool = True
+    seed: int = param(1, "Seed of the weights' initialization and the batches.", low=0)
+    epochs: int = param(300, "Most passes over the CVAE targets (stage 1); early stopping usually ends sooner.",
+                        low=1)
+    patience: int = param(15, "Stage 1 stops after this many epochs without a better validation CVAE loss.", low=0)
+    batch_size: int = param(256, "Batch size of both stages.", low=1)
+    lr: float = param(1e-3, "Learning rate of stage 1 (the CVAE and the environment encoder).", low=1e-12)
+    head_epochs: int = param(200, "Most epochs of stage 2 (the four estimator heads on the frozen encoder).", low=1)
+    head_patience: int = param(15, "Stage 2 stops after this many epochs without a better validation loss.", low=0)
+    head_lr: float = param(3e-4, "Learning rate of stage 2.", low=1e-12)
+    head_weight_decay: float = param(1e-4, "Weight decay of stage 2.", low=0.0)
+    swap_augment: bool = param(True, "Swap from and to of half the labelled pairs of each batch (RRTConnect plans "
+                                     "from both ends).")
+    reverse_augment: bool = param(True, "Also learn each request reversed (goal to start, filtered by the goal's "
+                                        "labels).")
+    weight_decay: float = param(1e-5, "Weight decay of stage 1.", low=0.0)
+    grad_clip: float = param(10.0, "Gradient norm clip (0: off).", low=0.0)
+    subgoal_max_time_s: float = param(0.05, "A waypoint is a CVAE target when the subgoal_time_quantile of its "
+                                            "start-to-waypoint runs takes at most this (paper III-B).", unit="s",
+                                      low=1e-9)
+    subgoal_time_quantile: float = param(0.95, "The quantile of those runs (failed runs count as +inf; 1.0: every "
+                                               "run).", low=1e-9, high=1.0)
+    max_requests: int = param(0, "Use at most this many requests of each split (0: all).", low=0)
+    time_budget_s: float = param(6600.0, "Stop after this wall time; stage 1 gets 80% of it (0: no limit).",
+                                 unit="s", low=0.0)
+    threads: int = param(1, "Intra-op threads of torch.", low=1)
+    progress: bool = param(True, "Log each epoch's losses.")
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "threads", "head_epochs"):
@@ -196,9 +224,11 @@ class CalibrationConfig:
     levels its score quantiles are stored for; t95 at other levels interpolates between them.
     ``target``: the level whose before/after coverage is reported."""
 
-    levels: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.91, 0.92, 0.93, 0.94, 0.95, 0.96,
-                                 0.97, 0.98, 0.99, 0.995)
-    target: float = 0.95
+    levels: tuple[float, ...] = param((0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.91, 0.92, 0.93, 0.94, 0.95, 0.96, 0.97,
+                                       0.98, 0.99, 0.995), "Confidence levels the conformal scores' quantiles are "
+                                                           "stored for (strictly increasing).", low=0.0, high=1.0)
+    target: float = param(0.95, "The level whose coverage is reported before and after the correction.", low=0.0,
+                          high=1.0)
 
     def __post_init__(self) -> None:
         if len(self.levels) < 2 or any(not 0 < a < 1 for a in self.levels):
@@ -225,59 +255,9 @@ def default_learning_config_path() -> Path:
     return share_dir() / "config" / "learning.yaml"
 
 
-def _convert(value: Any, default: Any, where: str) -> Any:
-    if dataclasses.is_dataclass(default):
-        return _build(type(default), value, where)
-    if isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
-        if default and isinstance(default[0], tuple):  # list of [frame, x, y, z]
-            out = []
-            for i, v in enumerate(value):
-                if not isinstance(v, (list, tuple)) or len(v) != 4:
-                    raise ConfigError(f"{where}[{i}]: expected [frame, x, y, z], got {v!r}")
-                out.append((str(v[0]), *(_convert(x, 0.0, f"{where}[{i}]") for x in v[1:])))
-            return tuple(out)
-        elem = default[0] if default else 0.0
-        return tuple(_convert(v, elem, f"{where}[{i}]") for i, v in enumerate(value))
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true/false, got {value!r}")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    return str(value)
-
-
-def _build(cls, data: Any, where: str):
-    if data is None:
-        data = {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
-    kwargs = {}
-    for name, value in data.items():
-        f = known[name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        kwargs[name] = _convert(value, default, f"{where}.{name}")
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:
-        raise ConfigError(f"{where}: {exc}") from exc
-
-
 def learning_config_from_mapping(data: Mapping[str, Any] | None, where: str = "learning") -> LearningConfig:
     """Build a :class:`LearningConfig` from a (possibly partial) nested mapping."""
-    return _build(LearningConfig, data or {}, where)
+    return build(LearningConfig, data or {}, where)
 
 
 def load_learning_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> LearningConfig:
@@ -289,14 +269,3 @@ def load_learning_config(path: str | Path | None = None, overrides: Mapping[str,
     if overrides:
         data = merge(data, overrides)
     return learning_config_from_mapping(data, where=str(p))
-
-
-def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    """Nested dict merge: values of ``over`` win; mappings merge key by key."""
-    out = dict(base)
-    for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = merge(out[k], v)
-        else:
-            out[k] = v
-    return out

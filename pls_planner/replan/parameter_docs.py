@@ -5,9 +5,9 @@ declarations (:func:`~pls_planner.config.param` fields of the configuration data
 
 from __future__ import annotations
 
-import json
 from typing import Any, Iterable
 
+from ..param_docs import range_text, value_text
 from .settings import ParamSpec, all_specs
 
 __all__ = ["markdown", "yaml_text", "shipped_specs"]
@@ -36,32 +36,11 @@ def _section(name: str) -> str:
 
 
 def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        s = repr(v)
-        mant, _, exp = s.partition("e")
-        return f"{mant}.0e{exp}" if exp and "." not in mant else s
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, str):
-        return json.dumps(v)
-    return str(v)
+    return value_text(v)
 
 
 def _range(s: ParamSpec) -> str:
-    if s.choices:
-        return "one of " + ", ".join(f"`{c}`" for c in s.choices)
-    each = "each " if s.kind == "double_array" else ""
-    if s.low is not None and s.high is not None:
-        return f"{each}{_num(s.low)} to {_num(s.high)}"
-    if s.low is not None:
-        return f"{each}>= {_num(s.low)}"
-    return ""
-
-
-def _num(x: float) -> str:
-    return f"{x:g}" if isinstance(x, float) else str(x)
+    return range_text(s.low, s.high, s.choices, s.kind == "double_array")
 
 
 def _grouped(specs: Iterable[ParamSpec]) -> dict[str, list[ParamSpec]]:

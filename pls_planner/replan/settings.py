@@ -8,7 +8,7 @@ Two groups, both ROS parameters of the ``pls_planner`` node and both read from
   :class:`~pls_planner.config.PlsConfig`;
 - the node's own ``node.*`` parameters, :class:`NodeSettings` (:data:`NODE_PARAMS`).
 
-Every parameter is declared once, as a :func:`~pls_planner.config.param` field of those frozen
+Every parameter is declared once, as a :func:`~pls_planner.params.param` field of those frozen
 dataclasses (default, sentence, unit, range); the specs here, the node's descriptors,
 ``docs/parameters.md`` and ``config/pls_planner.yaml`` (:mod:`.parameter_docs`) come from them.
 
@@ -20,38 +20,21 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field, fields
-from typing import Any, Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any, Mapping, Sequence
 
-from ..config import PlsConfig, config_from_mapping, param, walk_params
+from ..config import PlsConfig, config_from_mapping
+from ..params import ParamSpec, build, check_value, flatten, param, spec_of, unflatten, walk_params
 from ..cpu_affinity import parse_cpu_list
-from ..errors import ConfigError, PlsError, ProblemError
-from ..scene import Obstacle, load_problems, parse_obstacle
+from ..errors import ConfigError, PlsError
+from ..scene import Obstacle
+from ..scene_files import check_obstacle_entries, static_obstacles
 
 __all__ = ["ParamSpec", "NODE_PARAMS", "NodeSettings", "core_specs", "all_specs", "flatten", "unflatten",
            "validate", "settings_from", "config_from", "obstacles_from", "DEFAULT_TABLE"]
 
 DEFAULT_TABLE = json.dumps({"type": "box", "size": [2.2, 1.6, 0.06], "pose": [0.7, 0.0, -0.031, 0.0, 0.0, 0.0, 1.0]})
 READ_ONLY_CORE = ("robot.",)
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter. ``kind``: bool | integer | double | string | double_array | string_array.
-    ``low``/``high``: inclusive numeric range (descriptor range for scalars, checked per element
-    for arrays); ``choices``: allowed strings; ``check``: extra validation returning a reason or
-    None; ``read_only``: fixed after start-up."""
-
-    name: str
-    default: Any
-    description: str
-    kind: str
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] = ()
-    read_only: bool = False
-    check: Callable[[Any], str | None] | None = field(default=None, compare=False)
-    unit: str = ""
 
 
 def _check_pose(v: Sequence[float]) -> str | None:
@@ -64,17 +47,7 @@ def _check_pose(v: Sequence[float]) -> str | None:
     return None
 
 
-def _check_obstacles(v: Sequence[str]) -> str | None:
-    for i, s in enumerate(v):
-        if not s.strip():
-            continue
-        try:
-            parse_obstacle("node.obstacles", f"[{i}]", json.loads(s))
-        except json.JSONDecodeError as exc:
-            return f"entry {i} is not JSON: {exc.msg}"
-        except ProblemError as exc:
-            return exc.reason if exc.reason else str(exc)
-    return None
+_check_obstacles = check_obstacle_entries
 
 
 def _check_topic(v: str) -> str | None:
@@ -91,87 +64,16 @@ def _check_cpus(v: str) -> str | None:
     return None
 
 
-def _kind_of(value: Any) -> str:
-    if isinstance(value, bool):
-        return "bool"
-    if isinstance(value, int):
-        return "integer"
-    if isinstance(value, float):
-        return "double"
-    if isinstance(value, str):
-        return "string"
-    if isinstance(value, (list, tuple)):
-        if all(isinstance(v, str) for v in value) and value:
-            return "string_array"
-        return "double_array"
-    raise ConfigError(f"unsupported parameter value {value!r}")
-
-
-def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in data.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten(v, name + "."))
-        else:
-            out[name] = list(v) if isinstance(v, tuple) else v
-    return out
-
-
-def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, v in flat.items():
-        parts = name.split(".")
-        d = out
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = list(v) if isinstance(v, tuple) else v
-    return out
-
-
 def core_specs() -> tuple[ParamSpec, ...]:
     """Specs of the core configuration parameters (:class:`~pls_planner.config.PlsConfig`, from
     its :func:`~pls_planner.config.param` fields), in declaration order."""
-    return tuple(_spec(name, f, default, read_only=name.startswith(READ_ONLY_CORE))
+    return tuple(spec_of(name, f, default, read_only=name.startswith(READ_ONLY_CORE))
                  for name, f, default in walk_params(PlsConfig))
 
 
 def all_specs() -> tuple[ParamSpec, ...]:
     """Every parameter of the node: the core configuration's, then its own ``node.*``."""
     return core_specs() + NODE_PARAMS
-
-
-def _check_value(spec: ParamSpec, value: Any) -> str | None:
-    k = spec.kind
-    if k == "bool" and not isinstance(value, bool):
-        return f"{spec.name}: expected true/false, got {value!r}"
-    if k == "integer" and (isinstance(value, bool) or not isinstance(value, int)):
-        return f"{spec.name}: expected an integer, got {value!r}"
-    if k == "double" and (isinstance(value, bool) or not isinstance(value, (int, float))):
-        return f"{spec.name}: expected a number, got {value!r}"
-    if k == "string" and not isinstance(value, str):
-        return f"{spec.name}: expected a string, got {value!r}"
-    if k in ("double_array", "string_array") and not isinstance(value, (list, tuple)):
-        return f"{spec.name}: expected a list, got {value!r}"
-    nums = []
-    if k in ("integer", "double"):
-        nums = [value]
-    elif k == "double_array":
-        nums = list(value)
-    for x in nums:
-        if isinstance(x, float) and not math.isfinite(x):
-            return f"{spec.name}: must be finite, got {x!r}"
-        if spec.low is not None and x < spec.low:
-            return f"{spec.name}: {x!r} is below the minimum {spec.low}"
-        if spec.high is not None and x > spec.high:
-            return f"{spec.name}: {x!r} is above the maximum {spec.high}"
-    if spec.choices and value not in spec.choices:
-        return f"{spec.name}: {value!r} is not one of {list(spec.choices)}"
-    if spec.check is not None:
-        reason = spec.check(value)
-        if reason:
-            return f"{spec.name}: {reason}"
-    return None
 
 
 def validate(specs: Mapping[str, ParamSpec], current: Mapping[str, Any], changes: Mapping[str, Any],
@@ -183,7 +85,7 @@ def validate(specs: Mapping[str, ParamSpec], current: Mapping[str, Any], changes
             continue  # parameters we do not own (use_sim_time, ...)
         if started and spec.read_only:
             return f"{name} is read-only after start-up"
-        reason = _check_value(spec, value)
+        reason = check_value(spec, value)
         if reason:
             return reason
     merged = {**current, **changes}
@@ -349,64 +251,26 @@ def node_param_name(field_name: str) -> str:
     return "node." + field_name
 
 
-def _spec(name: str, f: Any, default: Any, read_only: bool = False) -> ParamSpec:
-    md = f.metadata
-    if "doc" not in md:
-        raise ConfigError(f"{name}: declared without param() (no description, unit or range)")
-    value = list(default) if isinstance(default, tuple) else default
-    kind = _kind_of(value) if not (isinstance(value, list) and not value) else "string_array"
-    if kind == "double_array":
-        value = [float(x) for x in value]
-    return ParamSpec(name, value, md["doc"], kind, md["low"], md["high"], md["choices"], md["read_only"] or read_only,
-                     md["check"], md["unit"])
-
-
 def _node_params() -> tuple[ParamSpec, ...]:
-    return tuple(_spec(node_param_name(f.name), f, f.default) for f in fields(NodeSettings))
+    return tuple(spec_of(node_param_name(f.name), f, f.default) for f in fields(NodeSettings))
 
 
 NODE_PARAMS: tuple[ParamSpec, ...] = _node_params()
 
 
 def settings_from(flat: Mapping[str, Any]) -> NodeSettings:
+    """:class:`NodeSettings` from flat parameter values (names other than ``node.*`` and
+    unknown ``node.*`` names ignored), made by :func:`pls_planner.params.build`."""
+    names = {f.name for f in fields(NodeSettings)}
     kw = {}
-    names = {f for f in NodeSettings.__dataclass_fields__}
     for name, v in flat.items():
-        if not name.startswith("node."):
-            continue
-        key = name[len("node."):].replace(".", "_")
-        if key not in names:
-            continue
-        if isinstance(v, list):
-            v = tuple(v)
-        kw[key] = v
-    return NodeSettings(**kw)
+        key = name[len("node."):].replace(".", "_") if name.startswith("node.") else None
+        if key in names:
+            kw[key] = v
+    return build(NodeSettings, kw, "node")
 
 
 def obstacles_from(settings: NodeSettings) -> tuple[Obstacle, ...]:
-    """Static obstacles: the scene of ``scene_file`` (record ``scene_id`` or the first), else the
-    JSON entries of ``obstacles``. Raises ConfigError."""
-    if settings.scene_file:
-        problems, errors = load_problems(settings.scene_file) if _exists(settings.scene_file) else ([], [])
-        if not problems and not errors:
-            raise ConfigError(f"node.scene_file: no problems in {settings.scene_file!r}")
-        for p in problems:
-            if not settings.scene_id or p.id == settings.scene_id:
-                return p.scene.obstacles
-        raise ConfigError(f"node.scene_file: no readable record {settings.scene_id!r} in {settings.scene_file!r}"
-                          + (f" ({errors[0]})" if errors else ""))
-    out = []
-    for i, s in enumerate(settings.obstacles):
-        if not s.strip():
-            continue
-        try:
-            out.append(parse_obstacle("node.obstacles", f"[{i}]", json.loads(s)))
-        except (json.JSONDecodeError, ProblemError) as exc:
-            raise ConfigError(f"node.obstacles[{i}]: {exc}") from exc
-    return tuple(out)
-
-
-def _exists(path: str) -> bool:
-    from pathlib import Path
-
-    return Path(path).is_file()
+    """The node's static obstacles (:func:`pls_planner.scene_files.static_obstacles` of
+    ``node.scene_file``, ``node.scene_id`` and ``node.obstacles``). Raises ConfigError."""
+    return static_obstacles(settings.scene_file, settings.scene_id, settings.obstacles, where="node")

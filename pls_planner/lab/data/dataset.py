@@ -35,6 +35,7 @@ import pyarrow.parquet as pq
 from ...collision import CollisionWorld
 from ...config import PlsConfig, RangeShapingConfig, read_yaml_mapping, share_dir
 from ...errors import ConfigError
+from ...params import build, param
 from ...planning import densify, plan, reference_path
 from ...robot import Robot
 from ...robots import load_robot
@@ -78,24 +79,27 @@ LABEL_SCHEMA = pa.schema([
 
 @dataclass(frozen=True)
 class DatasetConfig:
-    """Dataset generation (``config/dataset.yaml``)."""
+    """Dataset generation (``config/dataset.yaml``; :func:`~pls_planner.params.param` fields)."""
 
-    seed: int = 1
-    families: dict = field(default_factory=lambda: {"tabletop": 0.3, "shelf": 0.25, "two_arm": 0.25, "cage": 0.2})
-    shard_size: int = 10  # requests per shard
-    runs: int = 10  # RRTConnect runs per label (the paper used 30 for Table I)
-    label_time_limit_s: float = 0.25  # budget per labelled run; slower runs are recorded as failures
-    reference_time_limit_s: float = 0.3  # BIT* budget for the reference path
-    waypoint_step_rad: float = 0.6  # densify the reference path to this max joint-space step
-    max_waypoints: int = 16  # keep at most this many waypoints per request (evenly spread)
-    subpath_pairs: int = 3  # measured waypoint i -> j pairs per request
-    min_distance_rad: float = 1.5  # start-goal joint-space distance at least
-    max_attempts: int = 50  # scene/start/goal draws per request before giving up
-    split_val: float = 0.1
-    split_test: float = 0.1
-    # labels planned with range shaping (paper III-E) at these per-joint paddings [rad], as the
-    # S variants and the node plan; None: over the full joint range (the paper's labels)
-    label_shaping_padding_rad: tuple | None = None
+    seed: int = param(1, "Seed of the requests: request i of a seed is the same on every machine.", low=0)
+    families: dict = param({"tabletop": 0.3, "shelf": 0.25, "two_arm": 0.25, "cage": 0.2},
+                           "Scene families and their weights (tabletop, shelf, two_arm, cage, shelf_reach).")
+    shard_size: int = param(10, "Requests per Parquet shard (a shard is complete or absent).", low=1)
+    runs: int = param(10, "RRTConnect runs per label (the paper used 30 for Table I).", low=1)
+    label_time_limit_s: float = param(0.25, "Budget of one labelled run; a slower run is recorded as a failure.",
+                                      unit="s", low=1e-9)
+    reference_time_limit_s: float = param(0.3, "BIT* budget of the reference path.", unit="s", low=1e-9)
+    waypoint_step_rad: float = param(0.6, "The reference path is densified to this largest joint-space step.",
+                                     unit="rad", low=1e-9)
+    max_waypoints: int = param(16, "At most this many waypoints per request, evenly spread.", low=1)
+    subpath_pairs: int = param(3, "Measured waypoint i -> j pairs per request.", low=0)
+    min_distance_rad: float = param(1.5, "Least joint-space distance between start and goal.", unit="rad", low=0.0)
+    max_attempts: int = param(50, "Scene, start and goal draws per request before it is given up.", low=1)
+    split_val: float = param(0.1, "Share of the scenes in the validation split.", low=0.0, high=1.0)
+    split_test: float = param(0.1, "Share of the scenes in the test split.", low=0.0, high=1.0)
+    label_shaping_padding_rad: tuple | None = param(None, "Labels planned with range shaping (paper III-E) at these "
+                                                          "six per-joint paddings, as the S variants and the node "
+                                                          "plan; unset (null): over the full joint range.", unit="rad")
 
     def __post_init__(self) -> None:
         for f in fields(self):  # types first: a float shard_size or runs fails only mid-run
@@ -142,18 +146,12 @@ def config_record(dcfg: DatasetConfig) -> dict:
 def load_dataset_config(path: str | Path | None = None) -> DatasetConfig:
     p = Path(path) if path else share_dir() / "config" / "dataset.yaml"
     data = read_yaml_mapping(p, "dataset config")
-    data = data.get("dataset", data)
-    known = {f.name for f in fields(DatasetConfig)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{p}: unknown dataset key(s) {unknown}; known: {sorted(known)}")
-    try:
-        return DatasetConfig(**data)
-    except TypeError as exc:
-        raise ConfigError(f"{p}: {exc}") from exc
+    return build(DatasetConfig, data.get("dataset", data), f"{p}: dataset")
 
 
-def split_of(scene_seed: int, cfg: DatasetConfig) -> str:
+def split_of(scene_seed: int, cfg: Any) -> str:
+    """The split of a scene: a hash of its seed against ``cfg.split_test`` and ``cfg.split_val``
+    (a :class:`DatasetConfig` or a ``ProposalDatasetConfig``)."""
     h = int.from_bytes(hashlib.sha256(str(scene_seed).encode()).digest()[:8], "little") / 2 ** 64
     if h < cfg.split_test:
         return "test"

@@ -41,8 +41,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ...config import PlsConfig
-from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha256, read_manifest, shard_keys
+from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha256, read_manifest, shard_keys, split_of
 from ...errors import ConfigError
+from ...params import build, param
 from ...planning import densify, plan, shaped_bounds
 from ...robot import Robot
 from ...robots import load_robot
@@ -66,23 +67,32 @@ PROPOSAL_REQUEST_SCHEMA = pa.schema(list(REQUEST_SCHEMA) + [
 
 @dataclass(frozen=True)
 class ProposalDatasetConfig:
-    seed: int = 303
-    shard_size: int = 4
-    runs: int = 4
-    label_time_limit_s: float = 0.25
-    references: int = 2
-    reference_time_limit_s: float = 2.0
-    waypoint_step_rad: float = 0.6
-    rollout_states: int = 2
-    candidates_per_source: int = 16
-    per_source: int = 2
-    line_free_weight: float = 0.2
-    min_line_blocked: float = 0.2
-    min_rrt_s: float = 0.1
-    feasibility_time_limit_s: float = 3.0
-    max_attempts: int = 400
-    split_val: float = 0.1
-    split_test: float = 0.1
+    """The proposal labels (``pls dataset proposals``; :func:`~pls_planner.params.param` fields):
+    hard requests on detour scenes and the labelled proposals of the deployed planner there."""
+
+    seed: int = param(303, "Seed of the requests: request i of a seed is the same on every machine.", low=0)
+    shard_size: int = param(4, "Requests per Parquet shard (a shard is complete or absent).", low=1)
+    runs: int = param(4, "Range-shaped RRTConnect runs per label.", low=1)
+    label_time_limit_s: float = param(0.25, "Budget of one labelled run; a run that hits it is kept as censored.",
+                                      unit="s", low=1e-9)
+    references: int = param(2, "BIT* reference paths per request, densified into waypoints.", low=1)
+    reference_time_limit_s: float = param(2.0, "Budget of one reference path (full range).", unit="s", low=1e-9)
+    waypoint_step_rad: float = param(0.6, "Reference paths are densified to this largest joint-space step.",
+                                     unit="rad", low=1e-9)
+    rollout_states: int = param(2, "States besides the start that real rollouts reach (Line-S and the model), "
+                                   "labelled from.", low=0)
+    candidates_per_source: int = param(16, "Proposals drawn per source (line, box, cvae) from each state.", low=1)
+    per_source: int = param(2, "Collision-free proposals of each source labelled from each state.", low=1)
+    line_free_weight: float = param(0.2, "Training weight of a pair whose straight segment is free.", low=0.0)
+    min_line_blocked: float = param(0.2, "Least blocked share of the straight start-goal segment of a request.",
+                                    low=0.0, high=1.0)
+    min_rrt_s: float = param(0.1, "A request's full-range RRTConnect run must take longer than this (a hard "
+                                  "request).", unit="s", low=0.0)
+    feasibility_time_limit_s: float = param(3.0, "Budget of that run; a request it does not solve is drawn again.",
+                                            unit="s", low=1e-9)
+    max_attempts: int = param(400, "Scene, start and goal draws per request before it is given up.", low=1)
+    split_val: float = param(0.1, "Share of the scenes in the validation split.", low=0.0, high=1.0)
+    split_test: float = param(0.1, "Share of the scenes in the test split.", low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
         for name in ("shard_size", "runs", "references", "max_attempts", "candidates_per_source", "per_source"):
@@ -90,11 +100,10 @@ class ProposalDatasetConfig:
                 raise ConfigError(f"proposals.{name} must be >= 1, got {getattr(self, name)}")
 
 
-def split_of(scene_seed: int, cfg: ProposalDatasetConfig) -> str:
-    import hashlib
-
-    h = int.from_bytes(hashlib.sha256(str(scene_seed).encode()).digest()[:8], "little") / 2 ** 64
-    return "test" if h < cfg.split_test else "val" if h < cfg.split_test + cfg.split_val else "train"
+def proposal_config(overrides: dict[str, Any] | None = None) -> ProposalDatasetConfig:
+    """The proposal-label config: the defaults with ``overrides`` (e.g. the CLI's flags), built
+    by :func:`~pls_planner.params.build`."""
+    return build(ProposalDatasetConfig, overrides or {}, "proposals")
 
 
 def _runs(world, a, b, pcfg, shaping, runs):
