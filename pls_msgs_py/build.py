@@ -18,7 +18,7 @@ from .errors import MessageError, NonFiniteError, ShapeError
 from .factory import as_factory
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "time_msg", "duration_msg", "header", "joint_state",
-           "joint_trajectory", "hold_trajectory", "pose_stamped", "markers", "diagnostic_status",
+           "joint_trajectory", "hold_joint_trajectory", "pose_stamped", "marker_array", "diagnostic_status",
            "diagnostic_array", "planner_diagnostics", "diagnostic_values", "goal_status_array", "goal_statuses", "COLORS"]
 
 OK, WARN, ERROR, STALE = Level.OK, Level.WARN, Level.ERROR, Level.STALE  # diagnostic_msgs/DiagnosticStatus levels
@@ -129,7 +129,7 @@ def joint_trajectory(factory: Any, traj: Any, joint_names: Sequence[str], curren
              joint_names=list(joint_names), points=pts)
 
 
-def hold_trajectory(factory: Any, q: Any, joint_names: Sequence[str], time_from_start_s: float = 0.0,
+def hold_joint_trajectory(factory: Any, q: Any, joint_names: Sequence[str], time_from_start_s: float = 0.0,
                     frame_id: str = "") -> Any:
     """A one-point JointTrajectory: stay at ``q`` (the current state) with zero velocity, reached
     ``time_from_start_s`` after receipt. Header stamp zero."""
@@ -173,7 +173,7 @@ def _marker(f: Any, hdr: Any, ns: str, mid: int, mtype: int, scale: Sequence[flo
     return f("visualization_msgs/msg/Marker", **kw)
 
 
-def markers(factory: Any, frame_id: str, stamp_s: float = 0.0, *, candidates: Any = None, subgoal_segments: Any = None,
+def marker_array(factory: Any, frame_id: str, stamp_s: float = 0.0, *, candidates: Any = None, subgoal_segments: Any = None,
             subgoal_tool: Any = None, tool_path: Any = None, goal_tool: Any = None, ns: str = "pls",
             clear: bool = True) -> Any:
     """visualization_msgs/MarkerArray of one planning cycle, in ``frame_id`` (the robot base).

@@ -86,7 +86,7 @@ def _cmd_bag(args) -> int:
     """``pls bag record|replay``: :func:`pls_planner.ros.bags.main` (rclpy only here)."""
     from .ros import bags
 
-    return bags.run(args)
+    return bags.run_bag_command(args)
 
 
 def _cmd_params(args: argparse.Namespace) -> int:
@@ -278,10 +278,10 @@ def _cmd_models(args) -> int:
     from .robots import load_robot
 
     if args.what == "train-geometry":
-        from .lab.training.train_geometry import run
+        from .lab.training.train_geometry import train_and_save
 
         cfg = load_config(args.config)
-        r = run(args.data, args.out, load_robot(cfg.robot),
+        r = train_and_save(args.data, args.out, load_robot(cfg.robot),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
                 dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on)
         print(json.dumps(r, indent=1))

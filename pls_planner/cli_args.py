@@ -77,5 +77,6 @@ def add_config(p: argparse.ArgumentParser) -> None:
 
 
 def write_json(path: str | None, r: dict) -> None:
+    """The figures of a command as a JSON file at ``path`` (None: nothing written)."""
     if path:
-        Path(path).write_text(json.dumps(r, indent=2))
+        Path(path).write_text(json.dumps(r, indent=2, default=float) + "\n")

@@ -46,21 +46,21 @@ def _cmd_bench_plan(args) -> int:
 
 def _cmd_bench_soak(args) -> int:
     """``pls bench soak``: the node over DDS for a long run (pls_planner/lab/bench/ros/soak.py)."""
-    from .lab.bench.ros.soak import format_soak, main_json, run_soak  # rclpy only here
+    from .lab.bench.ros.soak import format_soak, run_soak  # rclpy only here
 
     r = run_soak(args.duration_s, fallback=args.fallback, config=args.config, in_process=args.in_process, logs=args.out)
     print(format_soak(r))
-    main_json(r, args.json)
+    write_json(args.json, r)
     return 0 if r["cycle_errors"] == 0 and r["callback_errors"] == 0 and r["contacts"] == 0 else 1
 
 
 def _cmd_bench_load(args) -> int:
     """``pls bench load``: the node under message load, as its own process (pls_planner/lab/bench/ros/load.py)."""
-    from .lab.bench.ros.load import format_load, run_load_bench, write_json  # rclpy only here
+    from .lab.bench.ros.load import format_load, run_load_bench  # rclpy only here
 
     r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
     print(format_load(r))
-    write_json(r, args.json)
+    write_json(args.json, r)
     return 0
 
 
@@ -92,7 +92,7 @@ def _cmd_bench_two_arm(args) -> int:
 def _cmd_bench_latency(args) -> int:
     """``pls bench latency``: the node's reaction times as its own process, unpinned and pinned."""
     from .errors import ConfigError
-    from .lab.bench.ros.latency import format_table, run  # rclpy only here
+    from .lab.bench.ros.latency import format_table, run_latency_bench  # rclpy only here
 
     from .lab.bench.ros.latency import MODES
 
@@ -101,7 +101,7 @@ def _cmd_bench_latency(args) -> int:
     bad = [m for m in args.modes.split(",") if m not in MODES]
     if bad:
         raise ConfigError(f"--modes: {bad} not among {list(MODES)}")
-    report = run(Path(args.out or "out/bench_latency"), events=args.events, config=args.config,
+    report = run_latency_bench(Path(args.out or "out/bench_latency"), events=args.events, config=args.config,
                  modes=tuple(args.modes.split(",")), cpu=args.cpu)
     print(format_table(report))
     if args.json:

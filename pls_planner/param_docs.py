@@ -13,7 +13,7 @@ from typing import Any
 
 from .params import walk_params
 
-__all__ = ["value_text", "range_text", "table", "yaml_file"]
+__all__ = ["value_text", "range_text", "table", "nested_yaml", "yaml_file"]
 
 
 def value_text(v: Any) -> str:
@@ -75,25 +75,32 @@ def table(cls: type, prefix: str, sections: dict[str, str]) -> list[str]:
     return lines
 
 
-def yaml_file(cls: type, top: str, header: list[str]) -> str:
-    """A yaml file ``top: {...}`` setting every field of ``cls`` to its default, each with its
-    sentence (and unit) as a comment; ``header``: comment lines above it."""
-    lines = [f"# {h}" if h else "#" for h in header] + [f"{top}:"]
+def nested_yaml(entries: list[tuple[str, list[str]]], indent: str) -> list[str]:
+    """Yaml lines of dotted names: each (name, lines) opens the sections of its name that the
+    previous one did not, then writes ``lines`` (the first ``leaf: value  # comment``, more below
+    it) at the leaf's depth; ``indent``: the prefix of the top level."""
+    out: list[str] = []
     opened: list[str] = []
-    for name, f, default in walk_params(cls):
-        parts = name.split(".")
-        path, leaf = parts[:-1], parts[-1]
+    for name, lines in entries:
+        path = name.split(".")[:-1]
         common = 0
         while common < min(len(opened), len(path)) and opened[common] == path[common]:
             common += 1
-        for depth in range(common, len(path)):
-            lines.append("  " + "  " * depth + f"{path[depth]}:")
+        out += [indent + "  " * depth + f"{path[depth]}:" for depth in range(common, len(path))]
         opened = path
-        unit = f" [{f.metadata['unit']}]" if f.metadata["unit"] else ""
-        ind = "  " + "  " * len(path)
+        out += [indent + "  " * len(path) + line for line in lines]
+    return out
+
+
+def yaml_file(cls: type, top: str, header: list[str]) -> str:
+    """A yaml file ``top: {...}`` setting every field of ``cls`` to its default, each with its
+    sentence (and unit) as a comment; ``header``: comment lines above it."""
+    entries = []
+    for name, f, default in walk_params(cls):
+        leaf = name.rsplit(".", 1)[-1]
+        note = f"  # {f.metadata['doc']}" + (f" [{f.metadata['unit']}]" if f.metadata["unit"] else "")
         if isinstance(default, tuple) and default and isinstance(default[0], tuple):
-            lines.append(f"{ind}{leaf}:  # {f.metadata['doc']}{unit}")
-            lines += [f"{ind}  - {value_text(row)}" for row in default]
+            entries.append((name, [f"{leaf}:{note}"] + [f"  - {value_text(row)}" for row in default]))
         else:
-            lines.append(f"{ind}{leaf}: {value_text(default)}  # {f.metadata['doc']}{unit}")
-    return "\n".join(lines) + "\n"
+            entries.append((name, [f"{leaf}: {value_text(default)}{note}"]))
+    return "\n".join([f"# {h}" if h else "#" for h in header] + [f"{top}:"] + nested_yaml(entries, "  ")) + "\n"

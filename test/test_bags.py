@@ -79,7 +79,7 @@ def test_recorder_writes_live_topics_that_read_back(ros, tmp_path):
         pub_js.publish(pm.joint_state(f, UR_JOINTS, q, stamp_s=100.0 + k))
         sent.append(q)
         time.sleep(0.01)
-    pub_tr.publish(pm.hold_trajectory(f, np.ones(6), UR_JOINTS, 0.1))
+    pub_tr.publish(pm.hold_joint_trajectory(f, np.ones(6), UR_JOINTS, 0.1))
     assert ros.wait_for(lambda: explicit.counts["/rec_test/joint_states"] == 20
                         and discovered.counts.get("/rec_test/trajectory") == 1, 5.0), (explicit.counts, discovered.counts)
     explicit.close()

@@ -220,10 +220,10 @@ def test_joint_trajectory_decimation_and_errors(flavour, trajectory):
         pm.joint_trajectory(f, Bad, UR_JOINTS)
 
 
-def test_hold_trajectory(flavour, typestore):
+def test_hold_joint_trajectory(flavour, typestore):
     name, f = flavour
     q = np.array([0.1, -1.0, 1.1, -1.5, -1.5, 0.2])
-    msg = pm.hold_trajectory(f, q, UR_JOINTS, time_from_start_s=0.1)
+    msg = pm.hold_joint_trajectory(f, q, UR_JOINTS, time_from_start_s=0.1)
     assert len(msg.points) == 1
     p = msg.points[0]
     assert np.allclose(np.asarray(p.positions, dtype=float), q)
@@ -233,13 +233,13 @@ def test_hold_trajectory(flavour, typestore):
     back = to_other_flavour(name, msg, typestore)
     assert np.allclose(np.asarray(back.points[0].positions, dtype=float), q)
     with pytest.raises(NonFiniteError):
-        pm.hold_trajectory(f, [math.nan] * 6, UR_JOINTS)
+        pm.hold_joint_trajectory(f, [math.nan] * 6, UR_JOINTS)
 
 
 def test_markers(flavour, typestore):
     name, f = flavour
     rng = np.random.default_rng(1)
-    msg = pm.markers(f, "base_link", 5.25, candidates=rng.normal(size=(7, 3)), subgoal_segments=rng.normal(size=(10, 2, 3)),
+    msg = pm.marker_array(f, "base_link", 5.25, candidates=rng.normal(size=(7, 3)), subgoal_segments=rng.normal(size=(10, 2, 3)),
                      subgoal_tool=[0.1, 0.2, 0.3], tool_path=rng.normal(size=(12, 3)), goal_tool=[0.5, 0.5, 0.2])
     ms = list(msg.markers)
     assert [m.action for m in ms] == [3, 0, 0, 0, 0, 0]  # DELETEALL first
@@ -250,7 +250,7 @@ def test_markers(flavour, typestore):
     assert ms[3].pose.position.x == pytest.approx(0.1) and ms[3].pose.orientation.w == 1.0
     back = to_other_flavour(name, msg, typestore)
     assert [len(m.points) for m in back.markers] == [0, 7, 20, 0, 12, 0]
-    empty = pm.markers(f, "base_link", 0.0)
+    empty = pm.marker_array(f, "base_link", 0.0)
     assert len(empty.markers) == 1
 
 
@@ -295,8 +295,8 @@ def test_factories(typestore):
     # and a message class stands for its flavour
     from trajectory_msgs.msg import JointTrajectory
 
-    assert isinstance(pm.hold_trajectory(JointTrajectory, np.zeros(6), UR_JOINTS), JointTrajectory)
-    rb = pm.hold_trajectory(typestore.types["trajectory_msgs/msg/JointTrajectory"], np.zeros(6), UR_JOINTS)
+    assert isinstance(pm.hold_joint_trajectory(JointTrajectory, np.zeros(6), UR_JOINTS), JointTrajectory)
+    rb = pm.hold_joint_trajectory(typestore.types["trajectory_msgs/msg/JointTrajectory"], np.zeros(6), UR_JOINTS)
     assert rb.__msgtype__ == "trajectory_msgs/msg/JointTrajectory" and len(rb.points) == 1
     with pytest.raises(TypeError):
         pm.as_factory(int)

@@ -87,7 +87,7 @@ class CoreRig:
 
         names = self.robot.joint_names
         if cmd.kind == "hold":
-            msg = pm.hold_trajectory(F, cmd.q, names, self.core.settings.hold_time_s)
+            msg = pm.hold_joint_trajectory(F, cmd.q, names, self.core.settings.hold_time_s)
         else:
             msg = pm.joint_trajectory(F, cmd.trajectory, names, current=cmd.q)
         q_now = self.arm.state(self.clock.t)[0]

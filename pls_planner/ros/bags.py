@@ -362,10 +362,10 @@ def main(argv: list[str] | None = None, prog: str = "python -m pls_planner.ros.b
     argv_full = sys.argv if argv is None else ["bags", *argv]
     ap = argparse.ArgumentParser(prog=prog)
     add_bag_arguments(ap)
-    return run(ap.parse_args(remove_ros_args(argv_full)[1:]), argv_full)
+    return run_bag_command(ap.parse_args(remove_ros_args(argv_full)[1:]), argv_full)
 
 
-def run(args: argparse.Namespace, rcl_args: list[str] | None = None) -> int:
+def run_bag_command(args: argparse.Namespace, rcl_args: list[str] | None = None) -> int:
     """Run a parsed ``record`` or ``replay`` command (see :func:`main`)."""
     import signal
 

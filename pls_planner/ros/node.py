@@ -362,7 +362,7 @@ class PlsPlannerNode(Node):
         now = self.now_s()
         if s.publish_markers and out.markers is not None:
             m = out.markers
-            self.markers_pub.publish(pm.markers(f, self.robot.base_frame, now, candidates=m.candidates,
+            self.markers_pub.publish(pm.marker_array(f, self.robot.base_frame, now, candidates=m.candidates,
                                                 subgoal_segments=m.subgoal_segments, subgoal_tool=m.subgoal_tool,
                                                 tool_path=m.tool_path, goal_tool=m.goal_tool))
         cycle_ms = out.cycle_s * 1e3
@@ -392,7 +392,7 @@ class PlsPlannerNode(Node):
     def _command_msg(self, cmd: Command) -> JointTrajectory:
         f = self._factory
         if cmd.kind == CommandKind.HOLD:
-            return pm.hold_trajectory(f, cmd.q, self.controller_joint_names, self.core.settings.hold_time_s,
+            return pm.hold_joint_trajectory(f, cmd.q, self.controller_joint_names, self.core.settings.hold_time_s,
                                       frame_id=self.robot.base_frame)
         return pm.joint_trajectory(f, cmd.trajectory, self.controller_joint_names, current=cmd.q,
                                    frame_id=self.robot.base_frame, max_points=self.core.settings.max_points)

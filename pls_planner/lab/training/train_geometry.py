@@ -201,7 +201,7 @@ def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibratio
     return o
 
 
-def run(dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
+def train_and_save(dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
         cvae_from: str | None = None, mixture: dict | None = None, epochs: int = 60, seed: int = 0,
         hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5, calibrate_on: str = "all") -> dict:
     """Build the pairs of every directory (train and val splits), train, calibrate, save."""

@@ -57,7 +57,7 @@ def _stop(procs: list[Any]) -> None:
         p.stop()
 
 
-def run(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_duration_s: float = 8.0,
+def run_demo(out: Path, *, timeout_s: float = 40.0, goal_after_s: float = 2.0, other_duration_s: float = 8.0,
         fallback: bool = False, config: str | None = None, ready_timeout_s: float = 90.0) -> dict[str, Any]:
     """Run the demo into ``out``; returns the summary."""
     import pls_msgs_py as pm
@@ -300,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = analyze(out / "bag", out / "snapshots.png")
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     else:
-        summary = run(out, timeout_s=args.timeout_s, goal_after_s=args.goal_after_s,
+        summary = run_demo(out, timeout_s=args.timeout_s, goal_after_s=args.goal_after_s,
                       other_duration_s=args.other_duration_s, fallback=args.fallback, config=args.config)
     log.info(json.dumps({k: v for k, v in summary.items() if k != "messages"}, indent=2))
     log.info("summary: %s", out / "summary.json")

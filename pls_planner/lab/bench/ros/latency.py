@@ -319,7 +319,7 @@ def _stale_events(obs: _Observer, ros: Any, driver: Any, figs: LatencyFigures, e
         time.sleep(0.2)
 
 
-def run(out: Path | None = None, *, events: int = 20, modes: tuple[str, ...] = ("unpinned", "pinned"),
+def run_latency_bench(out: Path | None = None, *, events: int = 20, modes: tuple[str, ...] = ("unpinned", "pinned"),
         cpu: int = 1, config: str | None = None) -> dict[str, Any]:
     """Measure each mode in turn; returns ``{"modes": [summary, ...], ...}`` and writes
     ``out/latency.json`` (and the processes' logs under ``out/logs``) when ``out`` is given."""

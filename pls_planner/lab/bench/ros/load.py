@@ -348,8 +348,3 @@ def format_load(r: dict[str, Any]) -> str:
                      f"deserialized and looked up by name, {c['cached_decode_us']:.0f} us from the bytes with the "
                      f"cached lookup (this process)")
     return "\n".join(lines)
-
-
-def write_json(r: dict[str, Any], path: str | None) -> None:
-    if path:
-        Path(path).write_text(json.dumps(r, indent=2, default=float) + "\n")

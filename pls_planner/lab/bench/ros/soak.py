@@ -251,8 +251,3 @@ def format_soak(r: dict[str, Any]) -> str:
                  f"contacts {r['contacts']} of {r['checks']} checks, cycle errors {r['cycle_errors']}, "
                  f"callback errors {r['callback_errors']}, diagnostic levels {r['levels']}")
     return "\n".join(lines)
-
-
-def main_json(r: dict[str, Any], path: str | None) -> None:
-    if path:
-        Path(path).write_text(json.dumps(r, indent=2) + "\n")
