@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 REQUIREMENTS := requirements.txt $(wildcard requirements/*.txt)
 STAMP := $(VENV)/.installed-$(shell cat $(REQUIREMENTS) setup.py | sha1sum | cut -c1-12)
 
-.PHONY: test demo bench clean-venv
+.PHONY: test test-core test-dds demo bench clean-venv
 
 $(STAMP): $(REQUIREMENTS) setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,17 +27,33 @@ $(COLCON_STAMP): requirements/colcon.txt
 
 ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py test/test_node_process.py
 RELIABILITY_TESTS := $(wildcard test/test_reliability_*.py)
+# no DDS in these two: they run in the core's lane
+CPU_ONLY_ROS_TESTS := test/test_msgs.py test/test_reliability_core.py
+DDS_TESTS := $(filter-out $(CPU_ONLY_ROS_TESTS),$(ROS_TESTS))
+DDS_RELIABILITY_TESTS := $(filter-out $(CPU_ONLY_ROS_TESTS),$(RELIABILITY_TESTS))
+RERUNS := --reruns 2 --reruns-delay 1
 
-# The DDS tests run in their own pytest process, so their nodes and executors cannot slow the
-# timed planning tests of the core; the ROS harness pins that process to one CPU (GIL handoffs to an
-# idle vCPU cost milliseconds on a VM: see docs/architecture.md). A DDS test that fails is rerun up
-# to twice (pytest-rerunfailures), as a guard for a loaded machine; the reruns are listed in the
-# summary (R), and a test that keeps failing still fails. The reliability tests (the core under
-# random input, and the node over DDS under bad input) get a process of their own.
+# Two lanes side by side, one per core: the core's tests (CPU-bound: planning, training, property
+# tests) and the DDS tests (mostly waiting on real-time nodes and bag replays). `-O` prints each
+# lane's output when it ends. Within a lane, each group is a pytest process of its own:
+# - the DDS tests run apart from the core's, so their nodes and executors cannot slow the core's
+#   timed planning; the ROS harness pins their process to one CPU (GIL handoffs to an idle vCPU
+#   cost milliseconds on a VM: see docs/architecture.md; the core's lane keeps the other one busy);
+# - the message round trips and the core under random input run with the same rerun guard as
+#   the DDS tests, and the reliability tests (the node over DDS under bad input) get a process of
+#   their own.
+# A DDS test that fails is rerun up to twice (pytest-rerunfailures), as a guard for a loaded
+# machine; the reruns are listed in the summary (R), and a test that keeps failing still fails.
 test: $(STAMP) $(COLCON_STAMP)
+	$(MAKE) --no-print-directory -j2 -O test-core test-dds
+
+test-core: $(STAMP) $(COLCON_STAMP)
 	PLS_COLCON=$(abspath $(COLCON_VENV))/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))
-	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(ROS_TESTS)
-	$(PY) -m pytest -q --reruns 2 --reruns-delay 1 $(RELIABILITY_TESTS)
+	$(PY) -m pytest -q $(RERUNS) $(CPU_ONLY_ROS_TESTS)
+
+test-dds: $(STAMP)
+	$(PY) -m pytest -q $(RERUNS) $(DDS_TESTS)
+	$(PY) -m pytest -q $(RERUNS) $(DDS_RELIABILITY_TESTS)
 
 demo: $(STAMP)
 	$(PY) -m pls_planner.lab.bench.ros.demo --out out/demo
