@@ -200,7 +200,7 @@ def _cmd_eval(args) -> int:
     from .config import config_from_mapping, default_config_path, read_parameters
     from .lab.evaluation.variants import DEFAULT_VARIANTS, evaluate
     from .params import merge
-    from .learning.geometry_runtime import load_any
+    from .planner import Planner
     from .scene import load_problems
 
     # the parameter file with --set values on top, validated like the file itself
@@ -212,10 +212,10 @@ def _cmd_eval(args) -> int:
     runs = args.runs
     if args.quick:
         problems, runs = problems[: args.quick_problems], min(runs, 2)
-    model = load_any(resolve_model_dir(args.model or cfg.pls.model_dir))
+    front = Planner.from_config(cfg, model=args.model or True)
     variants = args.variants or list(DEFAULT_VARIANTS)
-    summary = evaluate(problems, model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
-                       seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s)
+    summary = evaluate(problems, front.model, cfg, args.out, variants=variants, runs=runs, select_hard=args.select_hard,
+                       seed=args.seed, baseline_time_limit_s=args.baseline_time_limit_s, robot=front.robot)
     Path(args.out, "command.txt").write_text("pls " + " ".join(sys.argv[1:] if args.argv is None else args.argv) + "\n")
     print(Path(args.out, "tables.md").read_text())
     for e in errors:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-from dataclasses import replace
 from pathlib import Path
 
 from .cli_args import COUNT, COUNT0, add_config, positive_float, write_json
@@ -75,11 +74,7 @@ def _cmd_bench_two_arm(args) -> int:
     modes = MODES if args.mode == "both" else (args.mode,)
     if not args.verbose:
         CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
-    model = None
-    if "pls" in modes and args.model:
-        from .lab.bench.two_arm import load_model
-
-        model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(resolve_model_dir(args.model)))))
+    model = resolve_model_dir(args.model) if "pls" in modes and args.model else None
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
                             duration_s=args.duration_s)
     print(format_two_arm(summary))

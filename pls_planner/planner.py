@@ -104,15 +104,15 @@ class Planner:
                     model: Any = True) -> "Planner":
         """``config``: a parameter file (the node's, ``/**: ros__parameters:`` or plain), a nested
         mapping of the same sections, a :class:`PlsConfig`, or None (the shipped
-        ``config/pls_planner.yaml``). ``model``: True loads ``pls.model_dir`` (raises
-        ModelFileError when it is missing or broken); False plans with range-shaped RRTConnect;
-        else a loaded model (``learning.geometry_runtime.load_any``)."""
+        ``config/pls_planner.yaml``). ``model``: True loads ``pls.model_dir``, a path loads that
+        model directory (either raises ModelFileError when it is missing or broken); False plans
+        with range-shaped RRTConnect; else a loaded model (``learning.geometry_runtime.load_any``)."""
         cfg = _config(config)
         robot = load_robot(cfg.robot)
-        if model is True:
+        if model is True or isinstance(model, (str, Path)):
             from .learning.geometry_runtime import load_any
 
-            model = load_any(resolve_model_dir(cfg.pls.model_dir), robot)
+            model = load_any(resolve_model_dir(cfg.pls.model_dir if model is True else model), robot)
         return cls(cfg, robot, model or None)
 
     def world(self, scene: Scene | None = None) -> CollisionWorld:

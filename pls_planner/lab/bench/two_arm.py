@@ -28,9 +28,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ...config import PlsConfig, read_parameters, resolve_model_dir
+from ...config import PlsConfig, read_parameters
 from ...robot import Robot
-from ...robots import load_robot
 from ...sim.closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
 from ...replan.cycle import PlannerCore
 from ...replan.settings import NodeSettings, flatten, settings_from
@@ -50,9 +49,10 @@ def node_settings(config: str | None = None) -> NodeSettings:
 
 
 def load_model(cfg: PlsConfig) -> Any:
-    from ...learning.geometry_runtime import load_any
+    """The model of ``cfg.pls.model_dir``, loaded by the front door."""
+    from ...planner import Planner
 
-    return load_any(resolve_model_dir(cfg.pls.model_dir))
+    return Planner.from_config(cfg).model
 
 
 def run_scenario(scn: sc.TwoArmScenario, robot: Robot, cfg: PlsConfig, settings: NodeSettings, model: Any,
@@ -143,12 +143,14 @@ def bench_two_arm(runs: int, seed: int, cfg: PlsConfig, settings: NodeSettings, 
                   progress: bool = True) -> dict[str, Any]:
     """Run ``runs`` scenarios (seeds ``seed`` .. ``seed + runs - 1``) in every mode of ``modes``;
     returns the summary ({'modes': {mode: figures}, ...}) and writes it, the per-run CSV, the
-    cycle CSV and the plot into ``out`` when given."""
+    cycle CSV and the plot into ``out`` when given. ``model``: a loaded model or a model
+    directory (None: ``pls.model_dir`` when a mode is ``pls``)."""
     from tqdm import tqdm
 
-    robot = load_robot(cfg.robot)
-    if "pls" in modes and model is None:
-        model = load_model(cfg)
+    from ...planner import Planner
+
+    front = Planner.from_config(cfg, model=model if model is not None else "pls" in modes)
+    robot, model = front.robot, front.model
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     cycles: dict[str, list[tuple[float, bool]]] = {m: [] for m in modes}
     t0 = time.perf_counter()

@@ -34,6 +34,7 @@ from ...errors import ConfigError
 from ...planning import plan, reference_path
 from ..data.problem_sets import stored_reference_length
 from ...pls import PlsPlanner, SubgoalModelLike, Variant
+from ...robot import Robot
 from ...robots import load_robot
 from ...scene import Problem
 
@@ -99,19 +100,20 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: P
              variants: Sequence[str] = DEFAULT_VARIANTS, runs: int = 10, select_hard: bool = False,
              hard_threshold_s: float = 0.05, seed: int = 0, progress: bool = True,
              reference_time_limit_s: float | None = None, baseline_time_limit_s: float | None = None,
-             line_model: SubgoalModelLike | None = None) -> dict:
+             line_model: SubgoalModelLike | None = None, robot: Robot | None = None) -> dict:
     """Run both tables; write the outputs to ``out_dir``; return the summary. The RRTConnect
     baselines get ``baseline_time_limit_s`` per plan (default: ``planning.time_limit_s``); the
     paper's baseline ran to success (its RRTConnect success is 100%), so a short limit censors
     the slowest runs out of the baseline's path time. ``model``: the learned model (None when
     only baselines are evaluated); ``line_model``: the ``Line-S`` proposer (default: the shipped
-    distance model, :func:`pls_planner.learning.line_baseline.default_distance_model_path`)."""
+    distance model, :func:`pls_planner.learning.line_baseline.default_distance_model_path`);
+    ``robot``: the arm (default: the configuration's, :func:`pls_planner.robots.load_robot`)."""
     if baseline_time_limit_s is not None and not (baseline_time_limit_s > 0 and math.isfinite(baseline_time_limit_s)):
         raise ConfigError(f"baseline_time_limit_s must be a positive number of seconds, got {baseline_time_limit_s!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     parsed = [Variant.parse(v) for v in variants]
-    robot = load_robot(cfg.robot)
+    robot = robot or load_robot(cfg.robot)
     planners: dict[str, PlsPlanner] = {}
     if any(v.proposer == "line" for v in parsed):
         if line_model is None:
