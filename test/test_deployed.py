@@ -116,7 +116,7 @@ def deployed(tmp_path_factory):
 def test_node_process_is_not_pinned_by_the_harness(deployed):
     if len(os.sched_getaffinity(0)) > 1 or not hasattr(os, "sched_getaffinity"):
         pytest.skip("the harness did not pin this process")
-    from pls_planner.ros import testing
+    from pls_planner.lab.bench.ros import testing
 
     if not testing._UNPINNED or len(testing._UNPINNED) <= 1:
         pytest.skip("one CPU only")
