@@ -17,7 +17,7 @@ log = logging.getLogger("pls")
 
 
 def _cmd_bench_collision(args) -> int:
-    """``pls bench collision``: state checks per second (pls_planner/bench.py)."""
+    """``pls bench collision``: state checks per second (pls_planner/lab/bench/collision_plan.py)."""
     from .lab.bench import collision_plan as bench
 
     r = bench.bench_collision(load_config(args.config), n_states=args.states)

@@ -105,7 +105,7 @@ def test_the_node_loads_no_training_dataset_or_evaluation_code():
     assert not bad, bad
 
 
-def test_the_runtime_check_sees_offline_code():
+def test_the_runtime_check_sees_lab_code():
     """Control: the same closure from the CLI reaches the dataset, evaluation and training code."""
     cli = _reachable("pls_planner.cli")
     assert {"pls_planner.lab.data.dataset", "pls_planner.lab.evaluation.variants", "pls_planner.lab.training.train"} <= cli
