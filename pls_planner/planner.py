@@ -30,7 +30,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .collision import CollisionWorld
-from .config import PlsConfig, config_from_mapping, load_config, resolve_model_dir
+from .config import NODE_NAME, PlsConfig, config_from_mapping, load_config, resolve_model_dir
 from .errors import ShapeError
 from .robot import NDOF, Robot, pose_to_se3
 from .robots import load_robot
@@ -82,6 +82,10 @@ def _config(config: str | Path | Mapping[str, Any] | PlsConfig | None) -> PlsCon
     if config is None or isinstance(config, (str, Path)):
         return load_config(config)
     if isinstance(config, Mapping):
+        for key in (NODE_NAME, "/**"):  # a parameter file's mapping: its ros__parameters block
+            if isinstance(config.get(key), Mapping):
+                config = config[key].get("ros__parameters", {})
+                break
         return config_from_mapping(config)
     raise TypeError(f"config: expected a path, a mapping or a PlsConfig, got {type(config).__name__}")
 

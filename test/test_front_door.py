@@ -71,3 +71,5 @@ def test_a_mapping_without_a_model_is_range_shaped_rrtconnect():
     assert p.model is None and p.cfg.planning.time_limit_s == 0.5
     r = p.plan(START, GOAL)
     assert r.succeeded and r.inference_s == 0.0
+    wrapped = {"/**": {"ros__parameters": {"planning": {"time_limit_s": 0.25}}}}  # as a parameter file reads
+    assert pls_planner.Planner.from_config(wrapped, model=False).cfg.planning.time_limit_s == 0.25
