@@ -33,6 +33,7 @@
       jerk_limit_rad_s3: 50.0  # Joint jerk limit of the segments. [rad/s^3]
       velocity_scale: 1.0  # Fraction of the URDF's joint velocity limits the segments may use.
       sample_period_s: 0.02  # Time between two points of a published segment. [s]
+      blend_tolerance_rad: 0.1  # Largest joint-space (L2) deviation from the path where a segment blends a corner instead of stopping at it; blends are collision-checked and shrink, down to a stop, where they collide; 0: stop at every corner. [rad]
     ik:
       restarts: 32  # IK runs from random seeds (besides the current state) for one pose goal.
       max_iterations: 150  # Iterations of one IK run.

@@ -44,6 +44,24 @@ def _cmd_bench_plan(args) -> int:
     return 0 if r["problems"] else 1
 
 
+def _cmd_bench_trajectory(args) -> int:
+    """``pls bench trajectory``: execution time of raw, vertex-skipped, shortened and blended paths."""
+    from .offline.trajectory_bench import bench_trajectory, format_trajectory
+    from .scene import load_problems
+
+    cfg = load_config(args.config)
+    problems, errors = load_problems(args.problems)
+    for e in errors:
+        log.error("%s", e)
+    if args.limit:
+        problems = problems[: args.limit]
+    r = bench_trajectory(problems, cfg, plan_time_s=args.plan_time_s, shorten_time_s=args.shorten_time_s,
+                         max_shortcuts=args.max_shortcuts, seed=args.seed)
+    print(format_trajectory(r))
+    write_json(args.json, r)
+    return 0 if r["summary"]["solved"] and r["summary"]["collisions"] == 0 else 1
+
+
 def _cmd_bench_soak(args) -> int:
     """``pls bench soak``: the node over DDS for a long run (pls_planner/ros/soak.py)."""
     from .ros.soak import format_soak, main_json, run_soak  # rclpy only here
@@ -141,6 +159,16 @@ def add_bench(sub) -> None:
     p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
     p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
     p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+
+    p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
+              "and with its corners blended, against the velocity-only bound")
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
+    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+    p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
+    p.add_argument("--shorten-time-s", type=positive_float, default=0.05,
+                   help="shortening budget per path [s] (0.05)")
+    p.add_argument("--max-shortcuts", type=COUNT0, default=100, help="shortcut attempts per path (100)")
+    p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
 
     p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
     p.add_argument("--model", help="model directory (default models/pls_v0)")

@@ -134,6 +134,10 @@ class TrajectoryConfig:
                                   low=1e-6, high=1.0)
     sample_period_s: float = param(0.02, "Time between two points of a published segment.", unit="s", low=1e-4,
                                    high=1.0)
+    blend_tolerance_rad: float = param(0.1, "Largest joint-space (L2) deviation from the path where a segment "
+                                            "blends a corner instead of stopping at it; blends are collision-checked "
+                                            "and shrink, down to a stop, where they collide; 0: stop at every corner.",
+                                       unit="rad", low=0.0, high=1.0)
 
 
 @dataclass(frozen=True)

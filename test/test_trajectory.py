@@ -251,3 +251,173 @@ def test_bad_limits_and_start_velocity_raise(vlim):
         time_parameterize(path, vlim, dataclasses.replace(CFG, jerk_limit_rad_s3=0.0))
     with pytest.raises(ConfigError):
         time_parameterize(path, vlim, dataclasses.replace(CFG, sample_period_s=-0.01))
+
+
+# -- corner blending -------------------------------------------------------------------------
+
+def always_valid(x: np.ndarray) -> np.ndarray:
+    return np.ones(len(x), dtype=bool)
+
+
+class Recorder:
+    """A validity callback that records every state it was asked about; invalid inside balls."""
+
+    def __init__(self, centers=(), radius: float = 0.0):
+        self.centers = np.asarray(centers, dtype=float).reshape(-1, 6)
+        self.radius = radius
+        self.seen: list[np.ndarray] = []
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        self.seen.append(x.copy())
+        if not len(self.centers):
+            return np.ones(len(x), dtype=bool)
+        d = np.linalg.norm(x[:, None, :] - self.centers[None], axis=2)
+        return np.all(d > self.radius, axis=1)
+
+    def saw(self, states: np.ndarray) -> bool:
+        seen = np.concatenate(self.seen)
+        return all(np.min(np.abs(seen - q).max(axis=1)) == 0.0 for q in states)
+
+
+def random_limits(seed: int, vlim: np.ndarray) -> tuple[np.ndarray, TrajectoryConfig]:
+    rng = np.random.default_rng(1000 + seed)
+    cfg = dataclasses.replace(DENSE, velocity_scale=float(rng.uniform(0.2, 1.0)),
+                              acceleration_limit_rad_s2=float(rng.uniform(1.0, 10.0)),
+                              jerk_limit_rad_s3=float(rng.uniform(10.0, 200.0)),
+                              blend_tolerance_rad=float(rng.uniform(0.02, 0.2)))
+    return vlim * rng.uniform(0.3, 1.5, 6), cfg
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_blends_keep_every_limit_and_the_deviation_bound(vlim, seed):
+    lim, cfg = random_limits(seed, vlim)
+    path = random_path(20 + seed, n=6, spread=1.5)
+    traj = time_parameterize(path, lim, cfg, valid=always_valid)
+    check_limits(traj, lim * cfg.velocity_scale, cfg.acceleration_limit_rad_s2, cfg.jerk_limit_rad_s3)
+    np.testing.assert_array_equal(traj.positions[0], path[0])
+    np.testing.assert_array_equal(traj.positions[-1], path[-1])
+    np.testing.assert_array_equal(traj.velocities[-1], np.zeros(6))
+    assert traj.corners == 4 and traj.stops == 0
+    dev = max_deviation_from_path(traj, path)
+    assert dev <= cfg.blend_tolerance_rad * (1 + 1e-3)
+    assert traj.blend_deviation_rad == pytest.approx(dev, rel=0.02)
+    assert traj.samples_valid is True
+    rest = time_parameterize(path, lim, cfg)  # no callback: a stop at every corner
+    assert rest.stops == 4 and max_deviation_from_path(rest, path) < 1e-9
+    assert traj.duration_s < rest.duration_s
+    # the arm does not stop near a corner
+    for w in path[1:-1]:
+        near = np.linalg.norm(traj.positions - w, axis=1) < 2 * cfg.blend_tolerance_rad
+        assert np.linalg.norm(traj.velocities[near], axis=1).min() > 0.05
+
+
+def test_speed_scaling_keeps_the_limits(vlim):
+    from pls_planner.replan.following import scaled_trajectory
+
+    path = random_path(30, n=5, spread=1.5)
+    traj = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    for f in (0.5, 0.1):
+        scaled, _start = scaled_trajectory(traj, 0.0, f, 0.0)
+        check_limits(scaled, vlim * f, DENSE.acceleration_limit_rad_s2 * f * f, DENSE.jerk_limit_rad_s3 * f ** 3)
+        assert scaled.duration_s == pytest.approx(traj.duration_s / f)
+
+
+def test_zero_tolerance_or_no_callback_stops_at_every_corner(vlim):
+    path = random_path(31, n=5)
+    ref = time_parameterize(path, vlim, CFG)
+    off = time_parameterize(path, vlim, dataclasses.replace(CFG, blend_tolerance_rad=0.0), valid=always_valid)
+    np.testing.assert_array_equal(off.positions, ref.positions)
+    np.testing.assert_array_equal(off.times_s, ref.times_s)
+    assert off.stops == off.corners == 3 and off.checked_states == len(off)
+
+
+def test_every_returned_sample_is_checked(vlim):
+    rec = Recorder()
+    path = random_path(32, n=5, spread=1.0)
+    traj = time_parameterize(path, vlim, CFG, valid=rec)
+    assert rec.saw(traj.positions)
+    assert traj.checked_states == sum(len(x) for x in rec.seen)
+
+
+def test_a_colliding_blend_shrinks_down_to_a_stop(vlim):
+    path = random_path(33, n=4, spread=1.5)
+    free = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    # an obstacle just inside corner 1, off the path (the path stays valid), on the free blend
+    i = int(np.argmin(np.linalg.norm(free.positions - path[1], axis=1)))
+    q_in = free.positions[i]
+    off_path = per_sample_deviation(free, path)[i]
+    assert off_path > 0.02
+    small = Recorder([q_in], radius=0.5 * off_path)
+    traj = time_parameterize(path, vlim, DENSE, valid=small)
+    assert np.all(small(traj.positions))
+    assert traj.stops == 0 and traj.samples_valid  # a smaller blend passes
+    assert free.duration_s < traj.duration_s
+    check_limits(traj, vlim, DENSE.acceleration_limit_rad_s2, DENSE.jerk_limit_rad_s3)
+
+    def on_path(x: np.ndarray) -> np.ndarray:  # a world that is free only on the path
+        return np.array([max_deviation_from_path(Trajectory(np.zeros(1), q[None], np.zeros((1, 6)), np.zeros((1, 6))),
+                                                 path) < 1e-9 for q in x])
+
+    traj = time_parameterize(path, vlim, DENSE, valid=on_path)
+    assert traj.stops == 2 and traj.samples_valid
+    assert max_deviation_from_path(traj, path) < 1e-9
+    ref = time_parameterize(path, vlim, DENSE)
+    assert traj.duration_s == pytest.approx(ref.duration_s)
+    check_limits(traj, vlim, DENSE.acceleration_limit_rad_s2, DENSE.jerk_limit_rad_s3)
+
+
+def test_an_invalid_path_is_reported_not_blended_away(vlim):
+    path = random_path(34, n=3)
+    mid = 0.5 * (path[0] + path[1])
+    traj = time_parameterize(path, vlim, CFG, valid=Recorder([mid], radius=0.1))
+    assert traj.samples_valid is False
+
+
+def test_a_reversal_is_a_stop(vlim):
+    a = np.zeros(6)
+    b = np.r_[1.0, 0.5, np.zeros(4)]
+    c = np.r_[0.0, 0.02, np.zeros(4)]
+    traj = time_parameterize(np.array([a, b, c]), vlim, DENSE, valid=always_valid)
+    assert traj.corners == 1 and traj.stops == 1
+
+
+def test_start_from_a_moving_state_splices_onto_a_running_trajectory(vlim):
+    """A new plan from a state on a straight piece of the running trajectory continues it:
+    same position, velocity and acceleration at the splice, limits held across it."""
+    path = random_path(35, n=5, spread=1.5)
+    run = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    dev = per_sample_deviation(run, path)
+    k = int(np.argmax(dev > 1e-12)) // 3  # accelerating along the first segment, before the first blend
+    q0, v0, a0 = run.positions[k], run.velocities[k], run.accelerations[k]
+    assert np.linalg.norm(v0) > 0.1 and np.linalg.norm(a0) > 0.1
+    new_path = np.vstack([q0, path[1:]])
+    new = time_parameterize(new_path, vlim, DENSE, start_velocity=v0, start_acceleration=a0, valid=always_valid)
+    np.testing.assert_array_equal(new.positions[0], q0)
+    np.testing.assert_array_equal(new.velocities[0], v0)
+    np.testing.assert_array_equal(new.accelerations[0], a0)
+    assert new.brake_distance_rad == 0.0 and new.stops == 0
+    np.testing.assert_allclose(new.positions[1], run.positions[k + 1], atol=1e-9)
+    # the two trajectories joined at the splice keep the limits
+    joined = Trajectory(np.r_[run.times_s[:k], run.times_s[k] + new.times_s],
+                        np.vstack([run.positions[:k], new.positions]), np.vstack([run.velocities[:k], new.velocities]),
+                        np.vstack([run.accelerations[:k], new.accelerations]))
+    check_limits(joined, vlim, DENSE.acceleration_limit_rad_s2, DENSE.jerk_limit_rad_s3)
+    assert new.duration_s == pytest.approx(run.duration_s - run.times_s[k], abs=0.05)
+    # rest-to-rest without blends: the same splice still follows the first segment
+    rest = time_parameterize(new_path, vlim, DENSE, start_velocity=v0, start_acceleration=a0)
+    np.testing.assert_array_equal(rest.accelerations[0], a0)
+    assert rest.brake_distance_rad == 0.0 and max_deviation_from_path(rest, new_path) < 1e-9
+
+
+def test_start_velocity_across_the_path_brakes_then_blends(vlim):
+    path = random_path(36, n=4, spread=1.5)
+    v0 = np.array([0.5, -0.4, 0.3, 0.8, -0.2, 0.1])
+    a0 = np.array([1.0, 0.0, -1.0, 0.0, 0.5, 0.0])  # not along v0: a per-joint brake
+    traj = time_parameterize(path, vlim, DENSE, start_velocity=v0, start_acceleration=a0, valid=always_valid)
+    np.testing.assert_array_equal(traj.velocities[0], v0)
+    np.testing.assert_array_equal(traj.accelerations[0], a0)
+    assert 0 < traj.brake_distance_rad < 0.3
+    check_limits(traj, vlim, DENSE.acceleration_limit_rad_s2, DENSE.jerk_limit_rad_s3)
+    assert traj.stops == 0 and traj.corners == 2
+    assert max_deviation_from_path(traj, path) <= max(traj.brake_distance_rad, DENSE.blend_tolerance_rad) + 1e-6
