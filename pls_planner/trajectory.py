@@ -89,7 +89,10 @@ class Trajectory:
     the polyline (0: no blend); ``corners``: interior corners of the simplified path;
     ``stops``: those the trajectory stops at; ``checked_states``: states passed to the validity
     callback; ``samples_valid``: whether every checked state was valid (None: no callback;
-    False only where a straight piece, i.e. the path itself, has an invalid state).
+    False only where a straight piece, i.e. the path itself, has an invalid state);
+    ``off_path_s``: the time intervals [s] of the pieces that leave the path's straight segments
+    (blends, a brake); elsewhere the trajectory moves along a segment, and a new plan may start
+    from its state there (:meth:`state`) with the velocity and acceleration along that segment.
     """
 
     times_s: np.ndarray
@@ -102,6 +105,7 @@ class Trajectory:
     stops: int = field(default=0, compare=False)
     checked_states: int = field(default=0, compare=False)
     samples_valid: bool | None = field(default=None, compare=False)
+    off_path_s: tuple[tuple[float, float], ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.times_s, dtype=float)
@@ -119,6 +123,23 @@ class Trajectory:
 
     def __len__(self) -> int:
         return len(self.times_s)
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position (6,) [rad], velocity (6,) [rad/s] and acceleration (6,) [rad/s^2] at time
+        ``t`` [s], clamped to [0, duration] and linearly interpolated between samples."""
+        pos, vel = self.sample(t)
+        times = self.times_s
+        if t <= times[0]:
+            return pos, vel, self.accelerations[0].copy()
+        if t >= times[-1]:
+            return pos, vel, self.accelerations[-1].copy()
+        i = int(np.searchsorted(times, t, side="right")) - 1
+        w = (t - times[i]) / (times[i + 1] - times[i])
+        return pos, vel, (1 - w) * self.accelerations[i] + w * self.accelerations[i + 1]
+
+    def on_path(self, t: float) -> bool:
+        """Whether time ``t`` [s] lies outside every interval of :attr:`off_path_s`."""
+        return not any(a <= t <= b for a, b in self.off_path_s)
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Position (6,) [rad] and velocity (6,) [rad/s] at time ``t`` [s], clamped to
@@ -682,7 +703,7 @@ def _start(par: _Parameterizer, pts: list[np.ndarray], v0: np.ndarray, a0: np.nd
         tail = _follow(par, rest[1:], 0.0, 0.0, blend) if len(rest) >= 3 else _Plan([])
         back = par.segment(rest[0], rest[1])
         return _Plan([brake, back] + tail.pieces, dist, tail.blender, [brake, back])
-    return _Plan([brake], dist)
+    return _Plan([brake], dist, None, [brake])
 
 
 def time_parameterize(path: np.ndarray, velocity_limits: np.ndarray, cfg: TrajectoryConfig,
@@ -758,7 +779,9 @@ def time_parameterize(path: np.ndarray, velocity_limits: np.ndarray, cfg: Trajec
     dev = 0.0 if b is None else max([b.blends[k][2] for k in range(1, b.M - 1) if b.v[k] > 0] + [0.0])
     log.debug("trajectory: %d waypoints -> %d pieces, %.3f s, %d samples, %d of %d corners blended",
               len(p), len(moves), times[-1], len(times), corners - stops, corners)
-    return Trajectory(times, pos, vel, acc, plan.brake_distance, dev, corners, stops, checked, ok)
+    off = tuple((float(starts[i]), float(starts[i + 1])) for i, m in enumerate(moves)
+                if isinstance(m, _Free) or any(m is x for x in plan.prefix))
+    return Trajectory(times, pos, vel, acc, plan.brake_distance, dev, corners, stops, checked, ok, off)
 
 
 def _sample(moves: list[_Piece], cfg: TrajectoryConfig, sample_waypoints: bool):

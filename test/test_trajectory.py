@@ -421,3 +421,22 @@ def test_start_velocity_across_the_path_brakes_then_blends(vlim):
     check_limits(traj, vlim, DENSE.acceleration_limit_rad_s2, DENSE.jerk_limit_rad_s3)
     assert traj.stops == 0 and traj.corners == 2
     assert max_deviation_from_path(traj, path) <= max(traj.brake_distance_rad, DENSE.blend_tolerance_rad) + 1e-6
+
+
+def test_off_path_intervals_and_state(vlim):
+    path = random_path(37, n=5, spread=1.5)
+    traj = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    assert len(traj.off_path_s) == 3  # one blend per corner
+    dev = per_sample_deviation(traj, path)
+    for t, d in zip(traj.times_s, dev):
+        if traj.on_path(t):
+            assert d < 1e-9
+    assert any(d > 1e-3 and not traj.on_path(t) for t, d in zip(traj.times_s, dev))
+    t = 0.5 * (traj.times_s[10] + traj.times_s[11])
+    q, v, a = traj.state(t)
+    np.testing.assert_allclose(a, 0.5 * (traj.accelerations[10] + traj.accelerations[11]), atol=1e-12)
+    np.testing.assert_allclose(q, traj.sample(t)[0])
+    braked = time_parameterize(path, vlim, DENSE, start_velocity=np.full(6, 0.3), valid=always_valid)
+    assert braked.off_path_s[0][0] == 0.0 and braked.brake_distance_rad > 0
+    assert not braked.on_path(0.01)
+    assert time_parameterize(path, vlim, DENSE).off_path_s == ()
