@@ -236,3 +236,32 @@ def reference_path(world: CollisionWorld, start: Sequence[float], goal: Sequence
     budget over the full joint range: for dataset waypoints and reference path lengths."""
     return plan(world, start, goal, cfg, planner=cfg.reference_planner,
                 time_limit_s=cfg.reference_time_limit_s)
+
+
+def simplify_path(world: CollisionWorld, path: np.ndarray, resolution_rad: float, budget_s: float) -> np.ndarray:
+    """``path`` (N, 6) simplified by OMPL's ``PathSimplifier.simplify`` within ``budget_s``
+    (vertex reduction, partial shortcuts, B-spline smoothing, each change checked with the
+    batched motion validator over the joint limits): what MoveIt runs after planning. For
+    comparison with :func:`shortening.shorten`."""
+    p = np.asarray(path, dtype=float)
+    if len(p) <= 2:
+        return p.copy()
+    space = ob.RealVectorStateSpace(NDOF)
+    rb = ob.RealVectorBounds(NDOF)
+    for j in range(NDOF):
+        rb.setLow(j, float(world.robot.lower[j]))
+        rb.setHigh(j, float(world.robot.upper[j]))
+    space.setBounds(rb)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(lambda st: not world.collides(
+        np.fromiter((st[i] for i in range(NDOF)), dtype=float, count=NDOF)))
+    si.setMotionValidator(_BatchMotionValidator(si, world, resolution_rad))
+    si.setup()
+    pg = og.PathGeometric(si)
+    for q in p:
+        st = space.allocState()
+        for j in range(NDOF):
+            st[j] = float(q[j])
+        pg.append(st)
+    og.PathSimplifier(si).simplify(pg, float(budget_s))
+    return np.array([[pg.getState(k)[j] for j in range(NDOF)] for k in range(pg.getStateCount())])

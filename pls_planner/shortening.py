@@ -25,7 +25,7 @@ _MIN_GAIN_RAD = 1e-6  # a shortcut must save at least this much
 @dataclass(frozen=True)
 class ShortenResult:
     """``path``: the shortened (N, 6) path; ``length_rad``: before and after; ``shortcuts``:
-    tried and taken; ``time_s``: wall time of the whole call."""
+    tried and taken; ``time_s``: wall time of the whole call, ``cpu_s`` its process CPU time."""
 
     path: np.ndarray
     length_before_rad: float
@@ -33,6 +33,7 @@ class ShortenResult:
     tried: int
     taken: int
     time_s: float
+    cpu_s: float = 0.0
 
 
 def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[int, np.ndarray]:
@@ -46,7 +47,7 @@ def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[int, np.ndar
 def shorten_report(world: CollisionWorld, path: np.ndarray, resolution_rad: float, budget_s: float,
                    rng: np.random.Generator, *, max_shortcuts: int = 100) -> ShortenResult:
     """:func:`shorten`, with its figures."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     p = np.asarray(path, dtype=float)
     if p.ndim != 2 or p.shape[1] != NDOF or len(p) < 1:
         raise ShapeError(f"path: expected (N, {NDOF}) waypoints, got shape {p.shape}")
@@ -85,7 +86,8 @@ def shorten_report(world: CollisionWorld, path: np.ndarray, resolution_rad: floa
         taken += 1
     if taken:
         out = skip_vertices(world, out, resolution_rad)
-    return ShortenResult(out, before, path_length(out), tried, taken, time.perf_counter() - t0)
+    return ShortenResult(out, before, path_length(out), tried, taken, time.perf_counter() - t0,
+                         time.process_time() - c0)
 
 
 def shorten(world: CollisionWorld, path: np.ndarray, resolution_rad: float, budget_s: float,
