@@ -59,7 +59,7 @@ def _cmd_bench_trajectory(args) -> int:
                          max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl)
     print(format_trajectory(r))
     write_json(args.json, r)
-    return 0 if r["summary"]["solved"] and r["summary"]["collisions"] == 0 else 1
+    return 0 if r["summary"]["solved"] and r["summary"]["blend_collisions"] == 0 else 1
 
 
 def _cmd_bench_soak(args) -> int:
@@ -160,17 +160,6 @@ def add_bench(sub) -> None:
     p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
     p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
 
-    p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
-              "and with its corners blended, against the velocity-only bound")
-    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
-    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
-    p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
-    p.add_argument("--shorten-time-s", type=positive_float, default=0.1,
-                   help="shortening budget per path [s], also OMPL's simplifier's (0.1)")
-    p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
-    p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
-    p.add_argument("--no-ompl", action="store_true", help="leave out OMPL's simplifier (slow: it overruns its budget)")
-
     p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
@@ -210,3 +199,14 @@ def add_bench(sub) -> None:
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=positive_float, default=100.0,
                    help="rate of the joint states with 5,000 extra names [Hz] (100)")
+
+    p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
+              "and with its corners blended, against the velocity-only bound")
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
+    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+    p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
+    p.add_argument("--shorten-time-s", type=positive_float, default=0.1,
+                   help="shortening budget per path [s], also OMPL's simplifier's (0.1)")
+    p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
+    p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
+    p.add_argument("--no-ompl", action="store_true", help="leave out OMPL's simplifier (slow: it overruns its budget)")

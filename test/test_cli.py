@@ -117,3 +117,15 @@ def test_bench_plan_runs_and_writes_json(tmp_path, capsys):
     out = tmp_path / "plan.json"
     assert main(["bench", "plan", "--limit", "1", "--runs", "1", "--json", str(out)]) == 0
     assert "range shaping" in capsys.readouterr().out and json.loads(out.read_text())["problems"] == 1
+
+
+def test_bench_trajectory_runs_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "trajectory.json"
+    assert main(["bench", "trajectory", "--limit", "1", "--no-ompl", "--max-shortcuts", "3", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "blended" in text and "velocity bound" in text
+    r = json.loads(out.read_text())
+    s = r["summary"]
+    assert r["problems"] == 1 and s["solved"] == 1 and s["blend_collisions"] == 0
+    assert s["blended"]["execution_s_p50"] <= s["shortened"]["execution_s_p50"] <= s["raw"]["execution_s_p50"] + 1e-9
+    assert s["deviation_rad_max"] <= 0.1 + 1e-3

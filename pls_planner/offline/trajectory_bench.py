@@ -92,6 +92,7 @@ def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: fl
             row["waypoints"][name] = len(path)
             row["length_rad"][name] = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
             row["collisions"][name] = _collisions(world, traj.positions, path, res)
+            row.setdefault("invalid_samples", {})[name] = int(np.sum(~world.valid_batch(traj.positions)))
             if name == "blended":
                 row["deviation_rad"] = max_deviation_from_path(traj, path)
                 row["corners"], row["stops"] = traj.corners, traj.stops
@@ -121,7 +122,8 @@ def _summary(rows: list[dict], ompl: bool) -> dict:
                 "parameterize_ms_max": 1e3 * max(r["parameterize_s"][v] for r in ok),
                 "collisions_on_path": int(sum(r["collisions"][v][0] for r in ok)),
                 "collisions_off_path": int(sum(r["collisions"][v][1] for r in ok)),
-                "problems_with_collisions": int(sum(sum(r["collisions"][v]) > 0 for r in ok))}
+                "problems_with_collisions": int(sum(sum(r["collisions"][v]) > 0 for r in ok)),
+                "invalid_samples": int(sum(r["invalid_samples"][v] for r in ok))}
     s["velocity_bound"] = {"execution_s_p50": _med([r["velocity_bound_s"] for r in ok]),
                            "ratio_to_raw_p50": _med([r["velocity_bound_s"] / r["execution_s"]["raw"] for r in ok])}
     s["blended_vs_shortened_p50"] = _med([r["execution_s"]["blended"] / r["execution_s"]["shortened"] for r in ok])
@@ -138,7 +140,8 @@ def _summary(rows: list[dict], ompl: bool) -> dict:
     s["deviation_rad_max"] = max(r["deviation_rad"] for r in ok)
     s["corners"] = int(sum(r["corners"] for r in ok))
     s["stops"] = int(sum(r["stops"] for r in ok))
-    s["collisions"] = s["blended"]["collisions_on_path"] + s["blended"]["collisions_off_path"]
+    # what blending is answerable for: states off the path in collision, returned samples in collision
+    s["blend_collisions"] = s["blended"]["collisions_off_path"] + s["blended"]["invalid_samples"]
     return s
 
 
@@ -152,14 +155,15 @@ def format_trajectory(r: dict) -> str:
     if not s["solved"]:
         return "\n".join(lines)
     lines.append(f"{'variant':<16}{'exec s p50':>11}{'x raw p50':>10}{'waypts':>8}{'len rad':>9}"
-                 f"{'param ms p50':>13}{'max':>8}{'coll on/off path':>18}")
+                 f"{'param ms p50':>13}{'max':>8}{'coll on/off path':>18}{'bad samples':>12}")
     for v in VARIANTS:
         if v not in s:
             continue
         x = s[v]
         lines.append(f"{v:<16}{x['execution_s_p50']:>11.2f}{x['ratio_to_raw_p50']:>10.2f}{x['waypoints_p50']:>8.0f}"
                      f"{x['length_rad_p50']:>9.2f}{x['parameterize_ms_p50']:>13.1f}{x['parameterize_ms_max']:>8.1f}"
-                     f"{x['collisions_on_path']:>10d}/{x['collisions_off_path']:d} ({x['problems_with_collisions']})")
+                     f"{x['collisions_on_path']:>10d}/{x['collisions_off_path']:d} ({x['problems_with_collisions']})"
+                     f"{x['invalid_samples']:>12d}")
     vb = s["velocity_bound"]
     lines.append(f"{'velocity bound':<16}{vb['execution_s_p50']:>11.2f}{vb['ratio_to_raw_p50']:>10.2f}")
     lines.append(f"blended / shortened p50 {s['blended_vs_shortened_p50']:.2f}; blended / velocity bound p50 "
@@ -171,6 +175,7 @@ def format_trajectory(r: dict) -> str:
                      f"{s['ompl_wall_ms_max']:.0f} ms wall max, {s['ompl_invalid_paths']} paths failing the re-check")
     lines.append(f"blends: {s['corners'] - s['stops']} of {s['corners']} corners blended, largest deviation "
                  f"{s['deviation_rad_max']:.3f} rad")
-    lines.append("collisions: states in collision on the line through consecutive samples at the planning "
-                 "resolution, on / off the path's straight segments (problems)")
+    lines.append("coll: states in collision on the line through consecutive samples at the planning "
+                 "resolution, on / off the path's straight segments (problems); bad samples: returned "
+                 "samples in collision")
     return "\n".join(lines)
