@@ -58,7 +58,8 @@ from .robot import NDOF
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Trajectory", "time_parameterize", "max_deviation_from_path", "velocity_bound_s", "ValidFn"]
+__all__ = ["Trajectory", "time_parameterize", "max_deviation_from_path", "velocity_bound_s", "ValidFn", "Continuation",
+           "continuation"]
 
 ValidFn = Callable[[np.ndarray], np.ndarray]
 """(T, 6) joint states [rad] -> (T,) bool, True where valid (e.g. ``CollisionWorld.valid_batch``)."""
@@ -815,6 +816,45 @@ def velocity_bound_s(path: np.ndarray, velocity_limits: np.ndarray) -> float:
         return 0.0
     d = np.abs(np.diff(p, axis=0))
     return float(np.sum(np.max(d / vlim, axis=1)))
+
+
+@dataclass(frozen=True)
+class Continuation:
+    """Where a new plan can take over a running trajectory: at ``t_s`` [s] (its own time axis)
+    the arm is at ``q`` moving with ``v`` and ``a`` along the segment ``path[index - 1] ->
+    path[index]``; a new path ``[q, path[index], ...]`` started with ``start_velocity=v,
+    start_acceleration=a`` continues it without a stop."""
+
+    t_s: float
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    index: int
+
+
+def continuation(traj: Trajectory, path: np.ndarray, t_min_s: float) -> Continuation | None:
+    """The first sample of ``traj`` (parameterized along ``path`` (N, 6)) at or after
+    ``t_min_s`` [s] that moves along one of the path's straight segments, outside its blends and
+    brake (:attr:`Trajectory.off_path_s`); None when there is none before its end (the arm is
+    then in its last blend or on the final approach; a new plan starts at the end)."""
+    p = np.asarray(path, dtype=float)
+    if p.ndim != 2 or p.shape[1] != NDOF or len(p) < 2:
+        raise ShapeError(f"path: expected (N >= 2, {NDOF}) waypoints, got shape {p.shape}")
+    a, d = p[:-1], np.diff(p, axis=0)
+    dd = np.einsum("sj,sj->s", d, d)
+    for i in np.flatnonzero(traj.times_s >= t_min_s):
+        t = float(traj.times_s[i])
+        if i == len(traj) - 1 or not traj.on_path(t):
+            continue
+        q, v, acc = traj.positions[i], traj.velocities[i], traj.accelerations[i]
+        if not np.any(v):
+            continue
+        w = np.einsum("sj,sj->s", q - a, d) / np.where(dd > 0, dd, 1.0)
+        dist = np.linalg.norm(q - a - np.clip(w, 0, 1)[:, None] * d, axis=1)
+        ok = np.flatnonzero((dd > 0) & (dist < 1e-9) & (w < 1 - 1e-9) & (d @ v > 0))
+        if len(ok):
+            return Continuation(t, q.copy(), v.copy(), acc.copy(), int(ok[0]) + 1)
+    return None
 
 
 def max_deviation_from_path(traj: Trajectory, path: np.ndarray) -> float:

@@ -440,3 +440,23 @@ def test_off_path_intervals_and_state(vlim):
     assert braked.off_path_s[0][0] == 0.0 and braked.brake_distance_rad > 0
     assert not braked.on_path(0.01)
     assert time_parameterize(path, vlim, DENSE).off_path_s == ()
+
+
+def test_continuation_takes_over_without_a_stop(vlim):
+    from pls_planner.trajectory import continuation
+
+    path = random_path(38, n=5, spread=1.5)
+    run = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    blend1 = run.off_path_s[0]
+    c = continuation(run, path, blend1[0])  # asked inside the first blend: the next straight piece
+    assert c is not None and c.t_s >= blend1[1] and c.index == 2
+    np.testing.assert_array_equal(c.q, run.positions[np.searchsorted(run.times_s, c.t_s)])
+    # a new plan from there: the rest of the segment, then somewhere else
+    other = path[2] + np.r_[0.5, -0.5, 0.3, 0, 0, 0]
+    new_path = np.array([c.q, path[2], other])
+    new = time_parameterize(new_path, vlim, DENSE, start_velocity=c.v, start_acceleration=c.a, valid=always_valid)
+    assert new.brake_distance_rad == 0 and new.stops == 0 and new.corners == 1
+    np.testing.assert_array_equal(new.velocities[0], c.v)
+    assert continuation(run, path, run.duration_s) is None
+    last = continuation(run, path, run.off_path_s[-1][1])  # on the final approach
+    assert last is not None and last.index == len(path) - 1
