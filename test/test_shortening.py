@@ -44,11 +44,18 @@ def detour(blocked):
     return path
 
 
+def refined_valid(world: CollisionWorld, path: np.ndarray) -> bool:
+    """Every edge valid at twice the resolution's density (the states between the checked ones too)."""
+    return all(world.valid_batch(np.linspace(a, b, 2 * int(np.ceil(np.linalg.norm(b - a) / RES)) + 1)).all()
+               for a, b in zip(path[:-1], path[1:]))
+
+
 def test_shortens_and_keeps_a_valid_path(blocked, detour):
     r = shorten_report(blocked, detour, RES, 1.0, np.random.default_rng(1), max_shortcuts=200)
     np.testing.assert_array_equal(r.path[0], A)
     np.testing.assert_array_equal(r.path[-1], B)
     assert blocked.path_valid(r.path, RES)
+    assert refined_valid(blocked, r.path)
     assert r.length_rad <= path_length(skip_vertices(blocked, detour, RES)) + 1e-9
     assert r.length_rad < r.length_before_rad
     assert r.taken > 0 and r.tried == 200
@@ -62,8 +69,10 @@ def test_deterministic_given_the_generator(blocked, detour):
 
 
 def test_zero_budget_is_vertex_skipping(blocked, detour):
-    np.testing.assert_array_equal(shorten(blocked, detour, RES, 0.0, np.random.default_rng(0)),
+    np.testing.assert_array_equal(shorten(blocked, detour, RES, 0.0, np.random.default_rng(0), refine=1),
                                   skip_vertices(blocked, detour, RES))
+    fine = shorten(blocked, detour, RES, 0.0, np.random.default_rng(0))
+    assert blocked.path_valid(fine, RES) and refined_valid(blocked, fine)
 
 
 def test_short_paths_and_bad_input(blocked):
