@@ -39,10 +39,9 @@ __all__ = ["bench_trajectory", "format_trajectory", "VARIANTS"]
 VARIANTS = ("raw", "skipped", "shortened", "blended", "ompl_blended")
 
 
-def _collisions(world: CollisionWorld, positions: np.ndarray, path: np.ndarray, resolution_rad: float) -> tuple[int, int]:
-    """States in collision on the polyline through the samples, at ``resolution_rad``: on the
-    path's straight segments and off them (in a blend or brake)."""
-    x = densify(positions, resolution_rad)
+def _collisions(world: CollisionWorld, x: np.ndarray, path: np.ndarray) -> tuple[int, int]:
+    """States ``x`` (T, 6) in collision on the path's straight segments and off them (in a blend
+    or brake)."""
     bad = x[~world.valid_batch(x)]
     if not len(bad):
         return 0, 0
@@ -91,8 +90,8 @@ def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: fl
             row["execution_s"][name] = traj.duration_s
             row["waypoints"][name] = len(path)
             row["length_rad"][name] = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-            row["collisions"][name] = _collisions(world, traj.positions, path, res)
-            row.setdefault("invalid_samples", {})[name] = int(np.sum(~world.valid_batch(traj.positions)))
+            row["collisions"][name] = _collisions(world, densify(traj.positions, res), path)
+            row.setdefault("invalid_samples", {})[name] = _collisions(world, traj.positions, path)
             if name == "blended":
                 row["deviation_rad"] = max_deviation_from_path(traj, path)
                 row["corners"], row["stops"] = traj.corners, traj.stops
@@ -123,7 +122,8 @@ def _summary(rows: list[dict], ompl: bool) -> dict:
                 "collisions_on_path": int(sum(r["collisions"][v][0] for r in ok)),
                 "collisions_off_path": int(sum(r["collisions"][v][1] for r in ok)),
                 "problems_with_collisions": int(sum(sum(r["collisions"][v]) > 0 for r in ok)),
-                "invalid_samples": int(sum(r["invalid_samples"][v] for r in ok))}
+                "invalid_samples_on_path": int(sum(r["invalid_samples"][v][0] for r in ok)),
+                "invalid_samples_off_path": int(sum(r["invalid_samples"][v][1] for r in ok))}
     s["velocity_bound"] = {"execution_s_p50": _med([r["velocity_bound_s"] for r in ok]),
                            "ratio_to_raw_p50": _med([r["velocity_bound_s"] / r["execution_s"]["raw"] for r in ok])}
     s["blended_vs_shortened_p50"] = _med([r["execution_s"]["blended"] / r["execution_s"]["shortened"] for r in ok])
@@ -141,7 +141,7 @@ def _summary(rows: list[dict], ompl: bool) -> dict:
     s["corners"] = int(sum(r["corners"] for r in ok))
     s["stops"] = int(sum(r["stops"] for r in ok))
     # what blending is answerable for: states off the path in collision, returned samples in collision
-    s["blend_collisions"] = s["blended"]["collisions_off_path"] + s["blended"]["invalid_samples"]
+    s["blend_collisions"] = s["blended"]["collisions_off_path"] + s["blended"]["invalid_samples_off_path"]
     return s
 
 
@@ -155,7 +155,7 @@ def format_trajectory(r: dict) -> str:
     if not s["solved"]:
         return "\n".join(lines)
     lines.append(f"{'variant':<16}{'exec s p50':>11}{'x raw p50':>10}{'waypts':>8}{'len rad':>9}"
-                 f"{'param ms p50':>13}{'max':>8}{'coll on/off path':>18}{'bad samples':>12}")
+                 f"{'param ms p50':>13}{'max':>8}{'coll on/off path':>18}{'bad samples on/off':>20}")
     for v in VARIANTS:
         if v not in s:
             continue
@@ -163,7 +163,7 @@ def format_trajectory(r: dict) -> str:
         lines.append(f"{v:<16}{x['execution_s_p50']:>11.2f}{x['ratio_to_raw_p50']:>10.2f}{x['waypoints_p50']:>8.0f}"
                      f"{x['length_rad_p50']:>9.2f}{x['parameterize_ms_p50']:>13.1f}{x['parameterize_ms_max']:>8.1f}"
                      f"{x['collisions_on_path']:>10d}/{x['collisions_off_path']:d} ({x['problems_with_collisions']})"
-                     f"{x['invalid_samples']:>12d}")
+                     f"{x['invalid_samples_on_path']:>16d}/{x['invalid_samples_off_path']:d}")
     vb = s["velocity_bound"]
     lines.append(f"{'velocity bound':<16}{vb['execution_s_p50']:>11.2f}{vb['ratio_to_raw_p50']:>10.2f}")
     lines.append(f"blended / shortened p50 {s['blended_vs_shortened_p50']:.2f}; blended / velocity bound p50 "
@@ -177,5 +177,5 @@ def format_trajectory(r: dict) -> str:
                  f"{s['deviation_rad_max']:.3f} rad")
     lines.append("coll: states in collision on the line through consecutive samples at the planning "
                  "resolution, on / off the path's straight segments (problems); bad samples: returned "
-                 "samples in collision")
+                 "samples in collision, on / off the path")
     return "\n".join(lines)
