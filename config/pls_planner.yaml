@@ -27,6 +27,8 @@
       shortcut: false  # Simplify every path with OMPL's path simplifier after solving.
       shortcut_time_s: 0.1  # Most time the path simplifier may take, within the plan's budget and counted in its time. [s]
       skip_vertices: false  # Shorten every path by greedy vertex skipping over free straight edges (beyond the paper), counted in the plan's time.
+      shorten_time_s: 0.01  # Most time shortening a segment's path may take (vertex skipping, then shortcuts; shortening.shorten). [s]
+      shorten_shortcuts: 10  # Shortcut attempts when shortening a segment's path; 0: vertex skipping only.
       seed: 0  # OMPL's random seed; 0: OMPL seeds itself.
     trajectory:
       acceleration_limit_rad_s2: 5.0  # Joint acceleration limit of the segments. [rad/s^2]

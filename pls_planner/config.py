@@ -119,6 +119,10 @@ class PlanningConfig:
                                         "counted in its time.", unit="s", low=0.0, high=60.0)
     skip_vertices: bool = param(False, "Shorten every path by greedy vertex skipping over free straight edges "
                                        "(beyond the paper), counted in the plan's time.")
+    shorten_time_s: float = param(0.01, "Most time shortening a segment's path may take (vertex skipping, then "
+                                        "shortcuts; shortening.shorten).", unit="s", low=0.0, high=10.0)
+    shorten_shortcuts: int = param(10, "Shortcut attempts when shortening a segment's path; 0: vertex skipping "
+                                       "only.", low=0, high=100000)
     seed: int = param(0, "OMPL's random seed; 0: OMPL seeds itself.", low=0, high=2**31 - 1)
 
 
