@@ -56,7 +56,8 @@ def _cmd_bench_trajectory(args) -> int:
     if args.limit:
         problems = problems[: args.limit]
     r = bench_trajectory(problems, cfg, plan_time_s=args.plan_time_s, shorten_time_s=args.shorten_time_s,
-                         max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl)
+                         max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl,
+                         ompl_time_s=args.ompl_time_s)
     print(format_trajectory(r))
     write_json(args.json, r)
     return 0 if r["summary"]["solved"] and r["summary"]["blend_collisions"] == 0 else 1
@@ -205,8 +206,9 @@ def add_bench(sub) -> None:
     p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
     p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
     p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
-    p.add_argument("--shorten-time-s", type=positive_float, default=0.1,
-                   help="shortening budget per path [s], also OMPL's simplifier's (0.1)")
+    p.add_argument("--shorten-time-s", type=positive_float, default=1.0,
+                   help="shortening budget per path [s]; generous, so that --max-shortcuts ends it (1)")
+    p.add_argument("--ompl-time-s", type=positive_float, default=0.1, help="OMPL's simplifier's budget per path [s] (0.1)")
     p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
     p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
     p.add_argument("--no-ompl", action="store_true", help="leave out OMPL's simplifier (slow: it overruns its budget)")

@@ -8,8 +8,8 @@ its time parameterization
 - ``shortened``: after :func:`shortening.shorten`, at rest;
 - ``blended``: the shortened path with its corners blended (``trajectory.blend_tolerance_rad``),
   every sample checked against the problem's scene;
-- ``ompl_blended``: the planner's path simplified by OMPL's ``PathSimplifier`` with the same
-  budget (what MoveIt runs), blended;
+- ``ompl_blended``: the planner's path simplified by OMPL's ``PathSimplifier`` (what MoveIt
+  runs), blended;
 
 and the velocity-only lower bound along the shortened path, the blends' largest deviation, the
 states of the blended trajectories found in collision by an independent check (the returned
@@ -51,8 +51,8 @@ def _collisions(world: CollisionWorld, x: np.ndarray, path: np.ndarray) -> tuple
 
 
 def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: float = 5.0,
-                     shorten_time_s: float = 0.1, max_shortcuts: int = 20, seed: int = 0,
-                     ompl: bool = True, progress: bool = True) -> dict:
+                     shorten_time_s: float = 1.0, max_shortcuts: int = 20, seed: int = 0,
+                     ompl: bool = True, ompl_time_s: float = 0.1, progress: bool = True) -> dict:
     """Figures per problem and medians (module docstring)."""
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     vlim = robot.velocity_limits
@@ -73,7 +73,7 @@ def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: fl
         skip_s = time.process_time() - c0
         sr = shorten_report(world, pr.path, res, shorten_time_s, rng, max_shortcuts=max_shortcuts)
         c0, w0 = time.process_time(), time.perf_counter()
-        simplified = simplify_path(world, pr.path, res, shorten_time_s) if ompl else None
+        simplified = simplify_path(world, pr.path, res, ompl_time_s) if ompl else None
         ompl_cpu_s, ompl_wall_s = time.process_time() - c0, time.perf_counter() - w0
         row = {"id": prob.id, "solved": True, "plan_s": pr.time_s, "waypoints": {}, "length_rad": {},
                "execution_s": {}, "parameterize_s": {}, "collisions": {}, "skip_s": skip_s, "shorten_s": sr.time_s,
@@ -100,6 +100,7 @@ def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: fl
         rows.append(row)
     return {"problems": len(problems), "rows": rows, "summary": _summary(rows, ompl),
             "settings": {"plan_time_s": plan_time_s, "shorten_time_s": shorten_time_s, "max_shortcuts": max_shortcuts,
+                         "ompl_time_s": ompl_time_s,
                          "blend_tolerance_rad": tcfg.blend_tolerance_rad, "seed": seed}}
 
 
@@ -171,7 +172,7 @@ def format_trajectory(r: dict) -> str:
     lines.append(f"shortening (CPU): vertex skipping {s['skip_ms_p50']:.1f} ms p50; skipping + shortcuts "
                  f"{s['shorten_cpu_ms_p50']:.1f} ms p50 (wall {s['shorten_ms_p50']:.1f} p50, {s['shorten_ms_max']:.1f} max)")
     if "ompl_cpu_ms_p50" in s:
-        lines.append(f"OMPL's simplifier at the same budget: {s['ompl_cpu_ms_p50']:.0f} ms CPU p50, "
+        lines.append(f"OMPL's simplifier ({1e3 * st['ompl_time_s']:.0f} ms budget): {s['ompl_cpu_ms_p50']:.0f} ms CPU p50, "
                      f"{s['ompl_wall_ms_max']:.0f} ms wall max, {s['ompl_invalid_paths']} paths failing the re-check")
     lines.append(f"blends: {s['corners'] - s['stops']} of {s['corners']} corners blended, largest deviation "
                  f"{s['deviation_rad_max']:.3f} rad")
