@@ -459,10 +459,14 @@ class _Blender:
         if prof is None:
             return None
         piece = _Free(prof, k)
-        length = float(prof.duration) * v  # about the blend's arc length
-        n = max(_MIN_BLEND_SAMPLES, int(np.ceil(length / self.res)))
+        n = max(_MIN_BLEND_SAMPLES, int(np.ceil(float(prof.duration) * v / self.res)))
         m = n * _DEVIATION_OVERSAMPLING
         x = piece.states(m)
+        arc = float(np.sum(np.linalg.norm(np.diff(x, axis=0), axis=1)))
+        if arc > n * self.res:  # checked states at most the resolution apart along the blend
+            n = int(np.ceil(arc / self.res))
+            m = n * _DEVIATION_OVERSAMPLING
+            x = piece.states(m)
         dist = self.corner_distances(k, x)
         i = int(np.argmax(dist))  # refined around the largest: the peak may lie between two states
         step = piece.duration / m
@@ -670,7 +674,7 @@ def _start(par: _Parameterizer, pts: list[np.ndarray], v0: np.ndarray, a0: np.nd
     speed = float(np.linalg.norm(v0))
     if speed == 0 and not np.any(a0):
         return _follow(par, pts, 0.0, 0.0, blend)
-    along_first = len(pts) >= 2 and _same_direction(pts[1] - pts[0], v0)
+    along_first = len(pts) >= 2 and _same_direction(pts[1] - pts[0], v0 if speed > 0 else a0)
     if along_first:
         u0 = (pts[1] - pts[0]) / np.linalg.norm(pts[1] - pts[0])
         a_along = float(a0 @ u0)
@@ -678,7 +682,7 @@ def _start(par: _Parameterizer, pts: list[np.ndarray], v0: np.ndarray, a0: np.nd
             plan = _follow(par, pts, float(v0 @ u0), a_along, blend)
             if plan is not None:
                 return plan
-    if speed == 0:  # at rest with an acceleration: along the first segment it was handled above
+    if speed == 0:  # at rest with an acceleration that cannot be followed along the first segment
         u_v = a0 / np.linalg.norm(a0)
     else:
         u_v = v0 / speed
