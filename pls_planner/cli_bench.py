@@ -206,8 +206,8 @@ def add_bench(sub) -> None:
     p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
     p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
     p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
-    p.add_argument("--shorten-time-s", type=positive_float, default=1.0,
-                   help="shortening budget per path [s]; generous, so that --max-shortcuts ends it (1)")
+    p.add_argument("--shorten-time-s", type=positive_float, default=10.0,
+                   help="shortening budget per path [s]; generous, so that --max-shortcuts ends it (10)")
     p.add_argument("--ompl-time-s", type=positive_float, default=0.1, help="OMPL's simplifier's budget per path [s] (0.1)")
     p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
     p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")

@@ -51,7 +51,7 @@ def _collisions(world: CollisionWorld, x: np.ndarray, path: np.ndarray) -> tuple
 
 
 def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: float = 5.0,
-                     shorten_time_s: float = 1.0, max_shortcuts: int = 20, seed: int = 0,
+                     shorten_time_s: float = 10.0, max_shortcuts: int = 20, seed: int = 0,
                      ompl: bool = True, ompl_time_s: float = 0.1, progress: bool = True) -> dict:
     """Figures per problem and medians (module docstring)."""
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
