@@ -468,10 +468,13 @@ class _Blender:
             m = n * _DEVIATION_OVERSAMPLING
             x = piece.states(m)
         dist = self.corner_distances(k, x)
-        i = int(np.argmax(dist))  # refined around the largest: the peak may lie between two states
-        step = piece.duration / m
-        xr = piece.at_times(np.linspace(max(0.0, (i - 1) * step), min(piece.duration, (i + 1) * step), 17))[0]
-        dev = max(float(dist[i]), float(np.max(self.corner_distances(k, xr))))
+        i = int(np.argmax(dist))
+        dev, t_peak, step = float(dist[i]), i * piece.duration / m, piece.duration / m
+        for _ in range(3):  # zoom in on the peak: it is a kink where the nearest segment changes
+            ts = np.linspace(max(0.0, t_peak - step), min(piece.duration, t_peak + step), 17)
+            d = self.corner_distances(k, piece.at_times(ts)[0])
+            j = int(np.argmax(d))
+            dev, t_peak, step = max(dev, float(d[j])), float(ts[j]), step / 8
         return piece, r, dev, x[::_DEVIATION_OVERSAMPLING]
 
     def corner_distances(self, k: int, x: np.ndarray) -> np.ndarray:

@@ -460,3 +460,36 @@ def test_continuation_takes_over_without_a_stop(vlim):
     assert continuation(run, path, run.duration_s) is None
     last = continuation(run, path, run.off_path_s[-1][1])  # on the final approach
     assert last is not None and last.index == len(path) - 1
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_random_paths_limits_obstacles_and_start_states(vlim, seed):
+    """Random paths (2-8 waypoints, duplicates, short and long segments), limits, tolerances,
+    balls near the corners and start states: the limits hold on the samples, only states on the
+    path's straight segments may be invalid, the deviation bound holds beyond the brake."""
+    rng = np.random.default_rng(500 + seed)
+    lim, cfg = random_limits(seed, vlim)
+    cfg = dataclasses.replace(cfg, sample_period_s=float(rng.choice([0.001, 0.004])))
+    n = int(rng.integers(2, 9))
+    path = rng.uniform(-1, 1, (n, 6)) * rng.uniform(0.05, 2.0)
+    if n > 3 and rng.random() < 0.3:
+        path[2] = path[1]
+    centers = []
+    for k in range(1, n - 1):
+        if rng.random() < 0.5:
+            d = rng.normal(size=6)
+            centers.append(path[k] + d / np.linalg.norm(d) * rng.uniform(0.02, 0.2))
+    balls = Recorder(centers, radius=0.015)
+    v0 = a0 = None
+    if rng.random() < 0.5:
+        u = (path[1] - path[0]) / np.linalg.norm(path[1] - path[0])
+        v_max = float(np.min(lim * cfg.velocity_scale / np.maximum(np.abs(u), 1e-12)))  # within the limits
+        v0, a0 = u * rng.uniform(0, v_max), u * rng.uniform(-3, 3)
+    traj = time_parameterize(path, lim, cfg, start_velocity=v0, start_acceleration=a0, valid=balls)
+    amax = max(cfg.acceleration_limit_rad_s2, 0.0 if a0 is None else float(np.abs(a0).max()))
+    check_limits(traj, lim * cfg.velocity_scale, amax, cfg.jerk_limit_rad_s3)
+    np.testing.assert_allclose(traj.positions[-1], path[-1])
+    bad = ~balls(traj.positions)
+    assert np.all(per_sample_deviation(traj, path)[bad] < 1e-9)
+    assert max_deviation_from_path(traj, path) <= max(cfg.blend_tolerance_rad * (1 + 1e-3),
+                                                      traj.brake_distance_rad + cfg.blend_tolerance_rad)
