@@ -493,3 +493,15 @@ def test_random_paths_limits_obstacles_and_start_states(vlim, seed):
     assert np.all(per_sample_deviation(traj, path)[bad] < 1e-9)
     assert max_deviation_from_path(traj, path) <= max(cfg.blend_tolerance_rad * (1 + 1e-3),
                                                       traj.brake_distance_rad + cfg.blend_tolerance_rad)
+
+
+def test_sample_waypoints_with_blends_samples_each_piece_start(vlim):
+    path = random_path(39, n=4, spread=1.5)
+    traj = time_parameterize(path, vlim, CFG, sample_waypoints=True, valid=always_valid)
+    for a, b in traj.off_path_s:  # each blend's ends are samples, on the path
+        for t in (a, b):
+            i = int(np.argmin(np.abs(traj.times_s - t)))
+            assert abs(traj.times_s[i] - t) < 1e-9
+            assert per_sample_deviation(Trajectory(traj.times_s[i:i + 1], traj.positions[i:i + 1],
+                                                   traj.velocities[i:i + 1], traj.accelerations[i:i + 1]), path)[0] < 1e-9
+    assert np.all(np.diff(traj.times_s) > 0)
