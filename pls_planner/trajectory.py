@@ -45,6 +45,7 @@ A nonzero start velocity ``v0`` (the arm is moving when the plan starts):
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -137,6 +138,17 @@ class Trajectory:
         i = int(np.searchsorted(times, t, side="right")) - 1
         w = (t - times[i]) / (times[i + 1] - times[i])
         return pos, vel, (1 - w) * self.accelerations[i] + w * self.accelerations[i + 1]
+
+    def retimed(self, factor: float) -> "Trajectory":
+        """The same motion run ``factor`` (> 0) times as fast, as a controller's speed scaling
+        runs it: times divided by the factor, velocities times it, accelerations times its
+        square, :attr:`off_path_s` divided by it; the other fields kept."""
+        f = float(factor)
+        if not (np.isfinite(f) and f > 0):
+            raise ConfigError(f"retiming factor must be a positive number, got {factor!r}")
+        return dataclasses.replace(self, times_s=np.asarray(self.times_s) / f, velocities=np.asarray(self.velocities) * f,
+                                   accelerations=np.asarray(self.accelerations) * f * f,
+                                   off_path_s=tuple((a / f, b / f) for a, b in self.off_path_s))
 
     def on_path(self, t: float) -> bool:
         """Whether time ``t`` [s] lies outside every interval of :attr:`off_path_s`."""

@@ -505,3 +505,17 @@ def test_sample_waypoints_with_blends_samples_each_piece_start(vlim):
             assert per_sample_deviation(Trajectory(traj.times_s[i:i + 1], traj.positions[i:i + 1],
                                                    traj.velocities[i:i + 1], traj.accelerations[i:i + 1]), path)[0] < 1e-9
     assert np.all(np.diff(traj.times_s) > 0)
+
+
+def test_retimed_keeps_the_blend_fields(vlim):
+    path = random_path(40, n=4, spread=1.5)
+    traj = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    slow = traj.retimed(0.5)
+    np.testing.assert_allclose(slow.times_s, traj.times_s * 2)
+    np.testing.assert_allclose(slow.velocities, traj.velocities / 2)
+    np.testing.assert_allclose(slow.accelerations, traj.accelerations / 4)
+    assert slow.off_path_s == tuple((2 * a, 2 * b) for a, b in traj.off_path_s)
+    assert (slow.corners, slow.stops, slow.blend_deviation_rad) == (traj.corners, traj.stops, traj.blend_deviation_rad)
+    check_limits(slow, vlim / 2, DENSE.acceleration_limit_rad_s2 / 4, DENSE.jerk_limit_rad_s3 / 8)
+    with pytest.raises(ValueError):
+        traj.retimed(0.0)
