@@ -57,7 +57,7 @@ def _cmd_bench_trajectory(args) -> int:
         problems = problems[: args.limit]
     r = bench_trajectory(problems, cfg, plan_time_s=args.plan_time_s, shorten_time_s=args.shorten_time_s,
                          max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl,
-                         ompl_time_s=args.ompl_time_s)
+                         ompl_time_s=args.ompl_time_s, topp=not args.no_topp)
     print(format_trajectory(r))
     write_json(args.json, r)
     return 0 if r["summary"]["solved"] and r["summary"]["blend_collisions"] == 0 else 1
@@ -212,3 +212,4 @@ def add_bench(sub) -> None:
     p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
     p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
     p.add_argument("--no-ompl", action="store_true", help="leave out OMPL's simplifier (slow: it overruns its budget)")
+    p.add_argument("--no-topp", action="store_true", help="leave out TOPP-RA on the blended geometry (toppra)")

@@ -11,7 +11,9 @@ its time parameterization
 - ``ompl_blended``: the planner's path simplified by OMPL's ``PathSimplifier`` (what MoveIt
   runs), blended;
 
-and the velocity-only lower bound along the shortened path, the blends' largest deviation, the
+the velocity-only lower bound along the shortened path, TOPP-RA's time-optimal parameterization
+of the blended trajectory's geometry (velocity and acceleration limits, no jerk limit), the
+blends' largest deviation, the
 states of the blended trajectories found in collision by an independent check (the returned
 samples and the straight lines between them at the planning resolution), and the compute time
 of shortening and of each parameterization (process CPU time: the machine is shared). Ratios are
@@ -50,9 +52,29 @@ def _collisions(world: CollisionWorld, x: np.ndarray, path: np.ndarray) -> tuple
     return int((~off).sum()), int(off.sum())
 
 
+def topp_duration_s(traj: Trajectory, velocity_limits: np.ndarray, acceleration_limit: float) -> float:
+    """Duration [s] of TOPP-RA's time-optimal parameterization (velocity and acceleration limits,
+    no jerk limit) of the geometric path of ``traj`` (a cubic spline through its samples): what
+    the same geometry allows without a jerk limit. NaN when TOPP-RA finds none."""
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    ta.setup_logging("WARNING")
+    if len(traj) < 3 or traj.duration_s <= 0:
+        return 0.0
+    geo = ta.SplineInterpolator(np.asarray(traj.times_s) / traj.duration_s, traj.positions)
+    cons = [constraint.JointVelocityConstraint(np.asarray(velocity_limits, dtype=float)),
+            constraint.JointAccelerationConstraint(np.full(6, float(acceleration_limit)))]
+    inst = algo.TOPPRA(cons, geo, gridpoints=np.linspace(0.0, 1.0, max(100, 2 * len(traj))),
+                       parametrizer="ParametrizeConstAccel")
+    out = inst.compute_trajectory()
+    return float("nan") if out is None else float(out.duration)
+
+
 def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: float = 5.0,
                      shorten_time_s: float = 10.0, max_shortcuts: int = 20, seed: int = 0,
-                     ompl: bool = True, ompl_time_s: float = 0.1, progress: bool = True) -> dict:
+                     ompl: bool = True, ompl_time_s: float = 0.1, topp: bool = True, progress: bool = True) -> dict:
     """Figures per problem and medians (module docstring)."""
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
     vlim = robot.velocity_limits
@@ -93,12 +115,15 @@ def bench_trajectory(problems: list[Problem], cfg: PlsConfig, *, plan_time_s: fl
             row["collisions"][name] = _collisions(world, densify(traj.positions, res), path)
             row.setdefault("invalid_samples", {})[name] = _collisions(world, traj.positions, path)
             if name == "blended":
+                if topp:
+                    row["topp_same_geometry_s"] = topp_duration_s(traj, vlim * tc.velocity_scale,
+                                                                  tc.acceleration_limit_rad_s2)
                 row["deviation_rad"] = max_deviation_from_path(traj, path)
                 row["corners"], row["stops"] = traj.corners, traj.stops
                 row["checked_states"] = traj.checked_states
         row["velocity_bound_s"] = velocity_bound_s(sr.path, vlim)
         rows.append(row)
-    return {"problems": len(problems), "rows": rows, "summary": _summary(rows, ompl),
+    return {"problems": len(problems), "rows": rows, "summary": _summary(rows, ompl, topp),
             "settings": {"plan_time_s": plan_time_s, "shorten_time_s": shorten_time_s, "max_shortcuts": max_shortcuts,
                          "ompl_time_s": ompl_time_s,
                          "blend_tolerance_rad": tcfg.blend_tolerance_rad, "seed": seed}}
@@ -108,7 +133,7 @@ def _med(xs) -> float:
     return float(np.median(xs)) if len(xs) else float("nan")
 
 
-def _summary(rows: list[dict], ompl: bool) -> dict:
+def _summary(rows: list[dict], ompl: bool, topp: bool = False) -> dict:
     ok = [r for r in rows if r.get("solved")]
     s: dict = {"solved": len(ok)}
     if not ok:
@@ -129,6 +154,13 @@ def _summary(rows: list[dict], ompl: bool) -> dict:
                            "ratio_to_raw_p50": _med([r["velocity_bound_s"] / r["execution_s"]["raw"] for r in ok])}
     s["blended_vs_shortened_p50"] = _med([r["execution_s"]["blended"] / r["execution_s"]["shortened"] for r in ok])
     s["blended_vs_bound_p50"] = _med([r["execution_s"]["blended"] / r["velocity_bound_s"] for r in ok])
+    if topp:
+        good = [r for r in ok if np.isfinite(r["topp_same_geometry_s"]) and r["topp_same_geometry_s"] > 0]
+        s["topp_same_geometry"] = {"execution_s_p50": _med([r["topp_same_geometry_s"] for r in good]),
+                                   "ratio_to_raw_p50": _med([r["topp_same_geometry_s"] / r["execution_s"]["raw"]
+                                                             for r in good]),
+                                   "problems": len(good)}
+        s["blended_vs_topp_p50"] = _med([r["execution_s"]["blended"] / r["topp_same_geometry_s"] for r in good])
     s["plan_ms_p50"] = 1e3 * _med([r["plan_s"] for r in ok])
     s["skip_ms_p50"] = 1e3 * _med([r["skip_s"] for r in ok])
     s["shorten_ms_p50"] = 1e3 * _med([r["shorten_s"] for r in ok])
@@ -167,8 +199,13 @@ def format_trajectory(r: dict) -> str:
                      f"{x['invalid_samples_on_path']:>16d}/{x['invalid_samples_off_path']:d}")
     vb = s["velocity_bound"]
     lines.append(f"{'velocity bound':<16}{vb['execution_s_p50']:>11.2f}{vb['ratio_to_raw_p50']:>10.2f}")
+    if "topp_same_geometry" in s:
+        tp = s["topp_same_geometry"]
+        lines.append(f"{'TOPP-RA, same':<16}{tp['execution_s_p50']:>11.2f}{tp['ratio_to_raw_p50']:>10.2f}"
+                     f"   (the blended geometry, velocity and acceleration limits, no jerk limit)")
     lines.append(f"blended / shortened p50 {s['blended_vs_shortened_p50']:.2f}; blended / velocity bound p50 "
-                 f"{s['blended_vs_bound_p50']:.2f}")
+                 f"{s['blended_vs_bound_p50']:.2f}" + (f"; blended / TOPP-RA same geometry p50 "
+                                                      f"{s['blended_vs_topp_p50']:.2f}" if "blended_vs_topp_p50" in s else ""))
     lines.append(f"shortening (CPU): vertex skipping {s['skip_ms_p50']:.1f} ms p50; skipping + shortcuts "
                  f"{s['shorten_cpu_ms_p50']:.1f} ms p50 (wall {s['shorten_ms_p50']:.1f} p50, {s['shorten_ms_max']:.1f} max)")
     if "ompl_cpu_ms_p50" in s:
