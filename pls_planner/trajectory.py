@@ -550,7 +550,7 @@ class _Blender:
         va, vb = float(self.v[k]), float(self.v[k + 1])
         aa = self.sdd0 if k == 0 else 0.0
         if d <= _MIN_SEGMENT_RAD and abs(va - vb) < 1e-9 and aa == 0.0:
-            return _Move(self.P[k] + a * self.u[k], self.u[k], _still(d))
+            return _Move(self.P[k] + a * self.u[k], self.u[k], _still())
         try:
             prof = self.par.line_move(d, self.u[k], va, aa, vb)
         except PlsError:
@@ -630,7 +630,7 @@ class _Blender:
         return out
 
 
-def _still(length: float) -> ruckig.Trajectory:
+def _still() -> ruckig.Trajectory:
     """A zero-duration 1-DoF profile (no motion)."""
     inp = ruckig.InputParameter(1)
     inp.current_position = [0.0]
