@@ -27,12 +27,15 @@
       shortcut: false  # Simplify every path with OMPL's path simplifier after solving.
       shortcut_time_s: 0.1  # Most time the path simplifier may take, within the plan's budget and counted in its time. [s]
       skip_vertices: false  # Shorten every path by greedy vertex skipping over free straight edges (beyond the paper), counted in the plan's time.
+      shorten_time_s: 0.01  # Most time shortening a segment's path may take (vertex skipping, then shortcuts; shortening.shorten). [s]
+      shorten_shortcuts: 10  # Shortcut attempts when shortening a segment's path; 0: vertex skipping only.
       seed: 0  # OMPL's random seed; 0: OMPL seeds itself.
     trajectory:
       acceleration_limit_rad_s2: 5.0  # Joint acceleration limit of the segments. [rad/s^2]
       jerk_limit_rad_s3: 50.0  # Joint jerk limit of the segments. [rad/s^3]
       velocity_scale: 1.0  # Fraction of the URDF's joint velocity limits the segments may use.
       sample_period_s: 0.02  # Time between two points of a published segment. [s]
+      blend_tolerance_rad: 0.1  # Largest joint-space (L2) deviation from the path where a segment blends a corner instead of stopping at it; blends are collision-checked and shrink, down to a stop, where they collide; 0: stop at every corner. [rad]
     ik:
       restarts: 32  # IK runs from random seeds (besides the current state) for one pose goal.
       max_iterations: 150  # Iterations of one IK run.

@@ -43,6 +43,25 @@ def _cmd_bench_plan(args) -> int:
     return 0 if r["problems"] else 1
 
 
+def _cmd_bench_trajectory(args) -> int:
+    """``pls bench trajectory``: execution time of raw, vertex-skipped, shortened and blended paths."""
+    from .lab.bench.trajectory import bench_trajectory, format_trajectory
+    from .scene import load_problems
+
+    cfg = load_config(args.config)
+    problems, errors = load_problems(args.problems)
+    for e in errors:
+        log.error("%s", e)
+    if args.limit:
+        problems = problems[: args.limit]
+    r = bench_trajectory(problems, cfg, plan_time_s=args.plan_time_s, shorten_time_s=args.shorten_time_s,
+                         max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl,
+                         ompl_time_s=args.ompl_time_s, topp=not args.no_topp)
+    print(format_trajectory(r))
+    write_json(args.json, r)
+    return 0 if r["summary"]["solved"] and r["summary"]["blend_collisions"] == 0 else 1
+
+
 def _cmd_bench_soak(args) -> int:
     """``pls bench soak``: the node over DDS for a long run (pls_planner/lab/bench/ros/soak.py)."""
     from .lab.bench.ros.soak import format_soak, run_soak  # rclpy only here
@@ -176,3 +195,16 @@ def add_bench(sub) -> None:
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=positive_float, default=100.0,
                    help="rate of the joint states with 5,000 extra names [Hz] (100)")
+
+    p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
+              "and with its corners blended, against the velocity-only bound")
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
+    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+    p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
+    p.add_argument("--shorten-time-s", type=positive_float, default=10.0,
+                   help="shortening budget per path [s]; generous, so that --max-shortcuts ends it (10)")
+    p.add_argument("--ompl-time-s", type=positive_float, default=0.1, help="OMPL's simplifier's budget per path [s] (0.1)")
+    p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
+    p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
+    p.add_argument("--no-ompl", action="store_true", help="leave out OMPL's simplifier (slow: it overruns its budget)")
+    p.add_argument("--no-topp", action="store_true", help="leave out TOPP-RA on the blended geometry (toppra)")
