@@ -1,5 +1,5 @@
-"""The collision world: the robot's capsules, static obstacles and other UR10e arms (coal through
-pinocchio); validity of a state, of a motion and of a batch of states. Every state checked is
+"""The collision world: the robot's capsules (:attr:`Robot.segments`, fitted to its URDF geometry
+and attached objects), static obstacles and other UR10e arms (coal through pinocchio); validity of a state, of a motion and of a batch of states. Every state checked is
 counted in :attr:`CollisionWorld.checks`, so planning effort is reported in checks as well as
 seconds (paper III-C: planning time tracks the number of collision checks).
 
@@ -51,20 +51,48 @@ def _geometry_object(name: str, joint: int, frame: int, placement: pin.SE3,
     return pin.GeometryObject(name, int(joint), int(frame), pin.SE3(placement), geometry)
 
 
-def _robot_geometry_model(collision_model: pin.GeometryModel, capsules: bool) -> pin.GeometryModel:
-    """Copy of the URDF collision model with each cylinder as a capsule (or cylinder)."""
-    gm = pin.GeometryModel()
-    for g in collision_model.geometryObjects:
+def _exact_geometry(robot: Robot, seg) -> tuple[coal.CollisionGeometry, pin.SE3]:
+    """The real shape a capsule covers and its placement in the joint frame: the URDF element
+    (a mesh as its convex hull, as coal checks convex shapes with margins) or the attached
+    primitive."""
+    if seg.geometry >= 0:
+        g = robot.collision_model.geometryObjects[seg.geometry]
         geom = g.geometry
-        gm.addGeometryObject(_geometry_object(g.name, g.parentJoint, g.parentFrame, g.placement,
-                                              _segment_geometry(geom.radius, 2 * geom.halfLength, capsules)))
+        if hasattr(geom, "buildConvexRepresentation"):
+            geom = geom.clone()
+            geom.buildConvexRepresentation(False)
+            geom = geom.convex
+        return geom, pin.SE3(g.placement)
+    obj = next(o for o in robot.attached if f"attached_{o.name}" == seg.name)
+    frame = robot.model.frames[robot.model.getFrameId(seg.link)]
+    return obstacle_geometry(obj.shape), pin.SE3(frame.placement) * pose_to_se3(obj.shape.pose)
+
+
+def robot_geometry_model(robot: Robot, capsules: bool = True, exact: bool = False) -> pin.GeometryModel:
+    """One geometry object per :attr:`Robot.segments` entry, in its order: the fitted capsule (a
+    URDF cylinder as a cylinder when not ``capsules``), or with ``exact`` the shape it covers."""
+    gm = pin.GeometryModel()
+    for s in robot.segments:
+        if exact:
+            geom, placement = _exact_geometry(robot, s)
+        else:
+            plain_cylinder = s.kind == "cylinder" and s.source == "urdf" and not capsules
+            geom, placement = _segment_geometry(s.radius, s.length, not plain_cylinder), s.placement
+        frame = robot.model.getFrameId(s.link) if robot.model.existFrame(s.link) else 0
+        gm.addGeometryObject(_geometry_object(s.name, s.joint_id, frame, placement, geom))
     return gm
 
 
-@functools.lru_cache(maxsize=8)
-def _always_in_contact(urdf_xml: str, capsules: bool, samples: int, seed: int) -> tuple[tuple[int, int], ...]:
-    model = pin.buildModelFromXML(urdf_xml)
-    gm = _robot_geometry_model(pin.buildGeomFromUrdfString(model, urdf_xml, pin.GeometryType.COLLISION), capsules)
+_CONTACT_CACHE: dict[tuple, tuple[tuple[int, int], ...]] = {}
+
+
+def _always_in_contact(robot: Robot, capsules: bool, samples: int, seed: int) -> tuple[tuple[int, int], ...]:
+    key = (robot.geometry_key, capsules, samples, seed)
+    hit_cache = _CONTACT_CACHE.get(key)
+    if hit_cache is not None:
+        return hit_cache
+    model = robot.model
+    gm = robot_geometry_model(robot, capsules)
     pairs = [(i, j) for i in range(gm.ngeoms) for j in range(i + 1, gm.ngeoms)
              if gm.geometryObjects[i].parentJoint != gm.geometryObjects[j].parentJoint]
     for i, j in pairs:
@@ -79,7 +107,11 @@ def _always_in_contact(urdf_xml: str, capsules: bool, samples: int, seed: int) -
         always &= hit
         if not always.any():
             break
-    return tuple(p for p, a in zip(pairs, always) if a)
+    out = tuple(p for p, a in zip(pairs, always) if a)
+    if len(_CONTACT_CACHE) > 16:
+        _CONTACT_CACHE.clear()
+    _CONTACT_CACHE[key] = out
+    return out
 
 
 def always_in_contact_pairs(robot: Robot, capsules: bool = True, samples: int = 2000,
@@ -87,7 +119,7 @@ def always_in_contact_pairs(robot: Robot, capsules: bool = True, samples: int = 
     """Robot primitive index pairs (on different links) in contact at every one of ``samples``
     uniform configurations: they touch by construction (a joint housing and its neighbour),
     so checking them would reject every state."""
-    return _always_in_contact(robot.urdf_xml, capsules, samples, seed)
+    return _always_in_contact(robot, capsules, samples, seed)
 
 
 def mounted_segments(robot: Robot, samples: int = 8, seed: int = 3) -> tuple[int, ...]:
@@ -121,7 +153,7 @@ class CollisionWorld:
     """
 
     def __init__(self, robot: Robot, scene: Scene = Scene(), cfg: CollisionConfig = CollisionConfig(),
-                 batch_threads: int = 1, other_padding_m: float | None = None):
+                 batch_threads: int = 1, other_padding_m: float | None = None, exact: bool = False):
         self.robot = robot
         self.cfg = cfg
         # margin vs the other arms (default cfg.padding_m; larger when their state is uncertain)
@@ -130,7 +162,9 @@ class CollisionWorld:
         self.counter = CheckCounter()
         self.batch_threads = batch_threads
         self._other_kin = robot.copy() if scene.other_arms else None
-        gm = _robot_geometry_model(robot.collision_model, cfg.use_capsules)
+        self.segments = robot.segments  # the capsules this world was built with
+        self.exact = exact
+        gm = robot_geometry_model(robot, cfg.use_capsules, exact)
         self.n_robot = gm.ngeoms
         base_ids = set(mounted_segments(robot))
         # static obstacles
@@ -144,7 +178,7 @@ class CollisionWorld:
         self._other_base = [pose_to_se3(a.base_pose) for a in scene.other_arms]
         for a_idx, _arm in enumerate(scene.other_arms):
             ids = []
-            for s in robot.segments:
+            for s in robot.arm_segments:
                 ids.append(gm.addGeometryObject(_geometry_object(
                     f"other{a_idx}_{s.name}", 0, 0, pin.SE3.Identity(),
                     _segment_geometry(s.radius, s.length, cfg.use_capsules))))
@@ -188,7 +222,7 @@ class CollisionWorld:
         kin = self._other_kin
         poses = kin.link_poses(q)
         base = self._other_base[index]
-        for gid, s in zip(self.other_ids[index], kin.segments):
+        for gid, s in zip(self.other_ids[index], kin.arm_segments):
             self.geom_model.geometryObjects[gid].placement = base * poses[s.joint_id] * s.placement
         self._manager = None  # broad-phase structures are rebuilt lazily for the new placements
         self._pool = None
@@ -204,7 +238,7 @@ class CollisionWorld:
     def other_arm_segments(self, index: int = 0) -> np.ndarray:
         """(S, 2, 3) world segment ends of other arm ``index`` [m]."""
         q = np.asarray(self.scene.other_arms[index].q, dtype=float)
-        return self._other_kin.segment_points(q, self._other_base[index])
+        return self._other_kin.segment_points(q, self._other_base[index], arm_only=True)
 
     # -- checks -----------------------------------------------------------------------------
     def is_valid(self, q: np.ndarray) -> bool:

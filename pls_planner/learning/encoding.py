@@ -156,9 +156,9 @@ class VoxelEncoder:
 
             robot = self.robot
             if self._radii is None:
-                self._radii = np.array([s.radius for s in robot.segments])
+                self._radii = np.array([s.radius for s in robot.arm_segments])
             for arm in scene.other_arms:
-                pts = robot.segment_points(np.asarray(arm.q, dtype=float), pose_to_se3(arm.base_pose))
+                pts = robot.segment_points(np.asarray(arm.q, dtype=float), pose_to_se3(arm.base_pose), arm_only=True)
                 for (p0, p1), rad in zip(pts, self._radii):
                     self._capsule(occ, p0, p1, float(rad))
         return occ

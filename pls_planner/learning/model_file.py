@@ -56,7 +56,7 @@ def robot_fingerprint(robot) -> dict[str, Any]:
                       np.round(np.asarray(m.rotation), 9).ravel().tolist(), np.round(np.asarray(m.translation), 9).tolist()])
     chain.append([np.round(np.asarray(robot.lower), 6).tolist(), np.round(np.asarray(robot.upper), 6).tolist()])
     kin = hashlib.sha256(json.dumps(chain).encode()).hexdigest()
-    return {"name": str(model.name), "urdf_sha256": sha256_file(Path(robot.urdf_path)), "kinematics_sha256": kin}
+    return {"name": str(model.name), "urdf_sha256": robot.urdf_sha256, "kinematics_sha256": kin}
 
 
 def state_shapes(net: "torch.nn.Module") -> dict[str, list[int]]:

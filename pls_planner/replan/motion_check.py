@@ -88,8 +88,8 @@ def sample_times(traj: Trajectory, seg_start_s: float, t_from_s: float, tail_s: 
 
 
 class CapsuleKinematics:
-    """Batched world coordinates of a robot's collision capsules (the URDF cylinders as
-    capsules over the same segment, as :class:`CollisionWorld` checks them).
+    """Batched world coordinates of a robot's collision capsules (``segments``, default
+    :attr:`Robot.segments`, as :class:`CollisionWorld` checks them).
 
     :meth:`points` runs the forward kinematics in numpy over the whole batch when every joint is
     a revolute joint about a frame axis (the UR10e's are RZ), else per sample with pinocchio
@@ -97,12 +97,13 @@ class CapsuleKinematics:
 
     _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
-    def __init__(self, robot, base_pose: pin.SE3 | None = None):
+    def __init__(self, robot, base_pose: pin.SE3 | None = None, segments=None):
+        segments = robot.segments if segments is None else segments
         self.model = robot.model
         self.data = robot.model.createData()
-        self.joint_ids = np.array([sg.joint_id for sg in robot.segments])
-        self.local = np.array([[[*sg.p0, 1.0], [*sg.p1, 1.0]] for sg in robot.segments])  # (S, 2, 4)
-        self.radii = np.array([sg.radius for sg in robot.segments])
+        self.joint_ids = np.array([sg.joint_id for sg in segments])
+        self.local = np.array([[[*sg.p0, 1.0], [*sg.p1, 1.0]] for sg in segments])  # (S, 2, 4)
+        self.radii = np.array([sg.radius for sg in segments])
         self.base = np.asarray(base_pose.homogeneous if base_pose is not None else np.eye(4))
         m = self.model
         shorts = [m.joints[j].shortname() for j in range(1, m.njoints)]
@@ -223,7 +224,8 @@ def arm_capsule_kinematics(world: CollisionWorld, arm: int) -> tuple[CapsuleKine
         kin = per_world.get(key)
         if kin is None:
             base = pose_to_se3(world.scene.other_arms[arm].base_pose)
-            kin = (CapsuleKinematics(world.robot), CapsuleKinematics(world.robot, base))
+            kin = (CapsuleKinematics(world.robot, segments=world.segments),
+                   CapsuleKinematics(world.robot, base, segments=world.robot.arm_segments))
             per_world[key] = kin
     return kin
 
