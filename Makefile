@@ -25,7 +25,8 @@ $(COLCON_STAMP): requirements/colcon.txt
 	rm -f $(COLCON_VENV)/.installed-*
 	touch $(COLCON_STAMP)
 
-ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py test/test_node_process.py
+ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py test/test_node_process.py \
+             test/test_node_description.py
 RELIABILITY_TESTS := $(wildcard test/test_reliability_*.py)
 
 # The DDS tests run in their own pytest process, so their nodes and executors cannot slow the

@@ -7,6 +7,9 @@
       urdf_path: ""  # URDF of the planned arm; empty: the shipped urdf/ur10e.urdf.
       tf_prefix: ""  # Prefix of the planned arm's joint and link names (as in the UR driver's tf_prefix).
       tool_frame: "tool0"  # The frame that pose goals and the tool markers refer to.
+      description_source: "file"  # Where the URDF comes from: file (robot.urdf_path) or topic (the node waits for robot.description_topic at start, as robot_state_publisher publishes it).
+      description_topic: "/robot_description"  # The URDF topic (std_msgs/String, transient-local) read when robot.description_source is topic.
+      description_timeout_s: 10.0  # How long the node waits for the URDF on robot.description_topic before it stops with an error. [s]
     collision:
       padding_m: 0.01  # Safety margin between the robot and the obstacles or the other arm. [m]
       self_padding_m: 0.0  # Safety margin between the robot's own links. [m]

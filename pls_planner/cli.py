@@ -21,11 +21,11 @@ log = logging.getLogger("pls")
 
 def _cmd_check(args) -> int:
     from .collision import CollisionWorld, validate_problem
-    from .robot import Robot
+    from .robot import Robot, robot_from_config
     from .scene import RecordError, iter_problems
 
     cfg = load_config(args.config)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = robot_from_config(cfg.robot)
     bad = 0
     for item in iter_problems(args.problems):
         if isinstance(item, RecordError):
@@ -41,7 +41,7 @@ def _cmd_check(args) -> int:
 def _cmd_plan(args) -> int:
     from .collision import CollisionWorld, validate_problem
     from .planning import plan
-    from .robot import Robot
+    from .robot import Robot, robot_from_config
     from .scene import RecordError, iter_problems
 
     cfg = load_config(args.config)
@@ -49,7 +49,7 @@ def _cmd_plan(args) -> int:
                    time_limit_s=args.time_limit_s or cfg.planning.time_limit_s,
                    seed=args.seed if args.seed is not None else cfg.planning.seed)
     shaping = None if args.no_range_shaping else cfg.range_shaping
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = robot_from_config(cfg.robot)
     out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
     records = solved = 0
     try:
@@ -214,14 +214,14 @@ def _cmd_demo(args) -> int:
     """Plan the bundled example problem and print the result (until the node demo exists)."""
     from .collision import CollisionWorld
     from .planning import plan
-    from .robot import Robot
+    from .robot import Robot, robot_from_config
     from .scene import load_problems
     from .trajectory import time_parameterize
 
     cfg = load_config(args.config)
     path = share_dir() / "data" / "problems" / "example.jsonl"
     problems, _ = load_problems(path)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = robot_from_config(cfg.robot)
     for prob in problems:
         world = CollisionWorld(robot, prob.scene, cfg.collision)
         for label, shaping in (("full range", None), ("range shaped", cfg.range_shaping)):
@@ -239,11 +239,11 @@ def _cmd_train(args) -> int:
     """Train the PLS CVAE and estimators (pls_planner.learning.training.train) into a model directory."""
     from .learning.config import load_learning_config
     from .learning.training.train import format_metrics, train
-    from .robot import Robot
+    from .robot import Robot, robot_from_config
 
     lcfg = load_learning_config(args.learning_config, _set_overrides(args.set))
     cfg = load_config(args.config)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = robot_from_config(cfg.robot)
     r = train(lcfg, args.data, args.out, robot=robot, fresh=args.fresh)
     print(f"{r.model_dir}: {r.stopped}")
     print(format_metrics(r.metrics))
@@ -263,14 +263,14 @@ def _cmd_models(args) -> int:
         return 0
     from .learning.training.candidates import evaluate_candidates, format_candidates
     from .learning.inference import SubgoalModel
-    from .robot import Robot
+    from .robot import Robot, robot_from_config
 
     if args.what == "train-geometry":
         from .learning.training.train_geometry import run
-        from .robot import Robot
+        from .robot import Robot, robot_from_config
 
         cfg = load_config(args.config)
-        r = run(args.data, args.out, Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix),
+        r = run(args.data, args.out, robot_from_config(cfg.robot),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
                 dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on)
         print(json.dumps(r, indent=1))
@@ -284,7 +284,7 @@ def _cmd_models(args) -> int:
         print(f"{out}: log t = {m.a:.3f} + {m.b:.3f} log d, t95 residual {m.residual(0.95):.3f} ({m.fitted_on['runs']} runs)")
         return 0
     cfg = load_config(args.config)
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = robot_from_config(cfg.robot)
     if args.problems:  # held-out hard problems: the learned layer against a line and a distance
         from .learning.geometry_runtime import load_any
         from .learning.training.model_metrics import evaluate_model, format_model_metrics

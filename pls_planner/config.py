@@ -63,6 +63,18 @@ def param(default: Any, doc: str, *, unit: str = "", low: float | None = None, h
                                             "choices": tuple(choices), "read_only": read_only, "check": check})
 
 
+def _check_attached(entries) -> str | None:
+    from .robot import parse_attached
+
+    try:
+        for i, text in enumerate(entries):
+            if text.strip():
+                parse_attached(f"robot.attached_objects[{i}]", text)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """The planned arm."""
@@ -71,6 +83,19 @@ class RobotConfig:
     tf_prefix: str = param("", "Prefix of the planned arm's joint and link names (as in the UR driver's tf_prefix).",
                            read_only=True)
     tool_frame: str = param("tool0", "The frame that pose goals and the tool markers refer to.", read_only=True)
+    description_source: str = param("file", "Where the URDF comes from: file (robot.urdf_path) or topic (the node "
+                                            "waits for robot.description_topic at start, as robot_state_publisher "
+                                            "publishes it).", choices=("file", "topic"), read_only=True)
+    description_topic: str = param("/robot_description", "The URDF topic (std_msgs/String, transient-local) read "
+                                                         "when robot.description_source is topic.", read_only=True)
+    description_timeout_s: float = param(10.0, "How long the node waits for the URDF on robot.description_topic "
+                                               "before it stops with an error.", unit="s", low=0.1, high=3600.0,
+                                         read_only=True)
+    attached_objects: tuple[str, ...] = param((), "Tools or payloads fixed on links of the arm, one JSON object "
+                                                  "per entry: {\"name\", \"link\", \"type\" (box, sphere, cylinder, "
+                                                  "capsule), \"size\" or \"radius\"/\"length\", \"pose\" in the "
+                                                  "link frame}; more arrive at runtime on ~/attached_objects.",
+                                              read_only=True, check=lambda v: _check_attached(v))
 
 
 @dataclass(frozen=True)
@@ -246,7 +271,8 @@ def _build(cls, data: Mapping[str, Any], where: str):
         elif isinstance(default, tuple):
             if not isinstance(value, (list, tuple)):
                 raise ConfigError(f"{where}.{name}: expected a list, got {value!r}")
-            kwargs[name] = tuple(float(v) for v in value)
+            is_str = "str" in str(f.type)
+            kwargs[name] = tuple(str(v) for v in value) if is_str else tuple(float(v) for v in value)
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise ConfigError(f"{where}.{name}: expected true/false, got {value!r}")

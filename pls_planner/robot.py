@@ -42,10 +42,15 @@ def default_urdf_path() -> Path:
 
 
 def prefixed_urdf(xml_text: str, tf_prefix: str) -> str:
-    """Return the URDF with ``tf_prefix`` put before every link and joint name."""
+    """Return the URDF with ``tf_prefix`` put before every link and joint name (unchanged when
+    its joints carry the prefix already, as a prefixed /robot_description does)."""
     if not tf_prefix:
         return xml_text
     root = ET.fromstring(xml_text)
+    joints = [el.get("name") or "" for el in root.iter("joint") if el in list(root)]
+    if joints and any(j.startswith(tf_prefix) for j in joints) and all(
+            j.startswith(tf_prefix) for j in joints if j.endswith(UR_JOINTS)):
+        return xml_text
     for tag in ("link", "joint"):
         for el in root.iter(tag):
             if el.get("name") is not None and el in list(root):
@@ -331,6 +336,15 @@ class Robot:
             out[k, 0] = m.act(s.p0)
             out[k, 1] = m.act(s.p1)
         return out
+
+
+def robot_from_config(rc, urdf_xml: str | None = None) -> Robot:
+    """The robot of a :class:`~pls_planner.config.RobotConfig`: its URDF (or ``urdf_xml``, the
+    text of /robot_description), tf_prefix and attached objects. Raises ModelFileError or
+    ConfigError."""
+    attached = [parse_attached(f"robot.attached_objects[{i}]", text)
+                for i, text in enumerate(rc.attached_objects) if text.strip()]
+    return Robot(rc.urdf_path or None, rc.tf_prefix, urdf_xml=urdf_xml, attached=attached)
 
 
 def pose_to_se3(pose: Sequence[float]) -> pin.SE3:

@@ -30,14 +30,14 @@ import logging
 import math
 import time
 from collections import deque
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from ..config import PlsConfig
 from ..errors import PlsError
 from ..pls import PlsPlanner, Step
-from ..robot import Robot
+from ..robot import AttachedObject, Robot
 from ..scene import Obstacle
 from .following import MIN_SCALING, FollowingMonitor, SpeedScaling
 from .frames import GoalFrames
@@ -139,6 +139,13 @@ class PlannerCore:
         if model is not None:
             self.model = model
         self.pls = PlsPlanner(self.robot, self.model, cfg) if self.model is not None and not settings.fallback_rrtconnect else None
+
+    def set_attached_objects(self, objects: Sequence[AttachedObject]) -> None:
+        """Replace the objects attached to the arm (tools, payloads; between cycles): the robot's
+        capsules and every collision world follow at once, the next cycle checks and plans with
+        them. Raises ConfigError (unknown link, duplicate name); nothing changes then."""
+        self.robot.set_attached(objects)
+        self.worlds.robot_changed()
 
     # -- inputs (any thread), converted from messages by the node ----------------------------------
     def input_joints(self, arm: Arm) -> tuple[tuple[str, ...], str, str]:

@@ -64,6 +64,15 @@ class Worlds:
         self.cfg = cfg
         self.stale_padding_m = stale_padding_m
 
+    def robot_changed(self) -> None:
+        """The robot's capsules changed (attached objects): every world is rebuilt with them,
+        its scene kept."""
+        self.static = CollisionWorld(self.robot, self.static.scene, self.cfg)
+        self.latest = CollisionWorld(self.robot, self.latest.scene, self.cfg)
+        self._inflated = None
+        if self._swept is not None:
+            self._swept = CollisionWorld(self.robot, self._swept.scene, self.cfg)
+
     def swept(self, pred: Prediction | None, q_start: np.ndarray, goal: np.ndarray | None, now_s: float,
               samples: int, sweep_s: float) -> CollisionWorld | None:
         """The scene with the other arm at ``samples`` predicted states over the next ``sweep_s``

@@ -45,25 +45,28 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from action_msgs.msg import GoalStatusArray
 from geometry_msgs.msg import PoseStamped
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import JumpThreshold, TimeJump
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
+from rclpy.wait_for_message import wait_for_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 import pls_msgs_py as pm
+from pls_msgs_py.attached import AttachedMarkers
 
 from ..cpu_affinity import parse_cpu_list, pin_process
 from ..config import resolve_model_dir
 from ..errors import ConfigError, ModelFileError, PlsError
-from ..robot import Robot
+from ..robot import Robot, robot_from_config
 from ..replan.cycle import PlannerCore
 from ..replan.goal_status import STATUS_NAMES, GoalRecord
 from ..replan.inputs import Arm
@@ -136,13 +139,16 @@ class PlsPlannerNode(Node):
         for spec in self._specs.values():
             if spec.name == "node.controller_joint_names":
                 continue  # declared below, its default depends on the robot
+            if spec.kind == "string_array" and not spec.default:  # [] would declare a byte array
+                self.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, _descriptor(spec))
+                continue
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
         flat = self._values()
         try:
             cfg = config_from(flat)
         except ConfigError as exc:
             raise ConfigError(f"invalid parameters: {exc}") from exc
-        robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+        robot = self._load_robot(cfg)
         spec = self._specs["node.controller_joint_names"]
         self.declare_parameter(spec.name, list(robot.joint_names), _descriptor(spec))
         flat = self._values()
@@ -200,6 +206,10 @@ class PlsPlannerNode(Node):
         self.goal_status_pub = self.create_publisher(GoalStatusArray, "~/goal_status", LATCHED)
         self.core.goals.sink = self._publish_goal_status
         self._publish_goal_status([])
+        self._attached_markers = AttachedMarkers()
+        self._attached_params = robot.attached
+        self.create_subscription(MarkerArray, "~/attached_objects", self._on_attached_objects, LATCHED,
+                                 callback_group=self._sub_group)
         self.create_subscription(Float64, s.speed_scaling_topic, self._on_speed_scaling, qos_profile_sensor_data,
                                  callback_group=self._sub_group)
         self.create_service(Trigger, "~/cancel", self._on_cancel, callback_group=self._timer_group)
@@ -221,6 +231,26 @@ class PlsPlannerNode(Node):
             f"{'on ' + other_topic if s.other_arm_enabled else 'off'}, commands on {s.trajectory_topic}")
 
     # -- helpers ----------------------------------------------------------------------------------
+    def _load_robot(self, cfg: Any) -> Robot:
+        """The robot of ``robot.*``: from ``robot.urdf_path``, or (``robot.description_source``:
+        topic) from the URDF text on ``robot.description_topic``, waited for at start."""
+        rc = cfg.robot
+        if rc.description_source != "topic":
+            return robot_from_config(rc)
+        topic, wait_s = rc.description_topic, rc.description_timeout_s
+        self.get_logger().info(f"waiting up to {wait_s:.1f} s for the robot description on {topic} "
+                               "(robot.description_source: topic)")
+        ok, msg = wait_for_message(String, self, topic, qos_profile=LATCHED, time_to_wait=wait_s)
+        if not ok or msg is None:
+            raise ModelFileError(f"no robot description on {topic} within {wait_s:.1f} s "
+                                 "(robot.description_timeout_s); is robot_state_publisher running?")
+        robot = robot_from_config(rc, urdf_xml=msg.data)
+        kinds = sorted({sg.kind for sg in robot.arm_segments})
+        self.get_logger().info(f"robot description from {topic}: {len(robot.arm_segments)} collision element(s) "
+                               f"({', '.join(kinds)}) checked as fitted capsules, {len(robot.attached)} attached "
+                               "object(s)")
+        return robot
+
     @property
     def parameters_pending(self) -> bool:
         """A parameter change was accepted and waits for the next cycle to be applied."""
@@ -233,7 +263,7 @@ class PlsPlannerNode(Node):
         out = {}
         for name in self._specs:
             if self.has_parameter(name):
-                v = self.get_parameter(name).value
+                v = self.get_parameter_or(name, Parameter(name, Parameter.Type.STRING_ARRAY, [])).value
                 out[name] = list(v) if isinstance(v, (tuple, list)) or hasattr(v, "tolist") else v
         return out
 
@@ -271,6 +301,26 @@ class PlsPlannerNode(Node):
     def _on_time_jump(self, jump: TimeJump) -> None:
         if self.core.on_time_jump(self.now_s(), jump.delta.nanoseconds * 1e-9) is not None:
             self._bad_input_logged.clear()  # their times are on the old timeline
+
+    def _on_attached_objects(self, msg: MarkerArray) -> None:
+        """Objects attached at runtime (~/attached_objects), with those of robot.attached_objects;
+        a marker on an unknown link is refused with its reason, the rest applies."""
+        markers = self._attached_markers
+        refused = markers.apply(msg)
+        for key, obj in list(markers.objects.items()):
+            try:
+                self.robot.attached_segment(obj)
+            except PlsError as exc:
+                refused.append(f"marker {key[0]}/{key[1]}: {exc}")
+                del markers.objects[key]
+        with self._cycle_lock:  # between cycles
+            try:
+                self.core.set_attached_objects(list(self._attached_params) + list(markers.objects.values()))
+            except PlsError as exc:
+                refused.append(str(exc))
+        for reason in refused:
+            self._bad_input("~/attached_objects", ValueError(reason))
+        self.get_logger().info(f"attached objects: {[o.name for o in self.robot.attached]}")
 
     def _on_speed_scaling(self, msg: Float64) -> None:
         try:

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..config import PlsConfig, read_parameters, resolve_model_dir
-from ..robot import Robot
+from ..robot import Robot, robot_from_config
 from .closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
 from ..replan.cycle import PlannerCore
 from ..replan.settings import NodeSettings, flatten, settings_from
@@ -145,7 +145,7 @@ def bench_two_arm(runs: int, seed: int, cfg: PlsConfig, settings: NodeSettings, 
     cycle CSV and the plot into ``out`` when given."""
     from tqdm import tqdm
 
-    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    robot = robot_from_config(cfg.robot)
     if "pls" in modes and model is None:
         model = load_model(cfg)
     rows: dict[str, list[dict]] = {m: [] for m in modes}
