@@ -7,12 +7,13 @@ import argparse
 import json
 import logging
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
 from .config import default_config_path, load_config, resolve_model_dir, share_dir
-from .cli_args import COUNT, COUNT0, Parser, add_config, family, positive_float, variant_list
+from .cli_args import COUNT, COUNT0, Parser, add_config, family, positive_float, variant_list, variant_name
 from .cli_bench import add_bench
 from .errors import PlsError
 
@@ -50,6 +51,15 @@ def _cmd_plan(args) -> int:
                    seed=args.seed if args.seed is not None else cfg.planning.seed)
     shaping = None if args.no_range_shaping else cfg.range_shaping
     robot = robot_from_config(cfg.robot)
+    pls_run = None
+    if args.variant:
+        from .pls import Variant
+
+        v = Variant.parse(args.variant)
+        if v.selection is None:  # RRTConnect, RRTConnect-S: one plain plan, full range or shaped
+            shaping = cfg.range_shaping if v.shaping else None
+        else:
+            pls_run = _variant_planner(args, cfg, robot, v)
     out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
     records = solved = 0
     try:
@@ -66,6 +76,9 @@ def _cmd_plan(args) -> int:
                 if not v.ok:
                     rec = {"id": item.id, "run": run, "status": "invalid", "reason": v.reason, "time_s": 0.0,
                            "checks": 0, "path_length_rad": 0.0, "path": []}
+                elif pls_run is not None:
+                    rec = pls_run(world, item, run)
+                    solved += int(rec["status"] == "solved")
                 else:
                     res = plan(world, item.start, item.goal, pcfg, shaping=shaping)
                     solved += int(res.solved)
@@ -80,6 +93,63 @@ def _cmd_plan(args) -> int:
     if not solved:
         log.error("no record could be planned (%d readable, none solved)", records)
         return 1
+    return 0
+
+
+def _variant_planner(args, cfg, robot, v):
+    """``pls plan --variant V``: a function (world, problem, run) -> record that rolls PLS out
+    with variant V (a ``pls eval`` variant with a selection) to the goal. The model: ``--model``,
+    else ``pls.model_dir``; Line-S: the shipped distance model's line proposals."""
+    import numpy as np
+
+    from .pls import PlsPlanner
+
+    if v.proposer == "line":
+        from .offline.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+
+        model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
+    else:
+        from .learning.geometry_runtime import load_any
+
+        model = load_any(resolve_model_dir(args.model or cfg.pls.model_dir), robot)
+    pcfg = replace(cfg, planning=replace(cfg.planning, time_limit_s=args.time_limit_s or cfg.planning.time_limit_s))
+    planner = PlsPlanner(robot, model, pcfg)
+    rng = np.random.default_rng(args.seed or 0)
+
+    def run(world, problem, k: int) -> dict:
+        res = planner.solve(problem, rng, v, ctx=planner.context(problem.scene, world))
+        return {"id": problem.id, "run": k, "status": "solved" if res.reached_goal else "failed",
+                "time_s": round(res.path_time_s, 6), "inference_s": round(res.inference_s, 6), "checks": res.checks,
+                "path_length_rad": round(res.path_length_rad, 6), "planner": f"PLS {v.name}",
+                "steps": [{"kind": st.kind, "solved": st.solved, "time_s": round(st.plan.time_s, 6)} for st in res.steps],
+                "path": [[round(float(x), 6) for x in q] for q in res.path]}
+
+    return run
+
+
+def _cmd_capsules(args) -> int:
+    """``pls capsules``: the robot's fitted capsules, and how well they cover its geometry."""
+    from .capsule_check import configuration_cover, vertex_cover
+    from .collision import CollisionWorld
+    from .robot import robot_from_config
+    from .scene import load_problems, Scene
+
+    cfg = load_config(args.config)
+    robot = robot_from_config(replace(cfg.robot, urdf_path=args.urdf or cfg.robot.urdf_path))
+    for s in robot.segments:
+        print(f"{s.name:28s} {s.link:24s} {s.kind:9s} {s.source:9s} radius {s.radius:.4f} m, length {s.length:.4f} m")
+    print(f"vertex cover: the farthest vertex lies {vertex_cover(robot) * 1e3:+.6f} mm outside its capsule "
+          "(<= 0: covered)")
+    if args.states:
+        scene = Scene()
+        if args.problems:
+            problems, _ = load_problems(args.problems)
+            scene = Scene(problems[0].scene.obstacles) if problems else scene
+        t0 = time.perf_counter()
+        r = configuration_cover(robot, scene, cfg.collision, random_states=args.states // 2,
+                                near_contact_states=args.states - args.states // 2, seed=args.seed)
+        print(json.dumps({**r.to_json(), "obstacles": len(scene.obstacles), "seconds": round(time.perf_counter() - t0, 1)}))
+        return 1 if r.exact_collisions else 0
     return 0
 
 
@@ -318,8 +388,22 @@ def _cmd_models(args) -> int:
     return 0
 
 
+def _version() -> str:
+    """The installed distribution's version, else package.xml's (a source checkout)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("pls_planner")
+    except metadata.PackageNotFoundError:
+        import re
+
+        m = re.search(r"<version>([^<]+)</version>", (share_dir() / "package.xml").read_text())
+        return m.group(1) if m else "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="pls", description="PLS planner tools for the UR10e")
+    ap.add_argument("--version", action="version", version=f"pls_planner {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("check", help="validate a problem file: one line per problem")
@@ -335,8 +419,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="OMPL's process-wide seed (0: OMPL picks)")
     p.add_argument("--no-range-shaping", action="store_true", help="plan over the full joint range")
     p.add_argument("--out", help="output file (default stdout)")
+    p.add_argument("--variant", type=variant_name,
+                   help="roll PLS out to the goal with this pls eval variant (e.g. T-L-S-D, G-L-S, Line-S) "
+                        "instead of one plain plan")
+    p.add_argument("--model", help="--variant: the model directory (default pls.model_dir)")
     add_config(p)
     p.set_defaults(fn=_cmd_plan)
+
+    p = sub.add_parser("capsules", help="the robot's fitted collision capsules, and their cover of its meshes "
+                                        "(--states N: random and near-contact configurations, none may be free "
+                                        "under the capsules and in collision under the meshes)")
+    p.add_argument("--urdf", help="URDF (default robot.urdf_path of the config)")
+    p.add_argument("--states", type=COUNT0, default=0, help="configurations to check (half near contact)")
+    p.add_argument("--problems", help="a problem file whose first scene's obstacles join the check")
+    p.add_argument("--seed", type=int, default=0)
+    add_config(p)
+    p.set_defaults(fn=_cmd_capsules)
 
     add_bench(sub)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .config import default_config_path
 
-__all__ = ["Parser", "int_at_least", "positive_float", "variant_list", "family", "COUNT", "COUNT0", "add_config",
+__all__ = ["Parser", "int_at_least", "positive_float", "variant_list", "variant_name", "family", "COUNT", "COUNT0", "add_config",
            "write_json"]
 
 
@@ -56,6 +56,14 @@ def variant_list(text: str) -> list[str]:
         except ValueError as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
     return names
+
+
+def variant_name(text: str) -> str:
+    """``--variant``: one variant name, checked by :meth:`Variant.parse`."""
+    names = variant_list(text)
+    if len(names) != 1:
+        raise argparse.ArgumentTypeError(f"expected one variant name, got {text!r}")
+    return names[0]
 
 
 def family(text: str) -> str:

@@ -117,3 +117,49 @@ def test_bench_plan_runs_and_writes_json(tmp_path, capsys):
     out = tmp_path / "plan.json"
     assert main(["bench", "plan", "--limit", "1", "--runs", "1", "--json", str(out)]) == 0
     assert "range shaping" in capsys.readouterr().out and json.loads(out.read_text())["problems"] == 1
+
+
+def test_version(capsys):
+    import re
+
+    with pytest.raises(SystemExit) as exc:
+        from pls_planner.cli import build_parser
+
+        build_parser().parse_args(["--version"])
+    assert exc.value.code == 0
+    version = re.search(r"<version>([^<]+)</version>", (share_dir() / "package.xml").read_text()).group(1)
+    assert capsys.readouterr().out.strip() == f"pls_planner {version}"
+
+
+@pytest.mark.parametrize("variant,planner", [("T-L-S-D", "PLS T-L-S-D"), ("Line-S", "PLS Line-S"),
+                                             ("RRTConnect-S", "rrtconnect")])
+def test_plan_with_a_pls_variant_rolls_out_to_the_goal(tmp_path, variant, planner):
+    """Held-out detour problems, where the straight line collides: PLS variants plan through
+    subgoals with the shipped model (or the line proposals), RRTConnect-S plans plainly."""
+    src = share_dir() / "data" / "problems" / "detour_heldout30.jsonl"
+    problems = tmp_path / "two.jsonl"
+    problems.write_text("\n".join(src.read_text().splitlines()[:2]) + "\n")
+    out = tmp_path / "runs.jsonl"
+    assert main(["plan", str(problems), "--variant", variant, "--seed", "1", "--time-limit-s", "2.0",
+                 "--out", str(out)]) == 0
+    recs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["id"] for r in recs] == ["d000", "d001"] and {r["planner"] for r in recs} == {planner}
+    solved = [r for r in recs if r["status"] == "solved"]
+    assert solved
+    for r in solved:
+        assert r["path"][0] == pytest.approx(json.loads(src.read_text().splitlines()[0 if r["id"] == "d000" else 1])["start"],
+                                             abs=1e-5)
+    if planner.startswith("PLS"):
+        assert all(r["steps"][-1]["kind"] == "goal" for r in solved)
+        assert any(st["kind"] == "subgoal" for r in solved for st in r["steps"])
+
+
+def test_capsules_command_reports_the_cover(capsys):
+    from pathlib import Path
+
+    urdf = Path(__file__).parent / "data" / "ur10e_gripper" / "ur10e_gripper.urdf"
+    assert main(["capsules", "--urdf", str(urdf), "--states", "2000"]) == 0
+    out = capsys.readouterr().out
+    assert "gripper_left_finger_0" in out and "box" in out
+    r = json.loads(out.strip().splitlines()[-1])
+    assert r["states"] == 2000 and r["exact_collisions"] == 0
