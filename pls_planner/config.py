@@ -181,7 +181,7 @@ class SubgoalConfig:
 
     model_dir: str = param("models/pls_geo2", "The PLS model directory (a geometry model or a CVAE with its "
                                               "estimators); a relative path resolves against the package's share "
-                                              "directory.")
+                                              "directory. Loaded at start.", read_only=True)
     selection: str = param("total_time", "How a subgoal is chosen among the candidates whose t95 fits t_d "
                                             "(paper III-D; total_time: the least predicted time to the subgoal "
                                             "and on to the goal).",

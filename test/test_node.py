@@ -257,6 +257,9 @@ def test_parameter_validation():
     assert "minimum" in validate(specs, cur, {"node.cycle_period_s": -1.0})
     assert "expected a number" in validate(specs, cur, {"node.cycle_period_s": "fast"})
     assert "read-only" in validate(specs, cur, {"node.other_arm.base_pose": [0.0] * 7})
+    # the model is loaded at start only: a change at runtime is refused, not silently ignored
+    assert specs["pls.model_dir"].read_only and "read-only" in validate(specs, cur, {"pls.model_dir": "models/x"})
+    assert validate(specs, cur, {"pls.model_dir": "models/x"}, started=False) is None
     assert "zero norm" in validate(specs, cur, {"node.other_arm.base_pose": [0.0] * 7}, started=False)
     assert "planner" in validate(specs, cur, {"planning.planner": "prm"})
     assert "velocity_scale" in validate(specs, cur, {"trajectory.velocity_scale": 2.0})
@@ -739,7 +742,8 @@ def test_node_rejects_invalid_parameters(stack):
 
     for name, value, why in (("node.cycle_period_s", -1.0, ""), ("node.cycle_period_s", 50.0, ""),
                              ("planning.planner", "prm", "planner"), ("trajectory.velocity_scale", 1.5, "velocity_scale"),
-                             ("node.other_arm.base_pose", [0.0] * 7, "read-only"), ("node.max_plan_attempts", 0, "")):
+                             ("node.other_arm.base_pose", [0.0] * 7, "read-only"), ("node.max_plan_attempts", 0, ""),
+                             ("pls.model_dir", "models/pls_v0", "read-only")):
         r = set_(name, value)
         assert not r.successful, (name, value)
         assert r.reason and why in r.reason, r.reason
