@@ -10,9 +10,10 @@
   <maintainer email="pls-planner-maintainers@project.invalid">pls_planner project maintainers</maintainer>
   <license file="LICENSE">BSD-3-Clause</license>
 
-  <buildtool_depend>ament_python</buildtool_depend>
-
-  <!-- Run time (requirements/runtime.txt pins the pip versions the tests use). -->
+  <!-- Every key below resolves with rosdep on Ubuntu (Jazzy's rosdistro: test/test_rosdep.py checks
+       them against a pinned copy). An ament_python package needs no buildtool key.
+       Run time (requirements/runtime.txt pins the pip versions the tests use); on the robot PC,
+       rosdep's "-t exec" installs these alone, no test dependencies (docs/install.md). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
@@ -37,7 +38,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
-  <exec_depend>python3-threadpoolctl</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- pip only, no rosdep key: threadpoolctl (pip install -r requirements/runtime.txt). -->
 
   <!-- Tests, training and evaluation (requirements/training.txt, requirements/test.txt). pip only,
        no rosdep key: pyarrow, ray, onnx, onnxscript, pytest-rerunfailures. -->
@@ -48,7 +50,6 @@
   <test_depend>python3-scipy</test_depend>
   <test_depend>python3-matplotlib</test_depend>
   <test_depend>python3-tqdm</test_depend>
-  <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>python3-yourdfpy-pip</test_depend>
 
   <export>

@@ -11,7 +11,7 @@ import runpy
 import sys
 from pathlib import Path
 
-BLOCKED = ("torch", "onnx", "onnxscript", "pyarrow", "ray", "matplotlib", "scipy", "tqdm", "rosbags", "triton")
+BLOCKED = ("torch", "onnx", "onnxscript", "pyarrow", "ray", "matplotlib", "scipy", "tqdm", "triton")
 
 
 class _Blocker(importlib.abc.MetaPathFinder):

@@ -79,14 +79,15 @@ def test_the_installed_package_finds_its_share_directory(installed):
     assert Path(share) == installed / "share" / PACKAGE and Path(cfg).is_file()
 
 
-# each runtime requirement and the rosdep key(s) package.xml declares for it
+# each runtime requirement and the rosdep key(s) package.xml declares for it (none: pip only, no
+# rosdep key exists; test/test_rosdep.py checks every key resolves)
 ROSDEP_KEYS = {
     "ros-jazzy-rclpy": ["rclpy", "rcl_interfaces", "builtin_interfaces"],
     "ros-jazzy-common-interfaces": ["std_msgs", "sensor_msgs", "geometry_msgs", "trajectory_msgs",
                                     "visualization_msgs", "diagnostic_msgs"],
     "ompl": ["ompl"], "pin": ["pinocchio"], "coal": ["coal"], "ruckig": ["ruckig"],
     "numpy": ["python3-numpy"], "pyyaml": ["python3-yaml"], "onnxruntime": ["python3-onnxruntime-pip"],
-    "threadpoolctl": ["python3-threadpoolctl"],
+    "threadpoolctl": [], "rosbags": ["python3-rosbags-pip"],
 }
 
 

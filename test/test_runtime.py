@@ -160,3 +160,24 @@ def test_a_training_command_without_the_training_set_is_one_line_and_exit_2(tmp_
                timeout=60)
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
     assert out.returncode == 2 and len(lines) == 1 and "needs torch" in lines[0], out.stderr[-2000:]
+
+
+def test_pls_bag_version_and_plan_work_in_the_runtime_install(tmp_path):
+    """``pls bag replay`` plays a shipped bag and records what it plays into a new bag, which
+    reads back, in a process that cannot import the training set; ``pls --version`` and
+    ``pls plan --variant T-L-S-D`` too."""
+    out = tmp_path / "replayed"
+    r = _run(["-m", "pls_planner.cli", "bag", "replay", str(ROOT / "test" / "bags" / "two_arm"), "--rate", "4",
+              "--record-out", str(out)], tmp_path, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "RUNTIME_ONLY_LEAKS []" in r.stdout and "Traceback" not in r.stderr
+    from pls_planner.bagfile import read_bag
+
+    topics = set(read_bag(out)) if out.exists() else set()
+    assert "/joint_states" in topics, (topics, r.stderr[-2000:])
+    v = _run(["-m", "pls_planner.cli", "--version"], tmp_path, timeout=60)
+    assert v.returncode == 0 and v.stdout.startswith("pls_planner "), v.stderr[-1000:]
+    p = _run(["-m", "pls_planner.cli", "plan", str(ROOT / "data" / "problems" / "example.jsonl"), "--variant",
+              "T-L-S-D"], tmp_path, timeout=120)
+    assert p.returncode == 0 and '"planner": "PLS T-L-S-D"' in p.stdout, p.stderr[-2000:]
+    assert "RUNTIME_ONLY_LEAKS []" in p.stdout
