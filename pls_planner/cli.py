@@ -302,6 +302,19 @@ def _cmd_demo(args) -> int:
                 traj = time_parameterize(res.path, robot.velocity_limits, cfg.trajectory)
                 print(f"    trajectory: {len(traj.times_s)} points, {traj.duration_s:.2f} s, "
                       f"final velocity {abs(traj.velocities[-1]).max():.1e} rad/s")
+        if args.variant:
+            import numpy as np
+
+            from .learning.geometry_runtime import load_any
+            from .pls import PlsPlanner, Variant
+
+            v = Variant.parse(args.variant)
+            planner = PlsPlanner(robot, load_any(resolve_model_dir(cfg.pls.model_dir), robot), cfg)
+            r = planner.solve(prob, np.random.default_rng(0), v,
+                              ctx=planner.context(prob.scene, world))
+            print(f"{prob.id} [PLS {v.name}, {cfg.pls.model_dir}]: {'reached' if r.reached_goal else 'not reached'} "
+                  f"in {r.path_time_s * 1e3:.1f} ms ({r.inference_s * 1e3:.1f} ms inference), {len(r.steps)} step(s), "
+                  f"path {r.path_length_rad:.2f} rad")
     return 0
 
 
@@ -536,6 +549,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=_cmd_eval, argv=None)
 
     p = sub.add_parser("demo", help="plan the bundled example problem and print the result")
+    p.add_argument("--variant", type=variant_name, default="T-L-S-D",
+                   help="also roll PLS out with this variant and the model of pls.model_dir (default T-L-S-D)")
     add_config(p)
     p.set_defaults(fn=_cmd_demo)
 
