@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +51,8 @@ class CoverResult:
     exact_collisions: int  # free under the capsules, in collision under the real shapes (must be 0)
     exact_only_free: int  # in collision under the capsules, free under the real shapes (the cost)
     first_violation: tuple[float, ...] | None = None
+    capsule_us_per_state: float = 0.0  # one batched check of every state, capsules (wall clock)
+    exact_us_per_state: float = 0.0  # the same states under the real shapes
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -83,9 +86,14 @@ def configuration_cover(robot: Robot, scene: Scene = Scene(), cfg: CollisionConf
         b = hit_q[rng.integers(len(hit_q), size=near_contact_states)]
         near = _bisect_to_contact(caps, a, b, bisections)
     states = np.concatenate([qs, near])
-    caps_hit = np.concatenate([hit, caps.collisions_batch(near)]) if len(near) else hit
+    t0 = time.perf_counter()
+    caps_hit = caps.collisions_batch(states)
+    t1 = time.perf_counter()
     exact_hit = exact.collisions_batch(states)
+    t2 = time.perf_counter()
     bad = np.flatnonzero(~caps_hit & exact_hit)
+    n = max(1, len(states))
     return CoverResult(len(states), len(qs), len(near), int((~caps_hit).sum()), int(bad.size),
                        int((caps_hit & ~exact_hit).sum()),
-                       tuple(float(v) for v in states[bad[0]]) if bad.size else None)
+                       tuple(float(v) for v in states[bad[0]]) if bad.size else None,
+                       round((t1 - t0) / n * 1e6, 2), round((t2 - t1) / n * 1e6, 2))

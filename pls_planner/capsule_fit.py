@@ -114,15 +114,16 @@ def fit_points(points: np.ndarray, kind: str = "mesh") -> Capsule:
         radial = np.linalg.norm(local[:, :2] - c2, axis=1)
         t = local[:, 2]
         for f in _RADIUS_FACTORS:
-            radius = max(r0 * f, 1e-6) + _TOL
+            radius = max(r0 * f, float(radial.max()), 1e-6)
             reach = np.sqrt(np.maximum(radius ** 2 - radial ** 2, 0.0))
             lo, hi = float(np.min(t + reach)), float(np.max(t - reach))
             if lo > hi:  # a short blob: one point holds it; the radius grows to reach every vertex
                 mid = 0.5 * (lo + hi)
-                radius = float(np.sqrt(np.max(radial ** 2 + (t - mid) ** 2))) + _TOL
+                radius = float(np.sqrt(np.max(radial ** 2 + (t - mid) ** 2)))
                 lo = hi = mid
             centre_local = np.array([c2[0], c2[1], 0.5 * (lo + hi)])
-            cap = Capsule(pin.SE3(rot, centroid + rot @ centre_local), float(radius), float(hi - lo), kind)
+            # the farthest vertices lie on the surface: the tolerance puts them inside
+            cap = Capsule(pin.SE3(rot, centroid + rot @ centre_local), float(radius) + _TOL, float(hi - lo), kind)
             if best is None or cap.volume < best.volume:
                 best = cap
     return best

@@ -138,8 +138,12 @@ def _cmd_capsules(args) -> int:
     robot = robot_from_config(replace(cfg.robot, urdf_path=args.urdf or cfg.robot.urdf_path))
     for s in robot.segments:
         print(f"{s.name:28s} {s.link:24s} {s.kind:9s} {s.source:9s} radius {s.radius:.4f} m, length {s.length:.4f} m")
-    print(f"vertex cover: the farthest vertex lies {vertex_cover(robot) * 1e3:+.6f} mm outside its capsule "
-          "(<= 0: covered)")
+    worst = vertex_cover(robot)
+    if worst == -float("inf"):
+        print("vertex cover: no mesh or box elements (cylinders and spheres are covered by construction)")
+    else:
+        print(f"vertex cover: every mesh and box vertex lies inside its capsule (by {-worst:.1e} m at least)"
+              if worst < 0 else f"vertex cover: a vertex lies {worst:.1e} m OUTSIDE its capsule")
     if args.states:
         scene = Scene()
         if args.problems:

@@ -71,7 +71,7 @@ def test_mesh_capsules_are_tight_and_inside_the_shipped_ones(mesh_robot, robot):
 
 
 def test_every_vertex_lies_inside_its_capsule(mesh_robot):
-    assert vertex_cover(mesh_robot) <= 1e-9
+    assert vertex_cover(mesh_robot) < 0
 
 
 def test_loads_as_text_with_package_dirs_and_relative_paths(robot):
