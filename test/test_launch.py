@@ -187,3 +187,21 @@ def test_a_params_file_keeps_its_values_unless_an_argument_is_given(monkeypatch,
     assert got["node.other_arm.joint_states_topic"] == "/left/joint_states"
     with pytest.raises(ValueError, match="other_arm_enabled"):
         launch.run(monkeypatch, params_file=str(cell), other_arm_enabled="maybe")
+
+
+def test_the_my_cell_recipe_of_the_docs_reaches_the_node(monkeypatch, tmp_path):
+    import re
+
+    from pls_planner.replan.settings import all_specs
+
+    text = (ROOT / "docs" / "ur-driver.md").read_text()
+    blocks = [b for b in re.findall(r"```yaml\n(.*?)```", text, re.S) if "base_pose" in b]
+    assert len(blocks) == 1
+    cell = tmp_path / "my_cell.yaml"
+    cell.write_text(blocks[0])
+    launch = _Launch()
+    _declared, node = launch.run(monkeypatch, params_file=str(cell))
+    got = launch.effective(node)
+    assert set(got) <= {s.name for s in all_specs()}, set(got) - {s.name for s in all_specs()}
+    assert got["robot.tf_prefix"] == "ur_" and got["node.other_arm.joint_states_topic"] == "/other/joint_states"
+    assert got["node.other_arm.base_pose"] == [1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
