@@ -133,3 +133,55 @@ def test_the_cover_check_can_fail(mesh_robot):
     assert vertex_cover(r) > 0.01
     res = configuration_cover(r, scene, random_states=4000, near_contact_states=4000, seed=2)
     assert res.exact_collisions > 0
+
+
+def test_a_tool_attached_mid_segment_is_checked_at_once():
+    """Without ROS, on a fake clock: a segment runs past a small box; a rod attached sideways to
+    tool0 now would hit the box halfway along it. The next cycle re-checks the running segment against the
+    static scene with the rod and holds."""
+    import pls_msgs_py as pm
+    from pls_planner.config import load_config
+    from pls_planner.replan.cycle import PlannerCore
+    from pls_planner.replan.inputs import Arm
+    from pls_planner.replan.settings import NodeSettings
+    from pls_planner.robot import UR_JOINTS
+    from pls_planner.scene import Obstacle
+    from pls_planner.sim import scenario as sc
+
+    cfg = load_config()
+    f = pm.as_factory(None)
+    clock = [100.0]
+    robot = Robot()
+    s45 = float(np.sqrt(0.5))
+    rod = parse_attached("t", {"name": "rod", "link": "tool0", "type": "cylinder", "radius": 0.02, "length": 0.4,
+                               "pose": [0.2, 0, 0.05, 0, s45, 0, s45]})  # sideways, along tool0's x
+    # a box 0.3 m sideways of tool0 where the straight segment is halfway
+    q_mid = 0.5 * (np.asarray(sc.G_START) + np.asarray(sc.G_GOAL))
+    centre = (robot.fk(q_mid, "tool0") @ [0.3, 0, 0.05, 1])[:3]
+    box = Obstacle("box", (*centre, 0, 0, 0, 1), size=(0.08, 0.08, 0.08))
+    with_rod = CollisionWorld(Robot(attached=[rod]), Scene((sc.TABLE, box)), cfg.collision)
+    assert not with_rod.is_valid(q_mid) and with_rod.is_valid(np.asarray(sc.G_START))
+
+    def feed(q, n=5):
+        for _ in range(n):
+            clock[0] += 0.01
+            pm.deliver_joint_state(core, Arm.OWN, pm.joint_state(f, UR_JOINTS, q, stamp_s=clock[0]))
+            pm.deliver_joint_state(core, Arm.OTHER, pm.joint_state(f, sc.OTHER_JOINTS, sc.P_RIGHT, stamp_s=clock[0]))
+
+    core = PlannerCore(robot, cfg, NodeSettings(fallback_rrtconnect=True, seed=1), (sc.TABLE, box),
+                       clock=lambda: clock[0])
+    sent = []
+    feed(sc.G_START)
+    core.set_goal_q(sc.G_GOAL)
+    core.cycle(sent.append)
+    assert [c.kind for c in sent] == ["trajectory"], core.stats
+    positions = np.asarray(sent[0].trajectory.positions)
+    assert with_rod.collisions_batch(positions).any()  # the rod would hit the box on this segment
+    feed(positions[0], n=2)
+    out = core.cycle(sent.append)  # without the rod: the segment goes on
+    assert [c.kind for c in sent] == ["trajectory"], out.message
+    core.set_attached_objects([rod])
+    feed(positions[0], n=2)
+    out = core.cycle(sent.append)
+    assert [c.kind for c in sent][:2] == ["trajectory", "hold"], out.message
+    assert "hold and replan" in out.message or "collision" in out.message, out.message

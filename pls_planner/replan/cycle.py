@@ -93,6 +93,7 @@ class PlannerCore:
         # jumps of the clock (sim time): forward ones only where the node says the clock can jump
         self.jumps = ClockJumps(self.own, self.other, self.faults)
         self.segment: ActiveSegment | None = None
+        self.recheck_segment = False  # the robot's geometry changed: re-check the running segment in full
         self.last_step: Step | None = None
         self.rest_states: deque[np.ndarray] = deque(maxlen=4)  # where segments started from rest
         self.allow_direct = True  # False after a PLS step planned straight to the goal and failed
@@ -146,6 +147,7 @@ class PlannerCore:
         them. Raises ConfigError (unknown link, duplicate name); nothing changes then."""
         self.robot.set_attached(objects)
         self.worlds.robot_changed()
+        self.recheck_segment = True  # the running segment against the static scene too, next cycle
 
     # -- inputs (any thread), converted from messages by the node ----------------------------------
     def input_joints(self, arm: Arm) -> tuple[tuple[str, ...], str, str]:

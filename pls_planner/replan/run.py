@@ -267,9 +267,10 @@ class CycleRun:
         seg = self.core.segment
         need_plan = preempt or seg is None
         if seg is not None and not seg.is_hold and not preempt:
-            # checked against the static scene when it was published: only the other arm changes;
-            # on the controller's (speed-scaled) timeline
-            chk = self.check_params().check(self.core.world, seg.trajectory, seg.start_s, now, pred, check_static=False)
+            # checked against the static scene when it was published: only the other arm changes
+            # (unless the robot's geometry changed since); on the controller's (speed-scaled) timeline
+            full, self.core.recheck_segment = self.core.recheck_segment, False
+            chk = self.check_params().check(self.core.world, seg.trajectory, seg.start_s, now, pred, check_static=full)
             out.values["segment_check_states"] = chk.states
             tau = self.core.progress(seg, now)
             out.values["speed_scaling"] = self.core.scaling.factor()
