@@ -22,7 +22,7 @@ log = logging.getLogger("pls")
 
 def _cmd_check(args) -> int:
     from .collision import CollisionWorld, validate_problem
-    from .robot import Robot, robot_from_config
+    from .robot import robot_from_config
     from .scene import RecordError, iter_problems
 
     cfg = load_config(args.config)
@@ -42,7 +42,7 @@ def _cmd_check(args) -> int:
 def _cmd_plan(args) -> int:
     from .collision import CollisionWorld, validate_problem
     from .planning import plan
-    from .robot import Robot, robot_from_config
+    from .robot import robot_from_config
     from .scene import RecordError, iter_problems
 
     cfg = load_config(args.config)
@@ -130,9 +130,8 @@ def _variant_planner(args, cfg, robot, v):
 def _cmd_capsules(args) -> int:
     """``pls capsules``: the robot's fitted capsules, and how well they cover its geometry."""
     from .capsule_check import configuration_cover, vertex_cover
-    from .collision import CollisionWorld
     from .robot import robot_from_config
-    from .scene import load_problems, Scene
+    from .scene import Scene, load_problems
 
     cfg = load_config(args.config)
     robot = robot_from_config(replace(cfg.robot, urdf_path=args.urdf or cfg.robot.urdf_path))
@@ -288,7 +287,7 @@ def _cmd_demo(args) -> int:
     """Plan the bundled example problem and print the result (until the node demo exists)."""
     from .collision import CollisionWorld
     from .planning import plan
-    from .robot import Robot, robot_from_config
+    from .robot import robot_from_config
     from .scene import load_problems
     from .trajectory import time_parameterize
 
@@ -326,7 +325,7 @@ def _cmd_train(args) -> int:
     """Train the PLS CVAE and estimators (pls_planner.learning.training.train) into a model directory."""
     from .learning.config import load_learning_config
     from .learning.training.train import format_metrics, train
-    from .robot import Robot, robot_from_config
+    from .robot import robot_from_config
 
     lcfg = load_learning_config(args.learning_config, _set_overrides(args.set))
     cfg = load_config(args.config)
@@ -350,11 +349,10 @@ def _cmd_models(args) -> int:
         return 0
     from .learning.training.candidates import evaluate_candidates, format_candidates
     from .learning.inference import SubgoalModel
-    from .robot import Robot, robot_from_config
+    from .robot import robot_from_config
 
     if args.what == "train-geometry":
         from .learning.training.train_geometry import run
-        from .robot import Robot, robot_from_config
 
         cfg = load_config(args.config)
         r = run(args.data, args.out, robot_from_config(cfg.robot),
