@@ -185,3 +185,43 @@ def test_a_tool_attached_mid_segment_is_checked_at_once():
     out = core.cycle(sent.append)
     assert [c.kind for c in sent][:2] == ["trajectory", "hold"], out.message
     assert "hold and replan" in out.message or "collision" in out.message, out.message
+
+
+def test_a_prefixed_description_is_taken_as_it_is(robot):
+    from pls_planner.robot import prefixed_urdf
+
+    text = prefixed_urdf(MESH_URDF.read_text(), "ur_")  # as robot_state_publisher publishes it with tf_prefix ur_
+    r = Robot(urdf_xml=text, tf_prefix="ur_", package_dirs=[str(DATA.parent)])
+    assert r.joint_names == tuple("ur_" + j for j in robot.joint_names) and r.base_frame == "ur_base_link"
+    assert r.frame_id("gripper_tcp") == r.frame_id("ur_gripper_tcp")
+    plain = Robot(MESH_URDF, tf_prefix="ur_")  # an unprefixed file gets the prefix
+    assert plain.joint_names == r.joint_names
+
+
+def test_attached_markers_apply_add_delete_and_refuse_bad_ones():
+    from types import SimpleNamespace as NS
+
+    from pls_msgs_py.attached import AttachedMarkers
+
+    def marker(mid, mtype=1, action=0, scale=(0.1, 0.1, 0.1), frame="tool0", z=0.0, w=1.0):
+        return NS(ns="t", id=mid, type=mtype, action=action, header=NS(frame_id=frame),
+                  pose=NS(position=NS(x=0.0, y=0.0, z=z), orientation=NS(x=0.0, y=0.0, z=0.0, w=w)),
+                  scale=NS(x=scale[0], y=scale[1], z=scale[2]))
+
+    m = AttachedMarkers()
+    refused = m.apply(NS(markers=[marker(1), marker(2, mtype=2, scale=(0.2, 0.2, 0.2)),
+                                  marker(3, mtype=3, scale=(0.04, 0.04, 0.3)), marker(4, mtype=9),
+                                  marker(5, z=float("nan")), marker(6, scale=(0.1, 0.0, 0.1)), marker(7, frame=""),
+                                  marker(8, w=0.0)]))
+    assert sorted(m.objects) == [("t", 1), ("t", 2), ("t", 3)]
+    assert m.objects[("t", 2)].shape.radius == pytest.approx(0.1)
+    assert m.objects[("t", 3)].shape.length == pytest.approx(0.3)
+    assert len(refused) == 5 and "not CUBE" in refused[0] and "finite" in refused[1] and "positive" in refused[2]
+    m.apply(NS(markers=[marker(1, action=2)]))
+    assert sorted(m.objects) == [("t", 2), ("t", 3)]
+    m.apply(NS(markers=[marker(0, action=3)]))
+    assert not m.objects
+    # each is a valid attached object of the robot
+    m.apply(NS(markers=[marker(1), marker(3, mtype=3, scale=(0.04, 0.04, 0.3))]))
+    r = Robot(attached=list(m.objects.values()))
+    assert [s.source for s in r.segments].count("attached") == 2
