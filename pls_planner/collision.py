@@ -93,8 +93,15 @@ def _always_in_contact(robot: Robot, capsules: bool, samples: int, seed: int) ->
         return hit_cache
     model = robot.model
     gm = robot_geometry_model(robot, capsules)
+    n_arm = len(robot.arm_segments)
+    known: tuple[tuple[int, int], ...] = ()
+    only_new = gm.ngeoms > n_arm  # attached objects: the arm's own pairs as without them, only theirs sampled
+    if only_new:
+        arm = robot.copy()
+        arm.segments = robot.arm_segments
+        known = _always_in_contact(arm, capsules, samples, seed)
     pairs = [(i, j) for i in range(gm.ngeoms) for j in range(i + 1, gm.ngeoms)
-             if gm.geometryObjects[i].parentJoint != gm.geometryObjects[j].parentJoint]
+             if gm.geometryObjects[i].parentJoint != gm.geometryObjects[j].parentJoint and (not only_new or j >= n_arm)]
     for i, j in pairs:
         gm.addCollisionPair(pin.CollisionPair(i, j))
     data, gdata = model.createData(), gm.createData()
@@ -107,7 +114,7 @@ def _always_in_contact(robot: Robot, capsules: bool, samples: int, seed: int) ->
         always &= hit
         if not always.any():
             break
-    out = tuple(p for p, a in zip(pairs, always) if a)
+    out = tuple(sorted(known + tuple(p for p, a in zip(pairs, always) if a)))
     if len(_CONTACT_CACHE) > 16:
         _CONTACT_CACHE.clear()
     _CONTACT_CACHE[key] = out
