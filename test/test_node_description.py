@@ -73,9 +73,17 @@ class Cell:
                                 env, logs / "pls_planner.log")
         self.driver = NodeProcess(console_script("pls_sim", ["pls_planner.ros.sim", "driver"])
                                   + ["--ros-args", "-p", f"initial_positions:={start}"], env, logs / "ur_sim.log")
-        assert ros.wait_for(lambda: "waiting up to 60.0 s for the robot description" in self.node.output(), 60.0), \
-            self.node.output()[-3000:]
+        try:
+            assert ros.wait_for(lambda: "waiting up to 60.0 s for the robot description" in self.node.output(), 60.0), \
+                self.node.output()[-3000:]
+        except BaseException:
+            self.stop()
+            raise
         self.description_pub.publish(String(data=URDF.read_text()))
+
+    def stop(self) -> None:
+        self.node.stop()
+        self.driver.stop()
 
     def q(self):
         m = self.states.last()
@@ -109,8 +117,7 @@ def cell(tmp_path_factory):
                 c.node.output()[-3000:]
             yield c
         finally:
-            c.node.stop()
-            c.driver.stop()
+            c.stop()
     text = (logs / "pls_planner.log").read_text()
     assert "planning cycle crashed" not in text and "Traceback" not in text, text[-3000:]
 
