@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from .errors import ModelFileError
 
-__all__ = ["Capsule", "fit_geometry", "fit_points", "geometry_vertices", "point_segment_distances"]
+__all__ = ["Capsule", "fit_geometry", "fit_points", "frame_with_z", "geometry_vertices", "point_segment_distances"]
 
 _RADIUS_FACTORS = (1.0, 1.03, 1.07, 1.12, 1.2, 1.3, 1.45, 1.65, 1.9, 2.3, 3.0)
 _TOL = 1e-9  # [m] added to every fitted radius: vertices on the surface stay inside
@@ -88,7 +88,7 @@ def _min_circle(pts: np.ndarray) -> tuple[np.ndarray, float]:
     return c, r
 
 
-def _frame_with_z(axis: np.ndarray) -> np.ndarray:
+def frame_with_z(axis: np.ndarray) -> np.ndarray:
     """A rotation matrix whose third column is ``axis`` (unit)."""
     z = axis / np.linalg.norm(axis)
     helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -108,7 +108,7 @@ def fit_points(points: np.ndarray, kind: str = "mesh") -> Capsule:
     axes = list(vt) + [np.eye(3)[i] for i in range(3)]
     best: Capsule | None = None
     for axis in axes:
-        rot = _frame_with_z(np.asarray(axis, dtype=float))
+        rot = frame_with_z(np.asarray(axis, dtype=float))
         local = centred @ rot  # (N, 3) coordinates along x, y (across) and z (along)
         c2, r0 = _min_circle(local[:, :2]) if len(pts) > 1 else (np.zeros(2), 0.0)
         radial = np.linalg.norm(local[:, :2] - c2, axis=1)

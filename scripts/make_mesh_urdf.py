@@ -25,7 +25,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import make_urdf as mu  # noqa: E402  (the shipped arm's kinematics and segments)
+from pls_planner.capsule_fit import frame_with_z  # noqa: E402
 
 SIDES = 12
 OUT = Path(__file__).resolve().parent.parent / "test" / "data" / "ur10e_gripper"
@@ -37,19 +39,11 @@ FINGER_OPEN_Y = 0.035  # finger centre off the gripper axis when open
 TCP_Z = BODY_LENGTH + 0.06
 
 
-def _rot_z_to(u: np.ndarray) -> np.ndarray:
-    z = u / np.linalg.norm(u)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
-
-
 def domed_prism(p0, p1, radius: float, sides: int = SIDES) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
     """Vertices (N, 3) and triangles of a convex prism inside the capsule over [p0, p1]."""
     p0, p1 = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
     length = float(np.linalg.norm(p1 - p0))
-    rot = _rot_z_to(p1 - p0)
+    rot = frame_with_z(p1 - p0)
     mid = 0.5 * (p0 + p1)
     rings = [(-length / 2 - 0.6 * radius, 0.75 * radius), (-length / 2, 0.97 * radius),
              (length / 2, 0.97 * radius), (length / 2 + 0.6 * radius, 0.75 * radius)]
