@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-from .errors import ProblemError
+from .errors import ConfigError, ProblemError
 
 OBSTACLE_TYPES = ("box", "sphere", "cylinder", "capsule")
 IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
@@ -232,3 +232,37 @@ def write_problems(path: str | Path, problems: Iterable[Problem]) -> None:
     with Path(path).open("w", encoding="utf-8") as fh:
         for prob in problems:
             fh.write(json.dumps(prob.to_json(), separators=(",", ":")) + "\n")
+
+
+@dataclass(frozen=True)
+class AttachedObject:
+    """A tool or payload fixed on a link of the arm: ``shape`` (an :class:`Obstacle`: box,
+    sphere, cylinder or capsule) with its pose in the frame of ``link`` (tool0, a gripper link...)."""
+
+    name: str
+    link: str
+    shape: Obstacle
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "link": self.link, **self.shape.to_json()}
+
+
+def parse_attached(where: str, text_or_dict) -> AttachedObject:
+    """One attached object from its JSON text (or dict): ``{"name": "gripper_box", "link":
+    "tool0", "type": "box", "size": [sx, sy, sz], "pose": [x, y, z, qx, qy, qz, qw]}`` (the
+    obstacle format of :mod:`pls_planner.scene`, pose in the link's frame). Raises ConfigError."""
+    try:
+        d = json.loads(text_or_dict) if isinstance(text_or_dict, str) else text_or_dict
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{where}: not JSON: {exc}") from exc
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a JSON object")
+    link = d.get("link")
+    if not isinstance(link, str) or not link:
+        raise ConfigError(f"{where}.link: expected a link name, got {link!r}")
+    try:
+        shape = parse_obstacle("attached", where, d)
+    except ProblemError as exc:
+        raise ConfigError(str(exc)) from exc
+    name = d.get("name", "")
+    return AttachedObject(str(name) if name else f"attached_{shape.type}", link, shape)
