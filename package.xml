@@ -38,6 +38,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-threadpoolctl</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
 
   <!-- Tests, training and evaluation (requirements/training.txt, requirements/test.txt). pip only,
        no rosdep key: pyarrow, ray, onnx, onnxscript, pytest-rerunfailures. -->

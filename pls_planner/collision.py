@@ -9,6 +9,12 @@ Pairs checked:
   where they can really touch (a fully folded elbow), which is stricter than skipping them.
 - robot vs static obstacles (the mounted base excluded unless ``base_vs_obstacles``), and robot
   vs every primitive of every other arm, with ``padding_m`` as coal's security margin.
+
+Backends (``collision.backend``): ``coal`` checks through pinocchio's broad phase and coal;
+``compiled`` checks the same capsules, pairs and margins in numba kernels
+(:mod:`pls_planner.collision_compiled`), a whole edge in one call. coal stays the reference:
+diagnostics (:meth:`CollisionWorld.colliding_pairs`, :meth:`CollisionWorld.clearance`,
+:meth:`CollisionWorld.is_valid_exhaustive`) always use it.
 """
 
 from __future__ import annotations
@@ -180,8 +186,20 @@ class CollisionWorld:
         self.geom_data.setSecurityMargins(gm, margins, True, True)
         self._manager: pin.TreeBroadPhaseManager_DynamicAABBTreeCollisionManager | None = None
         self._pool: pin.TreeBroadPhaseManagerPool_DynamicAABBTreeCollisionManager | None = None
+        self._fast = None
+        if cfg.backend == "compiled":
+            from .collision_compiled import CompiledChecker
+
+            # capsules are checked as capsules; with use_capsules off that is stricter than coal's cylinders
+            self._fast = CompiledChecker(robot, scene, padding_m=cfg.padding_m, other_padding_m=self.other_padding_m,
+                                         self_padding_m=cfg.self_padding_m, self_pairs=self_pairs,
+                                         mounted=() if cfg.base_vs_obstacles else sorted(base_ids))
         for a_idx, arm in enumerate(scene.other_arms):
             self._place_other(a_idx, np.asarray(arm.q, dtype=float))
+
+    @property
+    def backend(self) -> str:
+        return "compiled" if self._fast is not None else "coal"
 
     # -- scene updates ----------------------------------------------------------------------
     def _place_other(self, index: int, q: np.ndarray) -> None:
@@ -192,6 +210,8 @@ class CollisionWorld:
             self.geom_model.geometryObjects[gid].placement = base * poses[s.joint_id] * s.placement
         self._manager = None  # broad-phase structures are rebuilt lazily for the new placements
         self._pool = None
+        if self._fast is not None:
+            self._fast.place_other(index, q)
 
     def set_other_arm_q(self, index: int, q: Sequence[float]) -> None:
         """Move other arm ``index`` to configuration ``q`` (6,) [rad]."""
@@ -218,6 +238,8 @@ class CollisionWorld:
         """True when ``q`` (6,) is in collision (broad phase, stops at the first pair); no
         limit check (the planner samples inside its bounds). Counts one check."""
         self.counter.states += 1
+        if self._fast is not None:
+            return self._fast.collides(np.asarray(q, dtype=float))
         if self._manager is None:
             self._manager = pin.TreeBroadPhaseManager_DynamicAABBTreeCollisionManager(
                 self.model, self.geom_model, self.geom_data)
@@ -249,6 +271,10 @@ class CollisionWorld:
             raise ShapeError(f"expected (B, {NDOF}) configurations, got shape {qs.shape}")
         if len(qs) == 0:
             return np.zeros(0, dtype=bool)
+        if self._fast is not None:
+            res, n = self._fast.collisions(qs, stop_at_first)
+            self.counter.states += n
+            return res
         res = np.asarray(pin.computeCollisionsInParallel(self.batch_threads, self._ensure_pool(),
                                                          np.asfortranarray(qs.T), True, stop_at_first), dtype=bool)
         if stop_at_first and res.any():
@@ -275,10 +301,25 @@ class CollisionWorld:
     def motion_valid(self, q0: np.ndarray, q1: np.ndarray, resolution_rad: float) -> bool:
         """True when every state on the edge q0 -> q1 (start excluded) is valid. Batched."""
         self.counter.motions += 1
+        if self._fast is not None:
+            ok, n = self._fast.motion(np.asarray(q0, dtype=float), np.asarray(q1, dtype=float), resolution_rad)
+            self.counter.states += n
+            return ok
         states = self.motion_states(q0, q1, resolution_rad)
         if not (self.robot.within_limits(states[0]) and self.robot.within_limits(q1)):
             return False
         return not self.collisions_batch(states, stop_at_first=True).any()
+
+    def skip_vertices_compiled(self, path: np.ndarray, resolution_rad: float) -> np.ndarray | None:
+        """Compiled backend: the indices of ``path`` (N, 6) that greedy vertex skipping keeps
+        (:func:`pls_planner.planning.skip_vertices`), every edge check in one compiled pass;
+        counts its checks. None with the coal backend."""
+        if self._fast is None:
+            return None
+        keep, checks, motions = self._fast.skip_vertices(np.asarray(path, dtype=float), resolution_rad)
+        self.counter.states += checks
+        self.counter.motions += motions
+        return keep
 
     def path_valid(self, path: np.ndarray, resolution_rad: float) -> bool:
         """Every state and edge of ``path`` (N, 6)."""

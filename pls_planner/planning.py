@@ -103,20 +103,41 @@ def planning_bounds(world: CollisionWorld, start: np.ndarray, goal: np.ndarray,
     return world.robot.lower.copy(), world.robot.upper.copy()
 
 
+def _read_state(st, buf: np.ndarray) -> np.ndarray:
+    """Copy an OMPL state's 6 values into ``buf`` (explicit indexing: the cheapest way through
+    the bindings)."""
+    buf[0] = st[0]
+    buf[1] = st[1]
+    buf[2] = st[2]
+    buf[3] = st[3]
+    buf[4] = st[4]
+    buf[5] = st[5]
+    return buf
+
+
+def _validity_checker(world: CollisionWorld):
+    """OMPL state validity: sampled states lie inside the bounds (within the limits), so
+    collision only."""
+    buf = np.empty(NDOF)
+    collides = world.collides
+    return lambda st: not collides(_read_state(st, buf))
+
+
 class _BatchMotionValidator(ob.MotionValidator):
     """Checks an edge by interpolating it at the world's resolution and testing all its
-    states in one pooled call (start state excluded, as OMPL's discrete validator does)."""
+    states in one call (pooled with coal, one compiled call with the compiled backend; start
+    state excluded, as OMPL's discrete validator does)."""
 
     def __init__(self, si, world: CollisionWorld, resolution_rad: float):
         super().__init__(si)
         self.world = world
         self.resolution_rad = resolution_rad
+        self._a = np.empty(NDOF)
+        self._b = np.empty(NDOF)
 
     def checkMotion(self, s1, s2, *args):  # noqa: N802 - OMPL's name
         try:
-            a = np.fromiter((s1[i] for i in range(NDOF)), dtype=float, count=NDOF)
-            b = np.fromiter((s2[i] for i in range(NDOF)), dtype=float, count=NDOF)
-            return self.world.motion_valid(a, b, self.resolution_rad)
+            return self.world.motion_valid(_read_state(s1, self._a), _read_state(s2, self._b), self.resolution_rad)
         except Exception:  # noqa: BLE001 - an exception must not cross into OMPL's C++
             log.exception("motion check failed; treating the edge as invalid")
             return False
@@ -178,9 +199,7 @@ def plan(world: CollisionWorld, start: Sequence[float], goal: Sequence[float],
         rb.setHigh(j, high)
     space.setBounds(rb)
     si = ob.SpaceInformation(space)
-    # sampled states lie inside the bounds (within the limits): collision only
-    si.setStateValidityChecker(lambda st: not world.collides(
-        np.fromiter((st[i] for i in range(NDOF)), dtype=float, count=NDOF)))
+    si.setStateValidityChecker(_validity_checker(world))
     validator = _BatchMotionValidator(si, world, cfg.resolution_rad)
     si.setMotionValidator(validator)
     si.setup()
@@ -219,6 +238,9 @@ def skip_vertices(world: CollisionWorld, path: np.ndarray, resolution_rad: float
     path = np.asarray(path, dtype=float)
     if len(path) <= 2:
         return path
+    keep = world.skip_vertices_compiled(path, resolution_rad)
+    if keep is not None:
+        return path[keep]
     out = [path[0]]
     i = 0
     while i < len(path) - 1:
