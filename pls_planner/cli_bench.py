@@ -21,10 +21,43 @@ def _cmd_bench_collision(args) -> int:
     """``pls bench collision``: state checks per second (pls_planner/bench.py)."""
     from .offline import bench
 
-    r = bench.bench_collision(load_config(args.config), n_states=args.states)
+    cfg = load_config(args.config)
+    backends = _backends(args.backend) if args.backend else [cfg.collision.backend]
+    r = bench.bench_collision(cfg, n_states=args.states, backends=backends)
     print(bench.format_collision(r))
+    if args.oracle_states:
+        r["oracle"] = _oracle(cfg, args.oracle_states, args.oracle_sets)
     write_json(args.json, r)
-    return 0
+    return 0 if not any(v["misses"] for v in r.get("oracle", {}).values()) else 1
+
+
+def _backends(text: str) -> list[str]:
+    names = [b.strip() for b in text.split(",") if b.strip()]
+    bad = [b for b in names if b not in ("compiled", "coal")]
+    if bad or not names:
+        raise SystemExit(f"--backend(s): expected compiled and/or coal, got {text!r}")
+    return names
+
+
+def _oracle(cfg, states: int, sets: str) -> dict:
+    """The compiled checker against coal on ``states`` states per scene family and per problem
+    set (half uniform, half near a boundary); prints the table, returns the figures."""
+    from .offline import collision_oracle as co
+    from .robot import Robot
+    from .scene import load_problems
+
+    robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
+    rows = {}
+    for fam, tally in co.oracle_families(robot, cfg.collision, states).items():
+        rows[fam] = tally.to_json()
+    for name in [s for s in sets.split(",") if s]:
+        path = Path(name)
+        if not path.is_file():
+            path = share_dir() / "data" / "problems" / f"{name}.jsonl"
+        problems, _ = load_problems(path)
+        rows[path.stem] = co.oracle_problems(robot, cfg.collision, problems, states).to_json()
+    print(co.format_oracle(rows))
+    return rows
 
 
 def _cmd_bench_plan(args) -> int:
@@ -38,7 +71,11 @@ def _cmd_bench_plan(args) -> int:
         log.error("%s", e)
     if args.limit:
         problems = problems[: args.limit]
-    r = bench.bench_plan(problems, cfg, runs=args.runs)
+    backends = _backends(args.backends) if args.backends else None
+    modes = {"both": bench.PLAN_MODES, "shaped": ("range_shaped",), "full": ("full_range",)}[args.modes]
+    if args.time_limit_s:
+        cfg = replace(cfg, planning=replace(cfg.planning, time_limit_s=args.time_limit_s))
+    r = bench.bench_plan(problems, cfg, runs=args.runs, backends=backends, modes=modes)
     print(bench.format_plan(r))
     write_json(args.json, r)
     return 0 if r["problems"] else 1
@@ -136,11 +173,25 @@ def add_bench(sub) -> None:
 
     p = bench("collision", _cmd_bench_collision, "collision checks per second: broad phase vs every pair, single vs batch")
     p.add_argument("--states", type=COUNT, default=20000, help="random states checked (20000)")
+    p.add_argument("--backend", help="collision backends side by side, comma-separated: compiled,coal "
+                                     "(default: collision.backend of the config)")
+    p.add_argument("--oracle-states", type=COUNT0, default=0,
+                   help="also compare the compiled checker with coal on N states per scene family and per "
+                        "problem set (0: no comparison); exit status 1 on any state free under it that coal "
+                        "calls colliding")
+    p.add_argument("--oracle-sets", default="hard40_shaped,detour_heldout30",
+                   help="problem sets of the comparison: names in data/problems or files (comma-separated)")
 
     p = bench("plan", _cmd_bench_plan, "RRTConnect on a problem file, with and without range shaping")
     p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "cluttered50.jsonl"))
     p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
     p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+    p.add_argument("--backends", help="collision backends in one interleaved run, comma-separated: "
+                                      "compiled,coal (default: collision.backend of the config)")
+    p.add_argument("--modes", choices=["both", "shaped", "full"], default="both",
+                   help="range-shaped, full-range or both (both)")
+    p.add_argument("--time-limit-s", type=positive_float, default=None, help="budget of each plan "
+                                                                             "(default planning.time_limit_s)")
 
     p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
     p.add_argument("--model", help="model directory (default models/pls_v0)")

@@ -42,13 +42,15 @@ def near_contact_states(collides, rng: np.random.Generator, n: int, lower: np.nd
     uniform states, one free and one colliding, bisected ``steps`` times; both ends of each
     bracket, plus the bracket's middle moved by up to ``jitter_rad`` per joint."""
     out, have = [], 0
-    while have < n:
+    for _ in range(50):
+        if have >= n:
+            break
         m = max(64, n)
         a = rng.uniform(lower, upper, (m, len(lower)))
         b = rng.uniform(lower, upper, (m, len(lower)))
         ca, cb = collides(a), collides(b)
         k = ca != cb
-        if not k.any():
+        if not k.any():  # every state on one side (say, a self padding that no state clears)
             continue
         lo = np.where(ca[k, None], b[k], a[k])  # free end
         hi = np.where(ca[k, None], a[k], b[k])  # colliding end
@@ -61,7 +63,7 @@ def near_contact_states(collides, rng: np.random.Generator, n: int, lower: np.nd
         pts = np.concatenate([lo, hi, np.clip(mid, lower, upper)])
         out.append(pts)
         have += len(pts)
-    return np.concatenate(out)[:n]
+    return np.concatenate(out)[:n] if out else np.zeros((0, len(lower)))
 
 
 @dataclass
