@@ -168,6 +168,37 @@ def segbox2(F, o, ax, ay, az, bx, by, bz, hx, hy, hz, bps):
 
 
 @njit(cache=True, nogil=True)
+def slab_overlap(F, o, ax, ay, az, bx, by, bz, hx, hy, hz, th):
+    """True when segment a-b (world) meets the box of F[o:o+12] (rotation, centre) with half
+    extents h grown by ``th`` on every side: a box that holds the rounded box (the set within
+    ``th`` of the box), so False proves the capsule test free."""
+    ux, uy, uz = ax - F[o + 9], ay - F[o + 10], az - F[o + 11]
+    vx, vy, vz = bx - ax, by - ay, bz - az
+    t0 = 0.0
+    t1 = 1.0
+    for k in range(3):
+        p = F[o + k] * ux + F[o + 3 + k] * uy + F[o + 6 + k] * uz
+        d = F[o + k] * vx + F[o + 3 + k] * vy + F[o + 6 + k] * vz
+        h = (hx if k == 0 else (hy if k == 1 else hz)) + th
+        if abs(d) < 1e-15:
+            if p > h or p < -h:
+                return False
+            continue
+        inv = 1.0 / d
+        ta = (-h - p) * inv
+        tb = (h - p) * inv
+        if ta > tb:
+            ta, tb = tb, ta
+        if ta > t0:
+            t0 = ta
+        if tb < t1:
+            t1 = tb
+        if t0 > t1:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _rot_axis(ux, uy, uz, th, out):
     c = math.cos(th)
     s = math.sin(th)
@@ -301,13 +332,11 @@ def collides_points(P, F, I, T):
         for k in range(NB):
             o = bx + BOX_STRIDE * k
             th = r + F[o + 15] + eps
-            # cull: the distance from the capsule's middle to the box exceeds its half length + threshold
-            ux, uy, uz = mx - F[o + 9], my - F[o + 10], mz - F[o + 11]
-            lim = hl + th
-            e0 = _axis_term(F[o] * ux + F[o + 3] * uy + F[o + 6] * uz, F[o + 12])
-            e1 = _axis_term(F[o + 1] * ux + F[o + 4] * uy + F[o + 7] * uz, F[o + 13])
-            e2 = _axis_term(F[o + 2] * ux + F[o + 5] * uy + F[o + 8] * uz, F[o + 14])
-            if e0 + e1 + e2 > lim * lim:
+            dx, dy, dz = mx - F[o + 9], my - F[o + 10], mz - F[o + 11]
+            lim = rho + F[o + 16] + F[o + 15] + eps
+            if dx * dx + dy * dy + dz * dz > lim * lim:
+                continue
+            if not slab_overlap(F, o, ax, ay, az, bx_, by, bz, F[o + 12], F[o + 13], F[o + 14], th):
                 continue
             if segbox2(F, o, ax, ay, az, bx_, by, bz, F[o + 12], F[o + 13], F[o + 14], T[18:26]) <= th * th:
                 return True
@@ -319,6 +348,8 @@ def collides_points(P, F, I, T):
             dx, dy, dz = mx - F[o + 9], my - F[o + 10], mz - F[o + 11]
             lim = rho + F[o + 15] + F[o + 14] + eps
             if dx * dx + dy * dy + dz * dz > lim * lim:
+                continue
+            if not slab_overlap(F, o, ax, ay, az, bx_, by, bz, cr, cr, chl, th):
                 continue
             if segbox2(F, o, ax, ay, az, bx_, by, bz, cr, cr, chl, T[18:26]) > th * th:
                 continue
