@@ -12,6 +12,7 @@
       self_padding_m: 0.0  # Safety margin between the robot's own links. [m]
       use_capsules: true  # Check the URDF's cylinders as capsules over the same segment (faster, slightly larger).
       base_vs_obstacles: false  # Check the mounted base and shoulder column against the static obstacles (they never move, so off by default).
+      backend: "compiled"  # The collision checker: 'compiled' (the capsule model in numba kernels, FK and tests batched over an edge's states) or 'coal' (pinocchio + coal, the reference).
       always_in_contact_samples: 2000  # Random configurations used at start-up to find link pairs that always touch (those pairs are not checked).
     range_shaping:
       enabled: true  # Plan within the shaped bounds around the start and the target (paper III-E).

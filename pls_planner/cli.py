@@ -140,7 +140,10 @@ def _cmd_dataset(args) -> int:
 
     if args.action == "proposals":
         cfg = load_config(args.config)
-        pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **({"seed": args.seed} if args.seed is not None else {}))
+        extra = {"seed": args.seed} if args.seed is not None else {}
+        if args.kinds:
+            extra["kinds"] = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+        pc = pd.ProposalDatasetConfig(shard_size=args.shard_size, **extra)
         pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
                     max_shards=args.max_shards)
         print(json.dumps(pd.summary(args.out), indent=1))
@@ -364,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(pls_planner/offline/proposal_dataset.py); one process")
     p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default models/pls_v0)")
     p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
+    p.add_argument("--kinds", help="proposals: detour kinds drawn, comma-separated (default: all of "
+                                   "scene_families.ALL_DETOUR_KINDS)")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
     p.add_argument("--requests", type=COUNT, default=100)

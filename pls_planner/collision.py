@@ -193,7 +193,8 @@ class CollisionWorld:
             # capsules are checked as capsules; with use_capsules off that is stricter than coal's cylinders
             self._fast = CompiledChecker(robot, scene, padding_m=cfg.padding_m, other_padding_m=self.other_padding_m,
                                          self_padding_m=cfg.self_padding_m, self_pairs=self_pairs,
-                                         mounted=() if cfg.base_vs_obstacles else sorted(base_ids))
+                                         mounted=() if cfg.base_vs_obstacles else sorted(base_ids),
+                                         other_kin=self._other_kin)
         for a_idx, arm in enumerate(scene.other_arms):
             self._place_other(a_idx, np.asarray(arm.q, dtype=float))
 

@@ -74,7 +74,7 @@ class CompiledChecker:
 
     def __init__(self, robot: Robot, scene: Scene, *, padding_m: float, other_padding_m: float,
                  self_padding_m: float, self_pairs: Sequence[tuple[int, int]], mounted: Sequence[int],
-                 eps_m: float = EPS_M):
+                 eps_m: float = EPS_M, other_kin: Robot | None = None):
         parent, qidx, jrot, jtrans, axis = chain_arrays(robot.model)
         segs = robot.segments
         S = len(segs)
@@ -103,7 +103,7 @@ class CompiledChecker:
                 static.append(1)
         self.n_static_capsules = len(caps)
         self._arm_rows: list[int] = []
-        self._other_kin = robot.copy() if scene.other_arms else None
+        self._other_kin = (other_kin or robot.copy()) if scene.other_arms else None  # FK of the other arms
         self._other_base = [pose_to_se3(a.base_pose) for a in scene.other_arms]
         for arm in scene.other_arms:
             self._arm_rows.append(len(caps))

@@ -84,7 +84,7 @@ class CollisionConfig:
                                      "slightly larger).")
     base_vs_obstacles: bool = param(False, "Check the mounted base and shoulder column against the static "
                                            "obstacles (they never move, so off by default).")
-    backend: str = param("coal", "The collision checker: 'compiled' (the capsule model in numba kernels, FK and "
+    backend: str = param("compiled", "The collision checker: 'compiled' (the capsule model in numba kernels, FK and "
                                  "tests batched over an edge's states) or 'coal' (pinocchio + coal, the reference).",
                          choices=("compiled", "coal"))
     always_in_contact_samples: int = param(2000, "Random configurations used at start-up to find link pairs that "

@@ -55,7 +55,7 @@ def test_broad_phase_agrees_with_exhaustive(robot, padding):
     scene = make_scene("two_arm", rng, robot)
     scene = Scene(scene.obstacles + (Obstacle("box", (0.6, 0.2, 0.3, 0, 0, 0, 1), size=(0.2, 0.2, 0.6)),),
                   scene.other_arms)
-    world = CollisionWorld(robot, scene, CollisionConfig(padding_m=padding))
+    world = CollisionWorld(robot, scene, CollisionConfig(padding_m=padding, backend="coal"))  # coal's broad phase
     qs = rng.uniform(robot.lower, robot.upper, (1500, 6))
     exhaustive = np.array([world.is_valid_exhaustive(q) for q in qs])
     single = np.array([world.is_valid(q) for q in qs])

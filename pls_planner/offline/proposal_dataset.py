@@ -19,7 +19,9 @@ full-range RRTConnect run slower than ``min_rrt_s``. For it:
   get ``weight`` ``line_free_weight``, the rest 1.
 
 Storage as :mod:`pls_planner.offline.dataset` (Parquet shards named in ``manifest.json``, a shard complete
-or absent, a rerun continues with the missing shards); the label table has the dataset's columns
+or absent: each file is written to a temporary name and renamed, then the manifest; a rerun continues
+with the missing shards, and each shard records the detour kinds it drew from and the collision
+backend that timed its labels); the label table has the dataset's columns
 plus ``source``, ``line_free`` and ``weight``, the request table the dataset's plus ``references``.
 One process, one core: run it with ``nice`` in the background and resume it with the same command.
 """
@@ -45,7 +47,7 @@ from .dataset import LABEL_SCHEMA, REQUEST_SCHEMA, _write_json_atomic, file_sha2
 from ..errors import ConfigError
 from ..planning import densify, plan, shaped_bounds
 from ..robot import Robot
-from .scene_families import sample_detour_pair
+from .scene_families import ALL_DETOUR_KINDS, sample_detour_pair
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +55,7 @@ SCHEMA_VERSION = 1
 FORMAT = "pls-proposal-labels"  # the manifest's "format"
 MANIFEST = "manifest.json"
 SOURCES = ("line", "box", "cvae", "waypoint")
+VARYING = ("kinds",)  # config keys a resumed run may change; the shards record them
 LABELLED_CVAE = "models/pls_v0"  # the model whose CVAE samples are labelled, unless another is named
 
 PROPOSAL_LABEL_SCHEMA = pa.schema(list(LABEL_SCHEMA) + [
@@ -82,8 +85,12 @@ class ProposalDatasetConfig:
     max_attempts: int = 400
     split_val: float = 0.1
     split_test: float = 0.1
+    kinds: tuple[str, ...] = ALL_DETOUR_KINDS  # detour kinds drawn; may change between runs (see generate)
 
     def __post_init__(self) -> None:
+        bad = [k for k in self.kinds if k not in ALL_DETOUR_KINDS]
+        if bad or not self.kinds:
+            raise ConfigError(f"proposals.kinds: unknown or no detour kinds {bad}; known: {list(ALL_DETOUR_KINDS)}")
         for name in ("shard_size", "runs", "references", "max_attempts", "candidates_per_source", "per_source"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"proposals.{name} must be >= 1, got {getattr(self, name)}")
@@ -137,7 +144,7 @@ def make_request(index: int, pc: ProposalDatasetConfig, cfg: PlsConfig, robot: R
     for attempt in range(pc.max_attempts):
         scene_seed = pc.seed * 1_000_003 + index * 1000 + attempt
         rng = np.random.default_rng(scene_seed)
-        drawn = sample_detour_pair(rng, robot, cfg.collision, cfg.ik)
+        drawn = sample_detour_pair(rng, robot, cfg.collision, cfg.ik, tuple(pc.kinds))
         if drawn is None:
             continue
         scene, world, start, goal, kind, blocked = drawn
@@ -208,8 +215,10 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
     out.mkdir(parents=True, exist_ok=True)
     manifest = read_manifest(out)
     rec = {**asdict(pc), "model": str(model_dir)}
+    # the kinds and the collision backend may change between runs: each shard records its own
+    fixed = {k: v for k, v in json.loads(json.dumps(rec)).items() if k not in VARYING}
     if manifest:
-        if manifest.get("config") != json.loads(json.dumps(rec)):
+        if {k: v for k, v in manifest.get("config", {}).items() if k not in VARYING} != fixed:
             raise ConfigError(f"{out}: was generated with another config; use a new directory")
     else:
         manifest = {"schema_version": SCHEMA_VERSION, "format": FORMAT, "config": rec, "shards": {},
@@ -242,6 +251,7 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
             os.replace(tmp, path)
         manifest["shards"][str(shard)] = {"requests": req.num_rows, "labels": lab.num_rows,
                                           "seconds": round(time.perf_counter() - t0, 2),
+                                          "kinds": list(pc.kinds), "collision_backend": cfg.collision.backend,
                                           "files": {p.name: file_sha256(p) for p in paths}}
         _write_json_atomic(out / MANIFEST, manifest)
         log.info("shard %d: %d requests, %d labels in %.0f s", shard, req.num_rows, lab.num_rows,

@@ -257,7 +257,10 @@ def sample_reach_start_goal(rng: np.random.Generator, world: CollisionWorld, slo
 
 # -- detour families: the straight current->goal motion runs through obstacles far from its ends --
 DETOUR_FAMILY = "detour"  # one of DETOUR_KINDS per scene (see detour_scene)
-DETOUR_KINDS = ("deep_shelves", "window", "arm_between")
+DETOUR_KINDS = ("deep_shelves", "window", "arm_between")  # the default choice of detour_scene
+# kinds whose blocker stands in the band of base yaw that the straight motion sweeps between the shelves
+SWEEP_KINDS = ("wall_between", "fence", "low_ceiling", "pillar", "arm_reaching", "hanging_balls")
+ALL_DETOUR_KINDS = DETOUR_KINDS + SWEEP_KINDS
 
 
 def _deep_slots(slots: list[Slot], depth_m: float) -> list[Slot]:
@@ -288,22 +291,77 @@ def window_wall(rng: np.random.Generator, yaw: float) -> tuple[list[Obstacle], l
     return parts, slots
 
 
-def detour_scene(rng: np.random.Generator, robot: Robot, kind: str | None = None
-                 ) -> tuple[Scene, list[Slot], list[Slot], str]:
+def _radial(yaw: float, r: float, z: float) -> tuple[float, float, float]:
+    return (r * math.cos(yaw), r * math.sin(yaw), z)
+
+
+def _sweep_blocker(kind: str, rng: np.random.Generator, robot: Robot, yaw_a: float, yaw_b: float
+                   ) -> tuple[list[Obstacle], tuple[OtherArm, ...]]:
+    """The blocker of a ``SWEEP_KINDS`` scene, at the yaw halfway between the two shelves."""
+    mid = 0.5 * (yaw_a + yaw_b) + rng.uniform(-0.15, 0.15)
+    q = _yaw_quat(mid)
+    if kind == "wall_between":  # a radial wall: over its top or around its far end
+        r0, r1, h = rng.uniform(0.25, 0.4), rng.uniform(1.1, 1.4), rng.uniform(0.9, 1.3)
+        return [Obstacle("box", (*_radial(mid, 0.5 * (r0 + r1), h / 2), *q), size=(r1 - r0, 0.04, h))], ()
+    if kind == "fence":  # vertical bars along the radial with gaps about the forearm's width
+        n = int(rng.integers(4, 7))
+        gap = rng.uniform(0.17, 0.26)
+        r0 = rng.uniform(0.3, 0.45)
+        h = rng.uniform(1.0, 1.5)
+        return [Obstacle("cylinder", (*_radial(mid, r0 + k * gap, h / 2), 0.0, 0.0, 0.0, 1.0),
+                         radius=rng.uniform(0.025, 0.045), length=h) for k in range(n)], ()
+    if kind == "low_ceiling":  # a ceiling over the workspace and a low wall across the sweep
+        zc = rng.uniform(1.0, 1.2)
+        h = rng.uniform(0.3, 0.5)
+        return [Obstacle("box", (0.2, 0.0, zc, 0.0, 0.0, 0.0, 1.0), size=(2.4, 2.4, 0.04)),
+                Obstacle("box", (*_radial(mid, 0.8, h / 2), *q), size=(0.9, 0.04, h))], ()
+    if kind == "pillar":  # one thick column in the swept band: around it, or over the low ones
+        r = rng.uniform(0.1, 0.18)
+        h = rng.uniform(0.8, 1.6)
+        return [Obstacle("cylinder", (*_radial(mid, rng.uniform(0.55, 0.8), h / 2), 0.0, 0.0, 0.0, 1.0),
+                         radius=r, length=h)], ()
+    if kind == "arm_reaching":  # a second arm between the shelves, reaching towards our base
+        r = rng.uniform(1.45, 1.75)
+        x, y = r * math.cos(mid), r * math.sin(mid)
+        base = (x, y, 0.0, *_yaw_quat(mid + math.pi + rng.uniform(-0.15, 0.15)))
+        reach = np.array([rng.uniform(-0.25, 0.25), rng.uniform(-1.2, -0.7), rng.uniform(0.2, 0.9),
+                          rng.uniform(-1.6, -1.0), rng.uniform(-1.7, -1.4), 0.0])
+        return [], (OtherArm(base, tuple(map(float, reach))),)
+    if kind == "hanging_balls":  # balls at tool height in the swept band
+        n = int(rng.integers(5, 9))
+        return [Obstacle("sphere", (*_radial(mid + rng.uniform(-0.3, 0.3), rng.uniform(0.55, 0.95),
+                                             rng.uniform(0.2, 0.9)), 0.0, 0.0, 0.0, 1.0),
+                         radius=rng.uniform(0.1, 0.17)) for _ in range(n)], ()
+    raise ValueError(f"unknown detour kind {kind!r}")
+
+
+def detour_scene(rng: np.random.Generator, robot: Robot, kind: str | None = None,
+                 kinds: tuple[str, ...] = DETOUR_KINDS) -> tuple[Scene, list[Slot], list[Slot], str]:
     """A scene of the ``detour`` family and the slots the start and the goal reach into:
 
     - ``deep_shelves``: two shelves 0.6pi-pi apart in yaw, the tool deep in a compartment at both
       ends, sometimes a second arm;
     - ``window``: a wall with one narrow opening on one side (the tool reaches through it) and a
       shelf on the other;
-    - ``arm_between``: two shelves with a second arm standing upright between them.
-    Returns the scene, both slot lists and the kind."""
-    kind = str(rng.choice(DETOUR_KINDS)) if kind is None else kind
-    if kind not in DETOUR_KINDS:
-        raise ValueError(f"unknown detour kind {kind!r}; known: {list(DETOUR_KINDS)}")
+    - ``arm_between``: two shelves with a second arm standing upright between them;
+    - the ``SWEEP_KINDS``: two shelves and a blocker in the band of base yaw that the straight
+      motion sweeps: a radial wall (``wall_between``), a fence of bars (``fence``), a ceiling and
+      a low wall (``low_ceiling``), one thick column (``pillar``), a second arm reaching towards
+      the base (``arm_reaching``), hanging balls (``hanging_balls``).
+    ``kind`` None: drawn from ``kinds``. Returns the scene, both slot lists and the kind."""
+    kind = str(rng.choice(kinds)) if kind is None else kind
+    if kind not in ALL_DETOUR_KINDS:
+        raise ValueError(f"unknown detour kind {kind!r}; known: {list(ALL_DETOUR_KINDS)}")
     yaw_a = rng.uniform(-math.pi, math.pi)
     yaw_b = yaw_a + rng.choice([-1, 1]) * rng.uniform(0.6 * math.pi, math.pi)
     arms: tuple[OtherArm, ...] = ()
+    if kind in SWEEP_KINDS:
+        obs_a, slots_a = shelf(rng, yaw_a)
+        obs_b, slots_b = shelf(rng, yaw_b)
+        deep = rng.uniform(0.0, 0.12)
+        slots_a, slots_b = _deep_slots(slots_a, deep), _deep_slots(slots_b, deep)
+        blocker, arms = _sweep_blocker(kind, rng, robot, yaw_a, yaw_b)
+        return Scene((TABLE, *obs_a, *obs_b, *blocker), arms), slots_a, slots_b, kind
     if kind == "window":
         obs_a, slots_a = window_wall(rng, yaw_a)
         obs_b, slots_b = shelf(rng, yaw_b)
@@ -336,11 +394,12 @@ def line_blocked_inside(world: CollisionWorld, start: np.ndarray, goal: np.ndarr
     return float(1.0 - np.mean(world.valid_batch(qs)))
 
 
-def sample_detour_pair(rng: np.random.Generator, robot: Robot, collision_cfg, ik_cfg: IkConfig):
-    """A ``detour`` scene and a start/goal pair in it, in random order: ``(scene, world, start,
-    goal, kind, blocked)`` with ``blocked`` the :func:`line_blocked_inside` of the pair, or None
-    when no pair was found in the scene."""
-    scene, slots_a, slots_b, kind = detour_scene(rng, robot)
+def sample_detour_pair(rng: np.random.Generator, robot: Robot, collision_cfg, ik_cfg: IkConfig,
+                       kinds: tuple[str, ...] = DETOUR_KINDS):
+    """A ``detour`` scene (of one of ``kinds``) and a start/goal pair in it, in random order:
+    ``(scene, world, start, goal, kind, blocked)`` with ``blocked`` the
+    :func:`line_blocked_inside` of the pair, or None when no pair was found in the scene."""
+    scene, slots_a, slots_b, kind = detour_scene(rng, robot, kinds=kinds)
     world = CollisionWorld(robot, scene, collision_cfg)
     sg = sample_reach_start_goal(rng, world, slots_a, slots_b, ik_cfg)
     if sg is None:
