@@ -157,6 +157,16 @@ def _cmd_bench_models(args) -> int:
     return 0
 
 
+def _cmd_bench_startup(args) -> int:
+    """``pls bench startup``: the node's start-up time and RSS per collision backend."""
+    from .offline import startup_bench as sb
+
+    r = sb.bench_startup(_backends(args.backends), runs=args.runs)
+    print(sb.format_startup(r))
+    write_json(args.json, r)
+    return 0
+
+
 def add_bench(sub) -> None:
     """``pls bench NAME``: one subcommand per benchmark, each with its own options. A new one is
     a ``_cmd_bench_NAME(args)`` and a ``bench(...)`` call here."""
@@ -192,6 +202,10 @@ def add_bench(sub) -> None:
                    help="range-shaped, full-range or both (both)")
     p.add_argument("--time-limit-s", type=positive_float, default=None, help="budget of each plan "
                                                                              "(default planning.time_limit_s)")
+
+    p = bench("startup", _cmd_bench_startup, "the node's start-up time and RSS per collision backend")
+    p.add_argument("--backends", default="compiled,coal", help="collision backends, comma-separated (compiled,coal)")
+    p.add_argument("--runs", type=COUNT, default=3, help="starts per backend, alternating (3)")
 
     p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
