@@ -142,9 +142,9 @@ def oracle_scene(robot: Robot, scene: Scene, cfg: CollisionConfig, n_uniform: in
     ref = CollisionWorld(robot, scene, replace(cfg, backend="coal"))
     fast = CollisionWorld(robot, scene, replace(cfg, backend="compiled"))
     tally = compare_states(ref, fast, rng.uniform(robot.lower, robot.upper, (n_uniform, 6)), clearance_samples)
-    if n_near:
-        for w in (ref, fast):
-            qs = near_contact_states(w.collisions_batch, rng, n_near // 2, robot.lower, robot.upper)
+    if n_near:  # a quarter near coal's boundary, the rest near the compiled one (cheaper to find)
+        for w, n in ((ref, n_near // 4), (fast, n_near - n_near // 4)):
+            qs = near_contact_states(w.collisions_batch, rng, n, robot.lower, robot.upper)
             tally.add(compare_states(ref, fast, qs, clearance_samples))
     return tally
 
