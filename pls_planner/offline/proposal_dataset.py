@@ -245,9 +245,11 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
         req = pa.Table.from_pylist(rows, schema=PROPOSAL_REQUEST_SCHEMA)
         lab = pa.Table.from_pylist(labels, schema=PROPOSAL_LABEL_SCHEMA)
         paths = _paths(out, shard)
-        for table, path in zip((req, lab), paths):
+        for table, path in zip((req, lab), paths):  # complete under a temporary name, on disk, then renamed
             tmp = path.with_name(path.name + ".tmp")
             pq.write_table(table, tmp, compression="zstd")
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
             os.replace(tmp, path)
         manifest["shards"][str(shard)] = {"requests": req.num_rows, "labels": lab.num_rows,
                                           "seconds": round(time.perf_counter() - t0, 2),
