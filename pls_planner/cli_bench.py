@@ -203,10 +203,6 @@ def add_bench(sub) -> None:
     p.add_argument("--time-limit-s", type=positive_float, default=None, help="budget of each plan "
                                                                              "(default planning.time_limit_s)")
 
-    p = bench("startup", _cmd_bench_startup, "the node's start-up time and RSS per collision backend")
-    p.add_argument("--backends", default="compiled,coal", help="collision backends, comma-separated (compiled,coal)")
-    p.add_argument("--runs", type=COUNT, default=3, help="starts per backend, alternating (3)")
-
     p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
@@ -246,3 +242,7 @@ def add_bench(sub) -> None:
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=positive_float, default=100.0,
                    help="rate of the joint states with 5,000 extra names [Hz] (100)")
+
+    p = bench("startup", _cmd_bench_startup, "the node's start-up time and RSS per collision backend")
+    p.add_argument("--backends", default="compiled,coal", help="collision backends, comma-separated (compiled,coal)")
+    p.add_argument("--runs", type=COUNT, default=3, help="starts per backend, alternating (3)")

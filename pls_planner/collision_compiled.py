@@ -8,13 +8,14 @@ cylinders or capsules works; nothing of the UR10e is written here.
 
 JIT: the kernels are compiled on first use and cached on disk by numba (``cache=True``): next to
 this module in ``__pycache__`` when that directory is writable, else in numba's user-wide cache
-(``$NUMBA_CACHE_DIR`` when set, else ``~/.cache/numba``). :func:`warm_up` compiles (or loads)
-every kernel once, so the first planning call does not pay for it.
+(``$NUMBA_CACHE_DIR`` when set, else ``~/.cache/numba``). The first checker built in a process
+compiles (or loads) every kernel, so no planning call pays for it.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from typing import Sequence
 
 import numpy as np
@@ -27,6 +28,7 @@ from .scene import Scene
 
 log = logging.getLogger(__name__)
 
+_WARM = False  # every kernel compiled or loaded in this process
 EPS_M = 1e-6  # every threshold is raised by this [m]: rounding never turns a collision into free
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
@@ -157,6 +159,16 @@ class CompiledChecker:
         self.ndof = robot.model.nq
         self.n_self_pairs = len(pairs)
         self.other_padding_m = other_padding_m
+        global _WARM
+        if not _WARM:  # compile (or load from the disk cache) every kernel now, not in the first plan
+            t0 = time.perf_counter()
+            q = np.zeros(self.ndof)
+            self.collides(q)
+            self.collisions(np.zeros((2, self.ndof)), True)
+            self.motion(q, q + 0.01, 0.05)
+            self.skip_vertices(np.zeros((3, self.ndof)), 0.05)
+            _WARM = True
+            log.info("compiled collision kernels ready in %.2f s", time.perf_counter() - t0)
 
     @staticmethod
     def _group_bound(rows: np.ndarray) -> np.ndarray:
@@ -209,25 +221,3 @@ class CompiledChecker:
         oR, ot, P, T = K._scratch(self.I)
         K.fk_segments(np.asarray(q, dtype=float), self.F, self.I, oR, ot, P, T)
         return P.reshape(-1, 2, 3).copy()
-
-
-def warm_up() -> None:
-    """Compile (or load from the on-disk cache) every kernel with the argument types used."""
-    import time
-
-    t0 = time.perf_counter()
-    from .scene import Obstacle, OtherArm
-
-    robot = Robot()
-    scene = Scene((Obstacle("box", size=(0.1, 0.1, 0.1), pose=(1.0, 1.0, 1.0, 0, 0, 0, 1)),
-                   Obstacle("cylinder", radius=0.1, length=0.2, pose=(1.0, -1.0, 1.0, 0, 0, 0, 1)),
-                   Obstacle("sphere", radius=0.1, pose=(-1.0, -1.0, 1.0, 0, 0, 0, 1))),
-                  (OtherArm((2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)),))
-    chk = CompiledChecker(robot, scene, padding_m=0.0, other_padding_m=0.0, self_padding_m=0.0,
-                          self_pairs=[(0, 5)], mounted=[0])
-    q = np.zeros(robot.model.nq)
-    chk.collides(q)
-    chk.collisions(np.zeros((2, robot.model.nq)), True)
-    chk.motion(q, q + 0.1, 0.05)
-    chk.skip_vertices(np.zeros((3, robot.model.nq)), 0.05)
-    log.debug("compiled collision kernels ready in %.2f s", time.perf_counter() - t0)

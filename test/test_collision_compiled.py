@@ -19,6 +19,7 @@ from pls_planner.robot import Robot
 from pls_planner.scene import Obstacle, OtherArm, Scene
 
 COMPILED = CollisionConfig(backend="compiled")
+COAL = CollisionConfig(backend="coal")
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +30,7 @@ def robot():
 @pytest.fixture(scope="module")
 def worlds(robot):
     scene = bench_scene(0)
-    return CollisionWorld(robot, scene), CollisionWorld(robot, scene, COMPILED)
+    return CollisionWorld(robot, scene, COAL), CollisionWorld(robot, scene, COMPILED)
 
 
 def test_fk_matches_pinocchio(robot, worlds):
@@ -56,7 +57,7 @@ def test_no_state_free_that_coal_calls_colliding(robot, family):
 
 
 def test_padding_and_self_padding_are_honoured(robot):
-    cfg = CollisionConfig(padding_m=0.05, self_padding_m=0.004)
+    cfg = CollisionConfig(padding_m=0.05, self_padding_m=0.004, backend="coal")
     scene = bench_scene(3)
     ref, fast = CollisionWorld(robot, scene, cfg), CollisionWorld(robot, scene, replace(cfg, backend="compiled"))
     rng = np.random.default_rng(5)
@@ -73,7 +74,7 @@ def test_padding_and_self_padding_are_honoured(robot):
 def test_other_arm_moves_in_both(robot):
     scene = Scene((Obstacle("box", (0.2, 0.0, -0.03, 0, 0, 0, 1), size=(2.4, 1.6, 0.06)),),
                   (OtherArm((1.3, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0), (0.0, -1.57, 0.0, -1.57, 0.0, 0.0)),))
-    ref, fast = CollisionWorld(robot, scene), CollisionWorld(robot, scene, COMPILED)
+    ref, fast = CollisionWorld(robot, scene, COAL), CollisionWorld(robot, scene, COMPILED)
     rng = np.random.default_rng(2)
     for _ in range(3):
         q_other = rng.uniform(-np.pi, np.pi, 6)

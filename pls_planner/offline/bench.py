@@ -90,12 +90,14 @@ def bench_collision_backend(cfg: PlsConfig, backend: str, n_states: int = 20000,
     if backend == "coal":
         out["exhaustive_us"] = _rate(world.is_valid_exhaustive, qs[: n_states // 4]) * 1e6
         out["exhaustive_free_us"] = _rate(world.is_valid_exhaustive, free[: n_states // 4]) * 1e6
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     world.collisions_batch(qs)
     batch_us = (time.perf_counter() - t0) / len(qs) * 1e6
-    t0 = time.perf_counter()
+    batch_cpu_us = (time.process_time() - c0) / len(qs) * 1e6
+    t0, c0 = time.perf_counter(), time.process_time()
     world.collisions_batch(free)
     batch_free_us = (time.perf_counter() - t0) / max(1, len(free)) * 1e6
+    batch_free_cpu_us = (time.process_time() - c0) / max(1, len(free)) * 1e6
     # free edges of ~0.5 rad (10 states at 0.05 rad) and ~2 rad (40 states), one call each
     res = cfg.planning.resolution_rad
     edge = {}
@@ -148,6 +150,7 @@ def bench_collision_backend(cfg: PlsConfig, backend: str, n_states: int = 20000,
         "pairs_world": world.n_world_pairs, "pairs_self": world.n_self_pairs,
         "single_us": single_us, "single_checks_per_s": 1e6 / single_us,
         "single_free_us": single_free_us, "batch_us": batch_us, "batch_free_us": batch_free_us,
+        "batch_cpu_us": batch_cpu_us, "batch_free_cpu_us": batch_free_cpu_us,
         "edge_short_us_per_state": edge[0.5][0], "edge_short_us_per_edge": edge[0.5][1],
         "edge_long_us_per_state": edge[2.0][0], "edge_long_us_per_edge": edge[2.0][1],
         "callback_state_us": callback_us, "callback_edge_us": callback_edge_us,
@@ -170,6 +173,7 @@ def bench_collision(cfg: PlsConfig, n_states: int = 20000, seed: int = 0, backen
 _COLLISION_ROWS = (
     ("single_us", "single state, uniform [us]"), ("single_free_us", "single state, free [us]"),
     ("batch_us", "batch, uniform [us/state]"), ("batch_free_us", "batch, free [us/state]"),
+    ("batch_cpu_us", "batch, uniform [CPU us/state]"), ("batch_free_cpu_us", "batch, free [CPU us/state]"),
     ("edge_short_us_per_state", "free edge ~0.5 rad [us/state]"), ("edge_short_us_per_edge", "free edge ~0.5 rad [us/edge]"),
     ("edge_long_us_per_state", "free edge ~2 rad [us/state]"), ("edge_long_us_per_edge", "free edge ~2 rad [us/edge]"),
     ("callback_state_us", "OMPL validity callback [us/state]"), ("callback_edge_us", "OMPL checkMotion ~0.5 rad [us/edge]"),
