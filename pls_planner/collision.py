@@ -246,6 +246,21 @@ class CollisionWorld:
                 self.model, self.geom_model, self.geom_data)
         return pin.computeCollisions(self.model, self.data, self._manager, np.asarray(q, dtype=float), True)
 
+    def collides_fn(self):
+        """``collides`` as one function of a (6,) float64 array, for the planner's per-state
+        callback: with the compiled backend the kernel itself (no wrapper layers), counting."""
+        if self._fast is None:
+            return self.collides
+        from .collision_kernels import collides_one
+
+        F, I, counter = self._fast.F, self._fast.I, self.counter  # F is updated in place as the arms move
+
+        def collides(q: np.ndarray) -> bool:
+            counter.states += 1
+            return collides_one(q, F, I)
+
+        return collides
+
     def is_valid_exhaustive(self, q: np.ndarray) -> bool:
         """Same answer as :meth:`is_valid`, every pair narrow-phase checked (no broad phase);
         the reference the tests compare the broad phase against."""

@@ -119,7 +119,7 @@ def _validity_checker(world: CollisionWorld):
     """OMPL state validity: sampled states lie inside the bounds (within the limits), so
     collision only."""
     buf = np.empty(NDOF)
-    collides = world.collides
+    collides = world.collides_fn()
     return lambda st: not collides(_read_state(st, buf))
 
 
