@@ -100,8 +100,10 @@ def test_proposal_labels_one_request(tmp_path):
     from pls_planner.offline import proposal_dataset as pd
 
     cfg = load_config()
+    from pls_planner.offline.scene_families import DETOUR_KINDS
+
     pc = pd.ProposalDatasetConfig(shard_size=1, runs=1, references=1, reference_time_limit_s=0.3, per_source=1,
-                                  candidates_per_source=8, rollout_states=1)
+                                  candidates_per_source=8, rollout_states=1, kinds=DETOUR_KINDS)
     out = tmp_path / "prop"
     m = pd.generate(out, 1, pc, cfg, "models/pls_v0")
     assert m["shards"]["0"]["requests"] == 1
