@@ -86,7 +86,7 @@ ROSDEP_KEYS = {
                                     "visualization_msgs", "diagnostic_msgs"],
     "ompl": ["ompl"], "pin": ["pinocchio"], "coal": ["coal"], "ruckig": ["ruckig"],
     "numpy": ["python3-numpy"], "pyyaml": ["python3-yaml"], "onnxruntime": ["python3-onnxruntime-pip"],
-    "threadpoolctl": ["python3-threadpoolctl"],
+    "threadpoolctl": ["python3-threadpoolctl"], "numba": ["python3-numba"],
 }
 
 
