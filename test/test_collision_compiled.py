@@ -156,3 +156,28 @@ def test_non_revolute_joint_is_refused():
     model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "slide")
     with pytest.raises(ConfigError, match="revolute"):
         chain_arrays(model)
+
+
+def test_every_obstacle_type_at_tilted_poses(robot):
+    """Spheres, capsules, boxes and cylinders at random (tilted) poses near the arm."""
+    rng = np.random.default_rng(21)
+    obstacles = []
+    for k in range(12):
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        pose = (*rng.uniform([-0.9, -0.9, 0.1], [0.9, 0.9, 1.1]), *quat)
+        kind = ("sphere", "capsule", "box", "cylinder")[k % 4]
+        if kind == "box":
+            obstacles.append(Obstacle("box", pose, size=tuple(rng.uniform(0.05, 0.4, 3))))
+        elif kind == "sphere":
+            obstacles.append(Obstacle("sphere", pose, radius=float(rng.uniform(0.03, 0.15))))
+        else:
+            obstacles.append(Obstacle(kind, pose, radius=float(rng.uniform(0.02, 0.1)), length=float(rng.uniform(0.1, 0.6))))
+    scene = Scene(tuple(obstacles))
+    ref, fast = CollisionWorld(robot, scene, COAL), CollisionWorld(robot, scene, COMPILED)
+    qs = np.concatenate([rng.uniform(robot.lower, robot.upper, (5000, 6)),
+                         near_contact_states(ref.collisions_batch, rng, 5000, robot.lower, robot.upper),
+                         near_contact_states(fast.collisions_batch, rng, 5000, robot.lower, robot.upper)])
+    t = compare_states(ref, fast, qs, clearance_samples=0)
+    assert t.misses == 0, t.miss_states
+    assert 0.2 < t.coal_colliding / t.states < 0.95
