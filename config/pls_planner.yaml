@@ -7,6 +7,9 @@
       urdf_path: ""  # URDF of the planned arm; empty: the shipped urdf/ur10e.urdf.
       tf_prefix: ""  # Prefix of the planned arm's joint and link names (as in the UR driver's tf_prefix).
       tool_frame: "tool0"  # The frame that pose goals and the tool markers refer to.
+      description_source: "file"  # Where the URDF comes from: file (robot.urdf_path) or topic (the node waits for robot.description_topic at start, as robot_state_publisher publishes it).
+      description_topic: "/robot_description"  # The URDF topic (std_msgs/String, transient-local) read when robot.description_source is topic.
+      description_timeout_s: 10.0  # How long the node waits for the URDF on robot.description_topic before it stops with an error. [s]
     collision:
       padding_m: 0.01  # Safety margin between the robot and the obstacles or the other arm. [m]
       self_padding_m: 0.0  # Safety margin between the robot's own links. [m]
@@ -41,7 +44,7 @@
       rotation_tolerance_rad: 0.001  # An IK solution's largest rotation error. [rad]
       damping: 1.0e-06  # Damping of the least-squares IK step.
     pls:
-      model_dir: "models/pls_geo2"  # The PLS model directory (a geometry model or a CVAE with its estimators); a relative path resolves against the package's share directory.
+      model_dir: "models/pls_geo2"  # The PLS model directory (a geometry model or a CVAE with its estimators); a relative path resolves against the package's share directory. Loaded at start.
       selection: "total_time"  # How a subgoal is chosen among the candidates whose t95 fits t_d (paper III-D; total_time: the least predicted time to the subgoal and on to the goal).
       distribution: "lognormal"  # The distribution family of the learned planning-time estimate.
       t_d_s: 0.05  # The time budget t_d that a subgoal plan's predicted t95 must fit (paper III-D). [s]

@@ -76,9 +76,9 @@ class CompiledChecker:
 
     def __init__(self, robot: Robot, scene: Scene, *, padding_m: float, other_padding_m: float,
                  self_padding_m: float, self_pairs: Sequence[tuple[int, int]], mounted: Sequence[int],
-                 eps_m: float = EPS_M, other_kin: Robot | None = None):
+                 eps_m: float = EPS_M, other_kin: Robot | None = None, segments=None):
         parent, qidx, jrot, jtrans, axis = chain_arrays(robot.model)
-        segs = robot.segments
+        segs = robot.segments if segments is None else segments  # the planned arm's, attached objects included
         S = len(segs)
         seg_j = np.array([s.joint_id for s in segs], dtype=np.int64)
         sp0 = np.array([s.p0 for s in segs]).reshape(S, 3)
@@ -109,13 +109,14 @@ class CompiledChecker:
         self._other_base = [pose_to_se3(a.base_pose) for a in scene.other_arms]
         for arm in scene.other_arms:
             self._arm_rows.append(len(caps))
-            pts = self._other_kin.segment_points(np.asarray(arm.q, dtype=float), pose_to_se3(arm.base_pose))
-            for k, s in enumerate(self._other_kin.segments):
+            pts = self._other_kin.segment_points(np.asarray(arm.q, dtype=float), pose_to_se3(arm.base_pose),
+                                                 arm_only=True)
+            for k, s in enumerate(self._other_kin.arm_segments):
                 caps.append(self._capsule_row(pts[k, 0], pts[k, 1], s.radius, other_padding_m))
                 static.append(0)
         # groups of world capsules with one bounding sphere: each static one alone, each arm as one
         groups = [(k, k + 1) for k in range(self.n_static_capsules)]
-        groups += [(a, a + len(self._other_kin.segments)) for a in self._arm_rows]
+        groups += [(a, a + len(self._other_kin.arm_segments)) for a in self._arm_rows]
         self._groups = groups
         caps_arr = np.array(caps, dtype=float).reshape(-1, K.WC_STRIDE)
         gbound = np.array([self._group_bound(caps_arr[a:b]) for a, b in groups], dtype=float).reshape(-1, 4)
@@ -186,9 +187,9 @@ class CompiledChecker:
     # -- scene updates --------------------------------------------------------------------
     def place_other(self, index: int, q: np.ndarray) -> None:
         """Move other arm ``index`` to configuration ``q``."""
-        pts = self._other_kin.segment_points(np.asarray(q, dtype=float), self._other_base[index])
+        pts = self._other_kin.segment_points(np.asarray(q, dtype=float), self._other_base[index], arm_only=True)
         base = self._f_off["wc"] + K.WC_STRIDE * self._arm_rows[index]
-        for k, s in enumerate(self._other_kin.segments):
+        for k, s in enumerate(self._other_kin.arm_segments):
             o = base + K.WC_STRIDE * k
             self.F[o:o + K.WC_STRIDE] = self._capsule_row(pts[k, 0], pts[k, 1], s.radius, self.other_padding_m)
         g = self.n_static_capsules + index

@@ -181,3 +181,29 @@ def test_every_obstacle_type_at_tilted_poses(robot):
     t = compare_states(ref, fast, qs, clearance_samples=0)
     assert t.misses == 0, t.miss_states
     assert 0.2 < t.coal_colliding / t.states < 0.95
+
+
+def test_a_mesh_urdf_with_gripper_payload_and_other_arm(robot):
+    """The chain, capsules and pairs are read from the robot: the gripper description with a
+    payload on its tool centre point, beside another arm, against coal."""
+    from pathlib import Path
+
+    from pls_planner.robot import parse_attached
+
+    urdf = Path(__file__).parent / "data" / "ur10e_gripper" / "ur10e_gripper.urdf"
+    payload = {"name": "part", "link": "gripper_tcp", "type": "box", "size": [0.06, 0.04, 0.05],
+               "pose": [0.0, 0.0, 0.02, 0.0, 0.0, 0.0, 1.0]}
+    mesh_robot = Robot(urdf, attached=[parse_attached("payload", payload)])
+    scene = Scene((Obstacle("box", (0.2, 0.0, -0.03, 0, 0, 0, 1), size=(2.4, 1.6, 0.06)),
+                   Obstacle("sphere", (0.3, -0.6, 0.5, 0, 0, 0, 1), radius=0.15)),
+                  (OtherArm((1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0), (0.3, -1.2, 1.0, -1.4, -1.57, 0.0)),))
+    ref, fast = CollisionWorld(mesh_robot, scene, COAL), CollisionWorld(mesh_robot, scene, COMPILED)
+    rng = np.random.default_rng(8)
+    for q in rng.uniform(mesh_robot.lower, mesh_robot.upper, (20, 6)):
+        np.testing.assert_allclose(fast._fast.segment_points(q), mesh_robot.segment_points(q), atol=1e-12)
+    qs = np.concatenate([rng.uniform(mesh_robot.lower, mesh_robot.upper, (4000, 6)),
+                         near_contact_states(ref.collisions_batch, rng, 4000, mesh_robot.lower, mesh_robot.upper),
+                         near_contact_states(fast.collisions_batch, rng, 4000, mesh_robot.lower, mesh_robot.upper)])
+    t = compare_states(ref, fast, qs, clearance_samples=0)
+    assert t.misses == 0, t.miss_states
+    assert t.stricter <= 0.15 * (t.states - t.coal_colliding)
