@@ -39,7 +39,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <!-- pip only, no rosdep key: threadpoolctl (pip install -r requirements/runtime.txt). -->
+  <!-- pip only, no rosdep key: threadpoolctl, numba (pip install -r requirements/runtime.txt). -->
 
   <!-- Tests, training and evaluation (requirements/training.txt, requirements/test.txt). pip only,
        no rosdep key: pyarrow, ray, onnx, onnxscript, pytest-rerunfailures. -->

@@ -87,7 +87,7 @@ ROSDEP_KEYS = {
                                     "visualization_msgs", "diagnostic_msgs"],
     "ompl": ["ompl"], "pin": ["pinocchio"], "coal": ["coal"], "ruckig": ["ruckig"],
     "numpy": ["python3-numpy"], "pyyaml": ["python3-yaml"], "onnxruntime": ["python3-onnxruntime-pip"],
-    "threadpoolctl": [], "rosbags": ["python3-rosbags-pip"],
+    "threadpoolctl": [], "rosbags": ["python3-rosbags-pip"], "numba": [],
 }
 
 

@@ -19,7 +19,9 @@ full-range RRTConnect run slower than ``min_rrt_s``. For it:
   get ``weight`` ``line_free_weight``, the rest 1.
 
 Storage as :mod:`pls_planner.lab.data.dataset` (Parquet shards named in ``manifest.json``, a shard complete
-or absent, a rerun continues with the missing shards); the label table has the dataset's columns
+or absent: each file is written to a temporary name and renamed, then the manifest; a rerun continues
+with the missing shards, and each shard records the detour kinds it drew from and the collision
+backend that timed its labels); the label table has the dataset's columns
 plus ``source``, ``line_free`` and ``weight``, the request table the dataset's plus ``references``.
 One process, one core: run it with ``nice`` in the background and resume it with the same command.
 """
@@ -47,7 +49,7 @@ from ...params import build, param
 from ...planning import densify, plan, shaped_bounds
 from ...robot import Robot
 from ...robots import load_robot
-from .scene_families import sample_detour_pair
+from .scene_families import ALL_DETOUR_KINDS, sample_detour_pair
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +57,7 @@ SCHEMA_VERSION = 1
 FORMAT = "pls-proposal-labels"  # the manifest's "format"
 MANIFEST = "manifest.json"
 SOURCES = ("line", "box", "cvae", "waypoint")
+VARYING = ("kinds",)  # config keys a resumed run may change; the shards record them
 LABELLED_CVAE = "models/pls_v0"  # the model whose CVAE samples are labelled, unless another is named
 
 PROPOSAL_LABEL_SCHEMA = pa.schema(list(LABEL_SCHEMA) + [
@@ -93,8 +96,13 @@ class ProposalDatasetConfig:
     max_attempts: int = param(400, "Scene, start and goal draws per request before it is given up.", low=1)
     split_val: float = param(0.1, "Share of the scenes in the validation split.", low=0.0, high=1.0)
     split_test: float = param(0.1, "Share of the scenes in the test split.", low=0.0, high=1.0)
+    kinds: tuple[str, ...] = param(ALL_DETOUR_KINDS, "Detour kinds the requests are drawn from; may change between "
+                                                     "runs of one directory (each shard records its kinds).")
 
     def __post_init__(self) -> None:
+        bad = [k for k in self.kinds if k not in ALL_DETOUR_KINDS]
+        if bad or not self.kinds:
+            raise ConfigError(f"proposals.kinds: unknown or no detour kinds {bad}; known: {list(ALL_DETOUR_KINDS)}")
         for name in ("shard_size", "runs", "references", "max_attempts", "candidates_per_source", "per_source"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"proposals.{name} must be >= 1, got {getattr(self, name)}")
@@ -147,7 +155,7 @@ def make_request(index: int, pc: ProposalDatasetConfig, cfg: PlsConfig, robot: R
     for attempt in range(pc.max_attempts):
         scene_seed = pc.seed * 1_000_003 + index * 1000 + attempt
         rng = np.random.default_rng(scene_seed)
-        drawn = sample_detour_pair(rng, robot, cfg.collision, cfg.ik)
+        drawn = sample_detour_pair(rng, robot, cfg.collision, cfg.ik, tuple(pc.kinds))
         if drawn is None:
             continue
         scene, world, start, goal, kind, blocked = drawn
@@ -218,8 +226,10 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
     out.mkdir(parents=True, exist_ok=True)
     manifest = read_manifest(out)
     rec = {**asdict(pc), "model": str(model_dir)}
+    # the kinds and the collision backend may change between runs: each shard records its own
+    fixed = {k: v for k, v in json.loads(json.dumps(rec)).items() if k not in VARYING}
     if manifest:
-        if manifest.get("config") != json.loads(json.dumps(rec)):
+        if {k: v for k, v in manifest.get("config", {}).items() if k not in VARYING} != fixed:
             raise ConfigError(f"{out}: was generated with another config; use a new directory")
     else:
         manifest = {"schema_version": SCHEMA_VERSION, "format": FORMAT, "config": rec, "shards": {},
@@ -246,12 +256,15 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
         req = pa.Table.from_pylist(rows, schema=PROPOSAL_REQUEST_SCHEMA)
         lab = pa.Table.from_pylist(labels, schema=PROPOSAL_LABEL_SCHEMA)
         paths = _paths(out, shard)
-        for table, path in zip((req, lab), paths):
+        for table, path in zip((req, lab), paths):  # complete under a temporary name, on disk, then renamed
             tmp = path.with_name(path.name + ".tmp")
             pq.write_table(table, tmp, compression="zstd")
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
             os.replace(tmp, path)
         manifest["shards"][str(shard)] = {"requests": req.num_rows, "labels": lab.num_rows,
                                           "seconds": round(time.perf_counter() - t0, 2),
+                                          "kinds": list(pc.kinds), "collision_backend": cfg.collision.backend,
                                           "files": {p.name: file_sha256(p) for p in paths}}
         _write_json_atomic(out / MANIFEST, manifest)
         log.info("shard %d: %d requests, %d labels in %.0f s", shard, req.num_rows, lab.num_rows,
