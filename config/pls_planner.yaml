@@ -67,6 +67,7 @@
       executor: "single"  # How the node's callbacks are run: single (one thread, SingleThreadedExecutor) or multi (MultiThreadedExecutor, 3 threads; slow on virtual machines, where each handoff of the Python lock to an idle vCPU costs milliseconds).
       cpu_affinity: ""  # CPUs the node's process runs on, in taskset -c syntax ('1', '0,2-3'); empty: leave the affinity as started.
       joint_states_topic: "/joint_states"  # Joint states of the planned arm.
+      joint_states_polled: true  # Both arms' joint states are taken from their queues when a cycle needs them (true), or each message is handed to a callback by the executor (false: a few hundred microseconds of Python per message).
       trajectory_topic: "/scaled_joint_trajectory_controller/joint_trajectory"  # JointTrajectory command topic of the controller (reliable QoS).
       markers_topic: "~/markers"  # MarkerArray of the cycle.
       diagnostics_topic: "/diagnostics"  # DiagnosticArray: the latest status about every node.diagnostics_period_s, and at once when its level changes.

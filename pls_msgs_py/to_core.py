@@ -33,18 +33,24 @@ class StateFeed:
         self.core = core
         self.deserialize = deserialize
         self._decoders: dict[Any, JointStateDecoder] = {}
+        self.received: dict[Any, int] = {}  # messages delivered per arm (good or refused)
 
     def decoder(self, arm: Any) -> JointStateDecoder:
-        names, prefix, what = self.core.input_joints(arm)
         dec = self._decoders.get(arm)
-        if dec is None or dec.tf_prefix != prefix:
+        if dec is None or dec.tf_prefix != self.core.input_prefix(arm):
+            names, prefix, what = self.core.input_joints(arm)
             dec = self._decoders[arm] = JointStateDecoder(names, prefix, what)
         return dec
+
+    def skip(self, arm: Any, n: int = 1) -> None:
+        """``n`` messages of ``arm`` were received and left undecoded (older than what the core keeps)."""
+        self.received[arm] = self.received.get(arm, 0) + n
 
     def deliver(self, arm: Any, msg: Any, recv_s: float | None = None) -> None:
         """``msg`` of ``arm`` received at ``recv_s`` (node clock; None: the core reads its clock
         now, after noting the clock's epoch)."""
         receipt = self.core.receipt(recv_s)
+        self.received[arm] = self.received.get(arm, 0) + 1
         dec = self.decoder(arm)
         try:
             if isinstance(msg, (bytes, bytearray, memoryview)):

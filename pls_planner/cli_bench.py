@@ -58,6 +58,15 @@ def _cmd_bench_load(args) -> int:
     """``pls bench load``: the node under message load, as its own process (pls_planner/ros/load_bench.py)."""
     from .ros.load_bench import format_load, run_load_bench, write_json  # rclpy only here
 
+    if args.own_hz or args.other_hz:  # the driver's rates: idle CPU, goal latency, holds, gaps
+        from .ros.rates_bench import format_rates, run_rates_bench
+
+        r = run_rates_bench(args.own_hz or 500.0, args.other_hz or 500.0, phase_s=args.duration_s, events=args.events,
+                            config=args.config, fallback=args.fallback,
+                            modes=("polled", "callback") if args.compare else ("polled",))
+        print(format_rates(r))
+        write_json(r, args.json)
+        return 0 if all(r["targets"].values()) else 1
     r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
     print(format_load(r))
     write_json(r, args.json)
@@ -181,3 +190,10 @@ def add_bench(sub) -> None:
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=positive_float, default=100.0,
                    help="rate of the joint states with 5,000 extra names [Hz] (100)")
+    p.add_argument("--own-hz", type=positive_float, default=0.0, help="instead of the load phases: the arm's "
+                   "joint states at this rate [Hz] (the UR driver: 500), the node idle, then goals and cut-ins")
+    p.add_argument("--other-hz", type=positive_float, default=0.0, help="with --own-hz: the other arm's joint "
+                   "states at this rate [Hz] (500)")
+    p.add_argument("--events", type=int, default=10, help="with --own-hz: goals and cut-ins measured (10 each)")
+    p.add_argument("--compare", action="store_true", help="with --own-hz: then again with one executor callback "
+                   "per joint state (node.joint_states_polled false), in the same run")

@@ -90,6 +90,9 @@ class PlannerCore:
         self.not_following: tuple[float, np.ndarray, float] | None = None  # (held at, where, scaling then)
         self.inbox = GoalInbox()
         self.faults = InputFaults()
+        # the node's hook that takes the queued joint states in (before a hold or the publish gate
+        # read the freshest state); a core fed by on_state alone has nothing to take
+        self.pull_states: Callable[[], Any] = lambda: 0
         # jumps of the clock (sim time): forward ones only where the node says the clock can jump
         self.jumps = ClockJumps(self.own, self.other, self.faults)
         self.segment: ActiveSegment | None = None
@@ -146,6 +149,15 @@ class PlannerCore:
         if Arm(arm) == Arm.OWN:
             return self.robot.joint_names, self.robot.tf_prefix, "joint_states"
         return _ur_names(self.robot), self.settings.other_arm_tf_prefix, "other arm joint_states"
+
+    def input_prefix(self, arm: Arm) -> str:
+        """The tf_prefix of ``arm``'s joint names (cheap: checked per message)."""
+        return self.robot.tf_prefix if arm == Arm.OWN else self.settings.other_arm_tf_prefix
+
+    def state_window_s(self, arm: Arm) -> float:
+        """How far back [s] from its latest state the arm's estimate uses states (its velocity
+        window): older ones, taken in a batch, need not be decoded."""
+        return (self.own if arm == Arm.OWN else self.other).window_s
 
     @property
     def timeline(self) -> Timeline:

@@ -78,6 +78,7 @@ class CycleRun:
         return True
 
     def hold(self, q: np.ndarray, reason: str) -> None:
+        self.core.pull_states()
         latest = self.core.own.latest()  # the freshest state, not the cycle's snapshot
         if latest is not None:
             q = latest[1]
@@ -88,6 +89,7 @@ class CycleRun:
 
     def accept(self, q_start: np.ndarray, p: Planned) -> None:
         """The publish gate, then the segment is sent and becomes the running one."""
+        self.core.pull_states()
         out, s, now = self.out, self.core.settings, self.core.clock()
         if self.core.jumps.stale:  # planned on a timeline the clock has left
             self.core.stats["dropped_across_jump"] += 1

@@ -215,6 +215,10 @@ class NodeSettings:
                                   "leave the affinity as started.", read_only=True, check=_check_cpus)
     joint_states_topic: str = param("/joint_states", "Joint states of the planned arm.", read_only=True,
                                     check=_check_topic)
+    joint_states_polled: bool = param(True, "Both arms' joint states are taken from their queues when a cycle needs "
+                                            "them (true), or each message is handed to a callback by the executor "
+                                            "(false: a few hundred microseconds of Python per message).",
+                                      read_only=True)
     trajectory_topic: str = param("/scaled_joint_trajectory_controller/joint_trajectory",
                                   "JointTrajectory command topic of the controller (reliable QoS).", read_only=True,
                                   check=_check_topic)

@@ -70,11 +70,13 @@ from ..replan.inputs import Arm
 from ..replan.report import CycleOutput, DiagnosticsRate, Level
 from ..replan.segments import Command, CommandKind
 from ..replan.settings import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
+from .polled import PolledGroup, PolledSubscription
 from .spin import spin_node
 
 NODE_NAME = "pls_planner"
 CYCLE_TOPIC = f"/{NODE_NAME}/cycle"  # node.cycle_topic's default, resolved
 GOAL_STATUS_TOPIC = f"/{NODE_NAME}/goal_status"
+KEEP_NEWEST = 4  # joint states decoded at least per take (the newest)
 
 _TYPES = {"bool": ParameterType.PARAMETER_BOOL, "integer": ParameterType.PARAMETER_INTEGER,
           "double": ParameterType.PARAMETER_DOUBLE, "string": ParameterType.PARAMETER_STRING,
@@ -165,6 +167,7 @@ class PlsPlannerNode(Node):
             cpus = pin_process(parse_cpu_list(settings.cpu_affinity))
             self.get_logger().info(f"pinned to CPU(s) {sorted(cpus)} (node.cpu_affinity)")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
+        self.core.pull_states = self.pull_states
         self.feed = pm.StateFeed(self.core, deserialize=lambda raw: deserialize_message(raw, JointState))
         self.robot = robot
         self._flat = flat
@@ -178,17 +181,19 @@ class PlsPlannerNode(Node):
         self._timer_group = MutuallyExclusiveCallbackGroup()
         s = settings
         own_topic, other_topic = s.joint_states_topic, s.other_arm_joint_states_topic
-        # joint states raw (serialized): the core reads the arm's joints in place, whatever else the
-        # message carries (pls_msgs_py.JointStateDecoder)
-        if s.other_arm_enabled and other_topic == own_topic:
-            self.create_subscription(JointState, own_topic, self._on_both, qos_profile_sensor_data,
-                                     callback_group=self._sub_group, raw=True)
-        else:
-            self.create_subscription(JointState, own_topic, self._on_joint_state, qos_profile_sensor_data,
-                                     callback_group=self._sub_group, raw=True)
-            if s.other_arm_enabled:
-                self.create_subscription(JointState, other_topic, self._on_other, qos_profile_sensor_data,
-                                         callback_group=self._sub_group, raw=True)
+        # joint states raw (serialized), read in place (pls_msgs_py.JointStateDecoder): taken from
+        # their queues when a cycle needs them (.polled), or one executor callback per message
+        self._state_lock = threading.Lock()
+        self._polls: list[tuple[tuple[Arm, ...], PolledSubscription]] = []
+        topics = [((Arm.OWN, Arm.OTHER), own_topic)] if s.other_arm_enabled and other_topic == own_topic else \
+            [((Arm.OWN,), own_topic)] + ([((Arm.OTHER,), other_topic)] if s.other_arm_enabled else [])
+        polled = PolledGroup()
+        for arms, topic in topics:
+            if s.joint_states_polled:
+                self._polls.append((arms, PolledSubscription(self, JointState, topic, polled)))
+            else:
+                self.create_subscription(JointState, topic, lambda raw, a=arms: self._deliver(a, raw, None),
+                                         qos_profile_sensor_data, callback_group=self._sub_group, raw=True)
         self.create_subscription(PoseStamped, "~/goal_pose", self._on_goal_pose, RELIABLE, callback_group=self._sub_group)
         self.create_subscription(JointState, "~/goal_joints", self._on_goal_joints, RELIABLE,
                                  callback_group=self._sub_group)
@@ -247,26 +252,39 @@ class PlsPlannerNode(Node):
             self.get_logger().error(f"ignoring {what}: {exc}")
 
     # -- callbacks ------------------------------------------------------------------------------
-    # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized) and read in
-    # place; the core notes the clock's epoch and reads the receipt time itself
-    def _on_joint_state(self, msg: bytes) -> None:
-        try:
-            self.feed.deliver(Arm.OWN, msg)
-        except PlsError as exc:
-            self._bad_input(self.core.settings.joint_states_topic, exc)
+    # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized), taken when a
+    # cycle needs them and read in place; the core notes the clock's epoch, they carry their receipt time
+    def pull_states(self) -> int:
+        """Take the queued joint states of both arms into the core (at the start of a cycle, and
+        where the cycle needs the freshest state); returns how many."""
+        n = 0
+        with self._state_lock:
+            now = self.now_s()
+            for arms, poll in self._polls:
+                batch = poll.take(now)
+                n += len(batch)
+                if not batch:
+                    continue
+                # decoded: the states the estimates use (the velocity window back from the newest),
+                # at least the newest KEEP_NEWEST; older ones are only counted
+                keep_s = max(self.core.state_window_s(a) for a in arms) + 0.02
+                t_new = batch[-1][1]
+                first = next((i for i, (_r, t) in enumerate(batch) if t >= t_new - keep_s), len(batch))
+                first = max(0, min(first, len(batch) - KEEP_NEWEST))
+                for arm in arms:
+                    self.feed.skip(arm, first)
+                for raw, recv_s in batch[first:]:
+                    self._deliver(arms, raw, recv_s)
+        return n
 
-    def _on_other(self, msg: bytes) -> None:
-        try:
-            self.feed.deliver(Arm.OTHER, msg)
-        except PlsError as exc:
-            self._bad_input(self.core.settings.other_arm_joint_states_topic, exc)
-
-    def _on_both(self, msg: bytes) -> None:
-        for arm in (Arm.OWN, Arm.OTHER):
+    def _deliver(self, arms: tuple[Arm, ...], raw: bytes, recv_s: float | None) -> None:
+        for arm in arms:
             try:
-                self.feed.deliver(arm, msg)
+                self.feed.deliver(arm, raw, recv_s)
             except PlsError as exc:
-                self._bad_input(f"joint_states ({arm} arm)", exc)
+                s = self.core.settings
+                topic = s.joint_states_topic if arm == Arm.OWN else s.other_arm_joint_states_topic
+                self._bad_input(f"{topic} ({arm} arm)" if len(arms) > 1 else topic, exc)
 
     def _on_time_jump(self, jump: TimeJump) -> None:
         if self.core.on_time_jump(self.now_s(), jump.delta.nanoseconds * 1e-9) is not None:
@@ -280,6 +298,7 @@ class PlsPlannerNode(Node):
 
     def _on_cancel(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._cycle_lock:  # never in the middle of a cycle (goals start cycles from their callbacks)
+            self.pull_states()
             response.success, response.message = self.core.cancel(self._send_command)
         return response
 
@@ -343,6 +362,7 @@ class PlsPlannerNode(Node):
         try:
             if self._dirty:
                 self._apply_parameters()
+            self.pull_states()
             out = self.core.cycle(self._send_command)
         except Exception as exc:  # noqa: BLE001 - a bug must not leave the arm moving unsupervised
             self.cycle_errors += 1
@@ -371,6 +391,8 @@ class PlsPlannerNode(Node):
         if out.events:
             extra["events"] = " | ".join(out.events)
         extra["commands"] = ",".join(c.kind for c in out.commands) or "none"
+        extra["own_states_received"] = self.feed.received.get(Arm.OWN, 0)
+        extra["other_states_received"] = self.feed.received.get(Arm.OTHER, 0)
         goals = self.core.goals.records()
         if goals:
             g = goals[-1]
