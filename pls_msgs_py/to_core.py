@@ -76,7 +76,7 @@ def goal_request(kind: str, msg: Any, robot: Any) -> GoalRequest:
     """A goal message -> a goal request for ``robot`` (its ``joint_names``, ``base_frame`` and
     ``tf_prefix``): ``kind`` 'joints' (sensor_msgs/JointState, the robot's joints in any order,
     other joints ignored) or 'pose' (geometry_msgs/PoseStamped of the tool, with its frame; the
-    core accepts the frames of :class:`pls_planner.replan.frames.GoalFrames`). A message that
+    core accepts the frames of :class:`pls_planner.replan.goals.GoalFrames`). A message that
     cannot be converted becomes a request carrying the reason (the cycle rejects it and reports
     why)."""
     k = GoalKind(kind)

@@ -60,7 +60,7 @@ def p_at(pan):
 # -- ROS-free logic ----------------------------------------------------------------------------------
 def test_helper_modules_do_not_import_rclpy():
     mods = ["replan.motion_check", "replan.prediction", "replan.goals", "replan.settings", "replan.cycle",
-            "sim.follower", "sim.scenario", "sim.closed_loop", "replan.following", "replan.frames",
+            "sim.follower", "sim.scenario", "sim.closed_loop", "replan.following", "replan.state",
             "replan.goal_status", "replan.report"]
     code = ("import sys, importlib\n"
             f"for m in {mods!r}: importlib.import_module('pls_planner.' + m)\n"
@@ -394,7 +394,7 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
     cycle()
     assert [c.kind for c in sent][-1] == "trajectory" and core.segment.start_s == pytest.approx(clock.t)
     # a jump while a segment is being planned: that segment is never published
-    from pls_planner.replan import attempt
+    from pls_planner.replan import segment_plan as attempt
 
     real = attempt.plan_once
 
@@ -980,7 +980,7 @@ def test_goal_frames_speed_scaling_and_following_without_ros(robot):
     other frames rejected naming the accepted ones; the controller's timeline under speed
     scaling; the following monitor; goal outcomes; the /diagnostics rate."""
     from pls_planner.replan.following import FollowingMonitor, SpeedScaling, scaled_trajectory
-    from pls_planner.replan.frames import GoalFrames
+    from pls_planner.replan.goals import GoalFrames
     from pls_planner.replan.goal_status import ABORTED, ACCEPTED, CANCELED, EXECUTING, SUCCEEDED, GoalTracker
     from pls_planner.replan.report import DiagnosticsRate
 
@@ -1065,7 +1065,7 @@ def test_node_goal_outcomes_pose_in_base_frame_then_preempted(stack, robot):
     transient-local topic: what a late subscriber sees too); a second goal preempts a third's
     predecessor: CANCELED, then the new one SUCCEEDED."""
     from pls_planner.replan.goal_status import ACCEPTED, CANCELED, EXECUTING, SUCCEEDED
-    from pls_planner.replan.frames import BASE_TO_BASE_LINK
+    from pls_planner.replan.goals import BASE_TO_BASE_LINK
 
     s = stack()
     T = robot.fk(sc.G_GOAL)

@@ -16,7 +16,7 @@ from pls_planner.collision import CollisionWorld
 from pls_planner.config import CollisionConfig, load_config
 from pls_planner.robot import pose_to_se3
 from pls_planner.trajectory import time_parameterize
-from pls_planner.replan import attempt as core_mod
+from pls_planner.replan import segment_plan as core_mod
 from pls_planner.replan.inputs import Arm
 from pls_planner.sim import scenario as sc
 from pls_planner.sim.closed_loop import SimClock

@@ -1,33 +1,86 @@
-"""Goals and IK without ROS: a goal request (a joint configuration, or a tool pose in the robot
-base frame, converted from its message by the node) -> a validated goal configuration, or a
-rejection with its reason; and the goal the cycle pursues.
+"""The goal unit, without ROS: a goal request (a joint configuration, or a tool pose in one of
+the goal frames, converted from its message by the node) -> a decision (a validated goal
+configuration, or a rejection with its reason) -> the goal the cycle pursues
+(:class:`~.state.GoalState`), and the goal's end (reached, given up late, canceled): plain
+functions of the cycle's state.
 
 A goal is rejected when a joint is missing, a value is not finite, a joint lies outside its
-limits, the pose is in a frame other than those of :class:`~.frames.GoalFrames` (``base_link``,
-UR's ``base``, one configured extra frame), IK finds no solution, or the goal
+limits, the pose is in a frame other than those of :class:`GoalFrames`, IK finds no solution, or the goal
 collides with the static scene or the robot itself. A goal that only collides with the other arm
 at its present state is accepted (the other arm moves), with a note.
+
+The frames a goal pose may be given in (no TF: the transforms are fixed):
+
+- ``base_link`` (with the robot's tf_prefix): the frame the planner works in;
+- ``base`` (with the tf_prefix): UR's base frame, the one the teach pendant shows, rotated pi
+  about z from ``base_link`` (ur_description's ``base_link-base_fixed_joint``);
+- one extra frame (e.g. ``world``) with a fixed transform: the pose of ``base_link`` in that
+  frame, as a static transform publisher from that frame to ``base_link`` would state it.
+
+Any other frame, an empty one included, is rejected with a :class:`~pls_planner.errors.FrameError`
+naming the accepted frames.
 """
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..collision import CollisionWorld
 from ..config import IkConfig
-from ..errors import PlsError
+from ..errors import FrameError, PlsError
 from ..ik import solve_ik
-from ..robot import Robot
-from .frames import GoalFrames
+from ..robot import Robot, pose_to_se3
+from .commands import CycleIO, hold
+from .goal_status import ABORTED, CANCELED, EXECUTING, SUCCEEDED
 from .report import Level
+from .state import CycleState
 
-__all__ = ["GoalKind", "GoalRequest", "GoalDecision", "GoalInbox", "GoalState", "decide_goal", "joint_goal",
-           "pose_goal", "validate_goal_q"]
+__all__ = ["GoalKind", "GoalRequest", "GoalDecision", "GoalFrames", "BASE_TO_BASE_LINK", "decide_goal", "joint_goal",
+           "pose_goal", "validate_goal_q", "apply_goal", "take_goals", "give_up_late_goal", "goal_reached", "cancel"]
+
+# pose of UR's `base` in `base_link`: a rotation by pi about z
+BASE_TO_BASE_LINK = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+class GoalFrames:
+    """``tf_prefix``: the robot's; ``extra_frame``/``extra_pose``: the name of one more frame
+    and the pose [x, y, z, qx, qy, qz, qw] of ``base_link`` in it ('' / empty: none)."""
+
+    def __init__(self, tf_prefix: str = "", extra_frame: str = "", extra_pose: Sequence[float] = ()):
+        self.base_link = f"{tf_prefix}base_link"
+        self._to_base_link: dict[str, np.ndarray] = {self.base_link: np.eye(4), f"{tf_prefix}base": BASE_TO_BASE_LINK}
+        if not tf_prefix:
+            self._to_base_link["base_link"] = np.eye(4)
+        name = extra_frame.strip().lstrip("/")
+        if name:
+            if name in self._to_base_link:
+                raise FrameError(f"extra goal frame {name!r} is one of the built-in frames {self.accepted}")
+            if len(extra_pose) != 7:
+                raise FrameError(f"extra goal frame {name!r}: its pose needs 7 values [x, y, z, qx, qy, qz, qw], "
+                                 f"got {len(extra_pose)}")
+            base_in_extra = pose_to_se3(tuple(float(v) for v in extra_pose)).homogeneous
+            self._to_base_link[name] = np.linalg.inv(base_in_extra)
+
+    @property
+    def accepted(self) -> list[str]:
+        return sorted(self._to_base_link)
+
+    def to_base_link(self, frame_id: str) -> np.ndarray:
+        """(4, 4) transform taking poses in ``frame_id`` to ``base_link``."""
+        frame = str(frame_id).lstrip("/")
+        m = self._to_base_link.get(frame)
+        if m is None:
+            raise FrameError(f"goal pose is in frame {frame!r}; accepted frames: {self.accepted} "
+                             "(no TF lookup is done; node.goal_frame.extra_name adds one fixed frame)")
+        return m
+
+    def pose_in_base_link(self, frame_id: str, pose: np.ndarray) -> np.ndarray:
+        return self.to_base_link(frame_id) @ pose
+
 
 
 class GoalKind(StrEnum):
@@ -125,62 +178,107 @@ def decide_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, wo
     return pose_goal(req, robot, static_world, current, ik_cfg, tool_frame, world, seed=seed, frames=frames)
 
 
-class GoalInbox:
-    """Goal requests waiting for the next cycle (thread-safe: the subscriptions put, the cycle takes)."""
-
-    def __init__(self) -> None:
-        self._pending: list[tuple[GoalRequest, float]] = []
-        self._lock = threading.Lock()
-
-    def put(self, req: GoalRequest, t_s: float) -> None:
-        if not isinstance(req, GoalRequest):
-            raise TypeError(f"a goal must be a GoalRequest, got {type(req).__name__}")
-        with self._lock:
-            self._pending.append((req, t_s))
-
-    def take(self) -> list[tuple[GoalRequest, float]]:
-        with self._lock:
-            pending, self._pending = self._pending, []
-        return pending
-
-
-class GoalState:
-    """The goal the cycle pursues: ``q`` (None: no goal), where it came from, whether it is
-    reached, how many goals arrived, and the status line of the latest one."""
-
-    def __init__(self) -> None:
-        self.q: np.ndarray | None = None
-        self.source = ""
-        self.reached = False
-        self.seq = 0
-        self.status: tuple[Level, str] = (Level.OK, "no goal")
-
-    def apply(self, d: GoalDecision) -> bool:
-        """Take a decision: an accepted goal replaces the current one; a rejected one is only
-        reported. True when the goal changed."""
-        self.seq += 1
-        if d.accepted:
-            self.q = d.q.copy()
-            self.source = d.source
-            self.reached = False
-            self.status = (Level.OK, f"goal {self.seq} accepted ({d.source})" + (f": {d.note}" if d.note else ""))
-            return True
-        self.status = (Level.ERROR, f"goal {self.seq} rejected: {d.reason}")
-        return False
-
-    def supersede(self, n: int) -> str:
-        """``n`` goals of a burst are left out unvalidated (only the latest is decided)."""
-        self.seq += n
-        return f"{n} goal(s) superseded by goal {self.seq + 1} before validation"
-
-    def same_again(self, d: GoalDecision) -> bool:
-        """``d`` accepts the goal already pursued: counted and reported, nothing else changes."""
-        if not (d.accepted and self.q is not None and np.array_equal(d.q, self.q)):
-            return False
-        self.seq += 1
-        self.status = (Level.OK, f"goal {self.seq} accepted ({d.source}): the current goal, kept")
+# -- the goal unit's steps over the cycle's state ----------------------------------------------------
+def apply_goal(st: CycleState, d: GoalDecision) -> bool:
+    """Take a goal decision: an accepted goal preempts the current one (CANCELED), a rejected
+    one is recorded. True when the goal changed."""
+    seq = st.goal_state.seq + 1
+    if d.accepted:
+        prev = st.goals.set_active(CANCELED, f"preempted by goal {seq}")
+        if prev is not None:
+            st.log.info(f"goal {prev.seq} ({prev.hex}) canceled: preempted by goal {seq}")
+        st.goals.add(seq, st.clock(), True)
+        st.not_following = None
+        st.allow_direct = True  # a new goal: the next PLS step may plan straight to it
+    else:
+        st.goals.add(seq, st.clock(), False, f"rejected: {d.reason}")
+    gs = st.goal_state
+    gs.seq += 1
+    if d.accepted:
+        gs.q, gs.source, gs.reached = d.q.copy(), d.source, False
+        gs.status = (Level.OK, f"goal {gs.seq} accepted ({d.source})" + (f": {d.note}" if d.note else ""))
         return True
+    gs.status = (Level.ERROR, f"goal {gs.seq} rejected: {d.reason}")
+    return False
 
-    def drop(self) -> None:
-        self.q = None
-        self.source = ""
+
+def take_goals(st: CycleState, io: CycleIO, own: tuple[np.ndarray, np.ndarray] | None, now: float) -> bool:
+    """Decide the pending goal requests; True when one was accepted (it preempts)."""
+    s, out = st.settings, io.out
+    preempt = False
+    pending = st.inbox.take()
+    if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
+        out.events.append(st.goal_state.supersede(len(pending) - 1))
+        st.stats["superseded_goals"] += len(pending) - 1
+        pending = pending[-1:]
+    for req, _t in pending:
+        d = decide_goal(req, st.robot, st.static_world, st.world, own[0] if own else None, st.cfg.ik,
+                        st.cfg.robot.tool_frame, seed=s.seed, frames=st.frames)
+        if st.goal_state.same_again(d):  # the current goal re-sent: no preemption, the segment goes on
+            out.events.append(st.goal_state.status[1])
+            continue
+        apply_goal(st, d)
+        status = st.goal_state.status[1]
+        out.events.append(status)
+        if d.accepted:  # separate call sites: rclpy loggers keep one severity per site
+            st.log.info(status)
+        else:
+            st.log.warning(status)
+            st.stats["rejected_goals"] += 1
+            io.notes.append((Level.ERROR, status))
+            if s.on_rejected_goal == "hold" and st.goal is not None:
+                st.goal_state.drop()  # hold: the previous goal is dropped too
+                st.goals.set_active(CANCELED, f"dropped: goal {st.goal_state.seq} was rejected "
+                                              "(node.on_rejected_goal: hold)")
+                if own is not None and st.running(now):
+                    hold(st, io, own[0], "goal rejected (node.on_rejected_goal: hold)")
+        preempt |= d.accepted
+    return preempt
+
+
+def give_up_late_goal(st: CycleState, io: CycleIO, own: tuple[np.ndarray, np.ndarray] | None, now: float) -> None:
+    """A goal not reached ``goal_timeout_s`` after it was accepted is given up: ABORTED, the
+    arm held, the goal dropped."""
+    s = st.settings
+    rec = st.goals.active()
+    if s.goal_timeout_s <= 0 or rec is None or st.goal is None or now - rec.accepted_s <= s.goal_timeout_s:
+        return
+    why = f"goal {rec.seq} given up: not reached in {s.goal_timeout_s:.1f} s (node.goal_timeout_s)"
+    st.goals.set_active(ABORTED, why)
+    st.log.error(why)
+    st.goal_state.drop()
+    st.not_following = None
+    st.goal_state.status = (Level.ERROR, why)
+    io.notes.append((Level.ERROR, why))
+    if own is not None:
+        hold(st, io, own[0], why)
+
+
+def goal_reached(st: CycleState, io: CycleIO) -> None:
+    """The arm rests at the goal: SUCCEEDED (once), no segment runs."""
+    if not st.goal_state.reached:
+        io.out.events.append("goal reached")
+        st.log.info("goal reached")
+        st.goals.set_active(EXECUTING)  # (a goal reached without moving passes through it)
+        st.goals.set_active(SUCCEEDED, "goal reached")
+    st.goal_state.reached = True
+    st.segment = None
+    io.out.level, io.out.message = Level.OK, "goal reached"
+
+
+def cancel(st: CycleState, io: CycleIO) -> tuple[bool, str]:
+    """Cancel the goal: hold the arm at its measured state, drop the goal, its status CANCELED.
+    Returns (whether a goal was active, what was done)."""
+    latest = st.own.latest()
+    held = ""
+    if latest is not None:
+        hold(st, io, latest[1], "goal canceled")
+        held = ", arm held"
+    rec = st.goals.set_active(CANCELED, "canceled on request")
+    st.goal_state.drop()
+    st.not_following = None
+    if rec is None:
+        return False, "no active goal" + held
+    st.goal_state.status = (Level.OK, f"goal {rec.seq} canceled")
+    st.log.info(f"goal {rec.seq} ({rec.hex}) canceled on request{held}")
+    return True, f"goal {rec.seq} ({rec.hex}) canceled{held}"

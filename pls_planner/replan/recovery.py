@@ -23,25 +23,11 @@ from ..trajectory import Trajectory, time_parameterize
 from .motion_check import Cause, CheckParams, MotionCheck, arm_capsule_kinematics, capsule_distances, hold_trajectory
 from .prediction import Prediction
 from .report import CycleOutput
-from .segments import SegmentKind
+from .segments import MIN_PLAN_S, Segment, SegmentKind
 
-__all__ = ["Planned", "Recovery", "retreat", "escape", "escape_candidates", "MIN_PLAN_S"]
+__all__ = ["Recovery", "retreat", "escape", "escape_candidates"]
 
-MIN_PLAN_S = 0.002  # a plan budget left below this is not started
 _ESCAPE_CUTOFF_M = 0.3  # escape targets: clearances to the other arm beyond this are only bounded from below
-
-
-@dataclass(frozen=True)
-class Planned:
-    """A segment planned and checked over time, ready for the publish gate: ``traj`` from the
-    start to ``target`` (6,) [rad], of ``kind``, with its plan, its check and the PLS step."""
-
-    traj: Trajectory
-    target: np.ndarray
-    kind: SegmentKind
-    plan: PlanResult
-    check: MotionCheck
-    step: Step | None = None
 
 
 @dataclass(frozen=True)
@@ -74,7 +60,7 @@ class Recovery:
 
 def retreat(r: Recovery, out: CycleOutput, q_start: np.ndarray, pred: Prediction | None,
             latest: Callable[[], Prediction | None], rest_states: Sequence[np.ndarray],
-            budget_s: float) -> Planned | None:
+            budget_s: float) -> Segment | None:
     """No segment towards the goal is safe. When staying at ``q_start`` is predicted to be hit
     within ``threat_horizon_s`` too (the other arm follows its own path regardless), go back to
     a state the arm rested at before (``rest_states``, most recent first) if that segment,
@@ -106,7 +92,7 @@ def retreat(r: Recovery, out: CycleOutput, q_start: np.ndarray, pred: Prediction
         chk = r.check.check(r.world, traj, t_pub, t_pub, latest(), tail_s=r.threat_horizon_s)
         if chk.ok:
             out.events.append(f"retreat: {stay.describe(now)}")
-            return Planned(traj, q_back, SegmentKind.RETREAT, res, chk)
+            return Segment(traj, q_back, SegmentKind.RETREAT, res, chk)
     return escape(r, out, q_start, pred, latest, stay, now)
 
 
@@ -127,7 +113,7 @@ def escape_candidates(robot: Robot, q: np.ndarray, n: int, rng: np.random.Genera
 
 
 def escape(r: Recovery, out: CycleOutput, q_start: np.ndarray, pred: Prediction,
-           latest: Callable[[], Prediction | None], stay: MotionCheck, now: float) -> Planned | None:
+           latest: Callable[[], Prediction | None], stay: MotionCheck, now: float) -> Segment | None:
     """Staying at ``q_start`` is predicted to be hit (``stay``) and no retreat works: move out
     of the other arm's way. Candidates near ``q_start`` (:func:`escape_candidates`) free of
     the static scene are ordered by their clearance to the other arm's predicted capsules over
@@ -187,7 +173,7 @@ def escape(r: Recovery, out: CycleOutput, q_start: np.ndarray, pred: Prediction,
             r.log.warning(why)
             out.events.append(why)
             out.values.update({"escape": why, "escape_clearance_m": float(d[i]), "escape_time_s": spent})
-            return Planned(traj, q_to, SegmentKind.ESCAPE, res, chk)
+            return Segment(traj, q_to, SegmentKind.ESCAPE, res, chk)
     _escape_failed(r, out, stay, now, f"{tried} of {len(cands)} candidates tried in "
                                       f"{(time.perf_counter() - t0) * 1e3:.1f} ms, none clear")
     return None

@@ -99,7 +99,7 @@ def markers(robot: Any, tool_frame: str, step: Any, traj: Any, goal: np.ndarray 
 
 def cycle_values(stats: dict[str, int], faults: dict[str, Any], goals: Any, mode: str) -> dict[str, Any]:
     """The diagnostic values every cycle reports: the recent input faults of each arm (by arm
-    name), the counters in ``stats``, the goal (a :class:`~.goals.GoalState`) and the mode."""
+    name), the counters in ``stats``, the goal (a :class:`~.state.GoalState`) and the mode."""
     values: dict[str, Any] = {f"{a}_input_fault": f"{f.topic}: {f.reason}" for a, f in faults.items()}
     values.update({
         "bad_inputs": stats["bad_inputs"],

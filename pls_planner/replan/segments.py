@@ -1,16 +1,19 @@
-"""The kinds of segments and commands, the command a cycle sends, and the segment the
-controller executes."""
+"""The kinds of segments and commands, the command a cycle sends, the segment the controller
+executes, and what planning a segment returns (a :class:`Segment` or a :class:`Failure`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 
 from ..trajectory import Trajectory
 
-__all__ = ["SegmentKind", "CommandKind", "Command", "ActiveSegment"]
+__all__ = ["SegmentKind", "CommandKind", "Command", "ActiveSegment", "Segment", "Failure", "MIN_PLAN_S"]
+
+MIN_PLAN_S = 0.002  # a plan budget left below this [s] is not started
 
 
 class SegmentKind(StrEnum):
@@ -59,3 +62,28 @@ class ActiveSegment:
     @property
     def is_hold(self) -> bool:
         return self.kind == SegmentKind.HOLD
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A segment planned, time-parameterized and checked over time, ready for the publish gate:
+    ``traj`` from the start to ``target`` (6,) [rad], of ``kind``, with its plan
+    (:class:`~pls_planner.planning.PlanResult`), its check (:class:`~.motion_check.MotionCheck`)
+    and the PLS step (None in fallback mode and for recovery)."""
+
+    traj: Trajectory
+    target: np.ndarray
+    kind: SegmentKind
+    plan: Any
+    check: Any
+    step: Any = None
+
+
+@dataclass(frozen=True)
+class Failure:
+    """No segment: why each try failed (latest last)."""
+
+    reasons: tuple[str, ...] = ()
+
+    def describe(self, last: int = 2) -> str:
+        return "; ".join(self.reasons[-last:]) or "no plan"

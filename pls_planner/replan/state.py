@@ -1,0 +1,224 @@
+"""The replanning cycle's state, one object: what the cycle knows between two cycles.
+
+:class:`CycleState` holds the collision worlds (:mod:`.worlds`), the state estimates of both
+arms (:mod:`.prediction`), the goal, every goal's outcome (:mod:`.goal_status`),
+the segment the controller executes (:mod:`.segments`), the planner and the counters. The
+cycle's steps (:mod:`.cycle_steps`, :mod:`.goals`, :mod:`.segment_plan`,
+:mod:`.commands`) are plain functions of it; its queries (the arm's state, the other arm's
+prediction, how far a segment has got) are its methods. It imports no step.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, Callable
+
+import numpy as np
+
+from ..config import PlsConfig
+from ..pls import PlsPlanner, Step
+from ..robot import Robot
+from ..scene import Obstacle
+from .following import MIN_SCALING, FollowingMonitor, SpeedScaling
+from .goal_status import GoalTracker
+from .report import Level
+from .inputs import Arm, InputFault, InputFaults
+from .motion_check import CheckParams
+from .prediction import ArmStateEstimator, Prediction
+from .segments import ActiveSegment
+from .settings import NodeSettings
+from .timeline import ClockJumps
+from .worlds import Worlds
+
+__all__ = ["CycleState", "GoalState", "GoalInbox", "Mode", "mode_of", "make_planner", "new_stats"]
+
+log = logging.getLogger(__name__)
+
+
+class Mode(StrEnum):
+    """How the cycle plans a step: a PLS step, or RRTConnect straight to the goal."""
+
+    PLS = "pls"
+    RRTCONNECT = "rrtconnect"
+
+
+def mode_of(planner: PlsPlanner | None) -> str:
+    return Mode.PLS if planner is not None else Mode.RRTCONNECT
+
+
+def make_planner(robot: Robot, cfg: PlsConfig, settings: NodeSettings, model: Any) -> PlsPlanner | None:
+    """The PLS planner of the cycle, or None for the RRTConnect fallback."""
+    if model is None or settings.fallback_rrtconnect:
+        return None
+    return PlsPlanner(robot, model, cfg)
+
+
+def new_stats() -> dict[str, int]:
+    return {"cycles": 0, "segments": 0, "holds": 0, "rejected_segments": 0, "plans": 0, "bad_inputs": 0,
+            "rejected_goals": 0, "unsafe_segments": 0, "escapes": 0, "time_jumps": 0,
+            "dropped_across_jump": 0, "not_following": 0, "superseded_goals": 0}
+
+
+class GoalInbox:
+    """Goal requests waiting for the next cycle (thread-safe: the subscriptions put, the cycle takes)."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[Any, float]] = []
+        self._lock = threading.Lock()
+
+    def put(self, req: Any, t_s: float) -> None:
+        with self._lock:
+            self._pending.append((req, t_s))
+
+    def take(self) -> list[tuple[Any, float]]:
+        with self._lock:
+            pending, self._pending = self._pending, []
+        return pending
+
+
+class GoalState:
+    """The goal the cycle pursues: ``q`` (None: no goal), where it came from, whether it is
+    reached, how many goals arrived, and the status line of the latest one."""
+
+    def __init__(self) -> None:
+        self.q: np.ndarray | None = None
+        self.source = ""
+        self.reached = False
+        self.seq = 0
+        self.status: tuple[Level, str] = (Level.OK, "no goal")
+
+    def supersede(self, n: int) -> str:
+        """``n`` goals of a burst are left out unvalidated (only the latest is decided)."""
+        self.seq += n
+        return f"{n} goal(s) superseded by goal {self.seq + 1} before validation"
+
+    def same_again(self, d: Any) -> bool:
+        """``d`` accepts the goal already pursued: counted and reported, nothing else changes."""
+        if not (d.accepted and self.q is not None and np.array_equal(d.q, self.q)):
+            return False
+        self.seq += 1
+        self.status = (Level.OK, f"goal {self.seq} accepted ({d.source}): the current goal, kept")
+        return True
+
+    def drop(self) -> None:
+        self.q = None
+        self.source = ""
+
+
+@dataclass(eq=False)
+class CycleState:
+    """See the module docstring. ``clock``: seconds on the clock of the state messages' receipt
+    times (the node's clock); ``log``: a logger (the node's, or this module's)."""
+
+    robot: Robot
+    cfg: PlsConfig
+    settings: NodeSettings
+    worlds: Worlds
+    clock: Callable[[], float]
+    log: Any
+    model: Any = None
+    pls: PlsPlanner | None = None
+    rng: np.random.Generator = field(default_factory=np.random.default_rng)
+    own: ArmStateEstimator = field(default_factory=lambda: ArmStateEstimator(window_s=0.05, use_reported_velocity=True))
+    other: ArmStateEstimator = field(default_factory=ArmStateEstimator)
+    goal_state: GoalState = field(default_factory=GoalState)  # the goal pursued
+    goals: GoalTracker = field(default_factory=GoalTracker)  # every goal's outcome (the node publishes them)
+    frames: Any = None  # the frames a goal pose may be given in (:class:`~.goals.GoalFrames`)
+    scaling: SpeedScaling = field(default_factory=SpeedScaling)  # the controller's speed scaling
+    following: FollowingMonitor | None = None
+    not_following: tuple[float, np.ndarray, float] | None = None  # (held at, where, scaling then)
+    inbox: GoalInbox = field(default_factory=GoalInbox)
+    faults: InputFaults = field(default_factory=InputFaults)
+    jumps: ClockJumps | None = None  # jumps of the clock (sim time)
+    segment: ActiveSegment | None = None  # what the controller executes
+    last_step: Step | None = None
+    rest_states: deque = field(default_factory=lambda: deque(maxlen=4))  # where segments started from rest
+    allow_direct: bool = True  # False after a PLS step planned straight to the goal and failed
+    stats: dict[str, int] = field(default_factory=new_stats)
+
+    @classmethod
+    def build(cls, robot: Robot, cfg: PlsConfig, settings: NodeSettings, obstacles: tuple[Obstacle, ...] = (),
+              model: Any = None, clock: Callable[[], float] | None = None, logger: Any = None,
+              frames: Any = None) -> "CycleState":
+        s = settings
+        worlds = Worlds(robot, tuple(obstacles), cfg.collision, s.other_arm_base_pose if s.other_arm_enabled else None,
+                        s.other_arm_stale_padding_m, s.plan_sweep_samples)
+        st = cls(robot, cfg, s, worlds, clock or time.monotonic, logger or log, model=model,
+                 pls=make_planner(robot, cfg, s, model), rng=np.random.default_rng(s.seed or None),
+                 other=ArmStateEstimator(window_s=s.other_arm_velocity_window_s),
+                 frames=frames,
+                 following=FollowingMonitor(s.following_tolerance_rad, s.following_timeout_s, s.following_lag_s))
+        st.jumps = ClockJumps(st.own, st.other, st.faults)
+        return st
+
+    # -- the worlds and the goal -------------------------------------------------------------------
+    @property
+    def world(self):
+        """The collision world of this cycle (see :class:`~.worlds.Worlds`)."""
+        return self.worlds.world
+
+    @property
+    def static_world(self):
+        return self.worlds.static
+
+    @property
+    def goal(self) -> np.ndarray | None:
+        return self.goal_state.q
+
+    @property
+    def mode(self) -> str:
+        return mode_of(self.pls)
+
+    # -- queries -----------------------------------------------------------------------------------
+    def own_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The arm's latest measured (q, v), or None."""
+        latest = self.own.latest()
+        if latest is None:
+            return None
+        return latest[1], self.own.velocity()
+
+    def other_prediction(self, stationary: bool = False) -> Prediction | None:
+        if not self.settings.other_arm_enabled:
+            return None
+        s = self.settings
+        return self.other.prediction(self.robot.lower, self.robot.upper, s.other_arm_horizon_s, stationary,
+                                     s.other_arm_max_acceleration_rad_s2, self.robot.velocity_limits)
+
+    def latest_prediction(self, pred: Prediction | None) -> Prediction | None:
+        """The other arm's prediction from its latest state (states may have arrived while
+        planning); standing when the cycle planned against a stale arm."""
+        if pred is None:
+            return None
+        latest = self.other_prediction(stationary=self.worlds.inflating)
+        return latest if latest is not None else pred
+
+    def recent_fault(self, arm: Arm, now: float | None = None) -> InputFault | None:
+        """The arm's latest bad input when it is at most ``input_fault_hold_s`` old, else None."""
+        return self.faults.recent(arm, self.clock() if now is None else now, self.settings.input_fault_hold_s)
+
+    def progress(self, seg: ActiveSegment, now: float) -> float:
+        """How far [s of segment time] the controller has got along ``seg`` at ``now`` (the
+        speed scaling integrated since it started)."""
+        return self.scaling.progress(seg.start_s, now)
+
+    def remaining_s(self, seg: ActiveSegment, now: float) -> float:
+        """Wall time [s] until ``seg`` ends at the present speed scaling (inf while paused)."""
+        left = seg.trajectory.duration_s - self.progress(seg, now)
+        f = self.scaling.factor()
+        return max(0.0, left) / f if f >= MIN_SCALING else (math.inf if left > 0 else 0.0)
+
+    def running(self, now: float) -> bool:
+        """A segment (not a hold) of ours is being executed."""
+        seg = self.segment
+        return seg is not None and not seg.is_hold and self.progress(seg, now) < seg.trajectory.duration_s
+
+    def check_params(self) -> CheckParams:
+        s = self.settings
+        return CheckParams(s.check_tail_s, s.check_dt_s, self.cfg.planning.resolution_rad, s.check_time_margin_s,
+                           s.check_margin_growth, self.scaling)
