@@ -46,10 +46,11 @@ class StateFeed:
         """``n`` messages of ``arm`` were received and left undecoded (older than what the core keeps)."""
         self.received[arm] = self.received.get(arm, 0) + n
 
-    def deliver(self, arm: Any, msg: Any, recv_s: float | None = None) -> None:
+    def deliver(self, arm: Any, msg: Any, recv_s: float | None = None, receipt: Any = None) -> None:
         """``msg`` of ``arm`` received at ``recv_s`` (node clock; None: the core reads its clock
-        now, after noting the clock's epoch)."""
-        receipt = self.core.receipt(recv_s)
+        now, after noting the clock's epoch), or at ``receipt`` (the epoch noted before its time
+        was read)."""
+        receipt = receipt or self.core.receipt(recv_s)
         self.received[arm] = self.received.get(arm, 0) + 1
         dec = self.decoder(arm)
         try:
@@ -82,7 +83,7 @@ def goal_request(kind: str, msg: Any, robot: Any) -> GoalRequest:
     """A goal message -> a goal request for ``robot`` (its ``joint_names``, ``base_frame`` and
     ``tf_prefix``): ``kind`` 'joints' (sensor_msgs/JointState, the robot's joints in any order,
     other joints ignored) or 'pose' (geometry_msgs/PoseStamped of the tool, with its frame; the
-    core accepts the frames of :class:`pls_planner.replan.frames.GoalFrames`). A message that
+    core accepts the frames of :class:`pls_planner.replan.goals.GoalFrames`). A message that
     cannot be converted becomes a request carrying the reason (the cycle rejects it and reports
     why)."""
     k = GoalKind(kind)

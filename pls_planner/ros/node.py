@@ -67,6 +67,7 @@ from ..robot import Robot
 from ..replan.cycle import PlannerCore
 from ..replan.goal_status import STATUS_NAMES, GoalRecord
 from ..replan.inputs import Arm
+from ..replan.timeline import Receipt
 from ..replan.report import CycleOutput, DiagnosticsRate, Level
 from ..replan.segments import Command, CommandKind
 from ..replan.settings import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
@@ -167,7 +168,6 @@ class PlsPlannerNode(Node):
             cpus = pin_process(parse_cpu_list(settings.cpu_affinity))
             self.get_logger().info(f"pinned to CPU(s) {sorted(cpus)} (node.cpu_affinity)")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
-        self.core.pull_states = self.pull_states
         self.feed = pm.StateFeed(self.core, deserialize=lambda raw: deserialize_message(raw, JointState))
         self.robot = robot
         self._flat = flat
@@ -255,10 +255,11 @@ class PlsPlannerNode(Node):
     # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized), taken when a
     # cycle needs them and read in place; the core notes the clock's epoch, they carry their receipt time
     def pull_states(self) -> int:
-        """Take the queued joint states of both arms into the core (at the start of a cycle, and
-        where the cycle needs the freshest state); returns how many."""
+        """Take the queued joint states of both arms into the core, before a cycle (none arrive
+        during one, as with one executor thread); returns how many."""
         n = 0
         with self._state_lock:
+            epoch = self.core.timeline.epoch  # first the epoch, then the time (a jump between: dropped)
             now = self.now_s()
             for arms, poll in self._polls:
                 batch = poll.take(now)
@@ -274,13 +275,13 @@ class PlsPlannerNode(Node):
                 for arm in arms:
                     self.feed.skip(arm, first)
                 for raw, recv_s in batch[first:]:
-                    self._deliver(arms, raw, recv_s)
+                    self._deliver(arms, raw, Receipt(epoch, recv_s))
         return n
 
-    def _deliver(self, arms: tuple[Arm, ...], raw: bytes, recv_s: float | None) -> None:
+    def _deliver(self, arms: tuple[Arm, ...], raw: bytes, receipt: Receipt | None) -> None:
         for arm in arms:
             try:
-                self.feed.deliver(arm, raw, recv_s)
+                self.feed.deliver(arm, raw, receipt=receipt)
             except PlsError as exc:
                 s = self.core.settings
                 topic = s.joint_states_topic if arm == Arm.OWN else s.other_arm_joint_states_topic
