@@ -77,6 +77,7 @@
       joint_state_timeout_s: 0.2  # Joint states older than this are stale: hold, no new segment, diagnostic STALE. [s]
       input_fault_hold_s: 0.5  # After a bad joint state (NaN/inf, missing, duplicate or misnamed joints of the arm) the node holds, plans nothing and reports ERROR for this long. [s]
       on_rejected_goal: "keep"  # A rejected goal: keep the previous goal (keep) or hold and drop it (hold).
+      goal_history: 10  # Goals listed on ~/goal_status and ~/goal_results (the latest; terminal ones stay listed until newer goals push them out).
       goal_timeout_s: 0.0  # A goal not reached this long after it was accepted is given up: hold, ABORTED (0: never). [s]
       model_fallback: true  # A PLS model that is missing, corrupt or for another robot: plan with range-shaped RRTConnect with a WARN (true), or refuse to start with a ModelFileError (false).
       start_tolerance_rad: 0.05  # A segment is published only if the measured state is within this of its first point (it starts at the current state). [rad]

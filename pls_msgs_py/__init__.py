@@ -12,7 +12,7 @@ rosbags message objects alike, and never import rclpy.
 """
 
 from .build import (ERROR, OK, STALE, WARN, diagnostic_array, diagnostic_status, diagnostic_values,
-                    goal_status_array, goal_statuses, hold_trajectory, joint_state, joint_trajectory, markers, planner_diagnostics,
+                    goal_results, goal_status_array, goal_statuses, hold_trajectory, joint_state, joint_trajectory, markers, planner_diagnostics,
                     pose_stamped)
 from .convert import (JointSample, misnamed_arm_joints, joint_goal_to_q, joint_state_sample, joint_state_to_q,
                       pose_stamped_to_matrix, pose_stamped_to_se3, pose_to_matrix, prefixed, stamp_to_s,
@@ -24,7 +24,7 @@ from .to_core import StateFeed, deliver_joint_state, goal_request
 
 __all__ = [
     "OK", "WARN", "ERROR", "STALE", "diagnostic_array", "diagnostic_status", "diagnostic_values",
-    "goal_status_array", "goal_statuses", "hold_trajectory", "joint_state", "joint_trajectory", "markers",
+    "goal_results", "goal_status_array", "goal_statuses", "hold_trajectory", "joint_state", "joint_trajectory", "markers",
     "planner_diagnostics", "pose_stamped", "JointSample", "JointStateDecoder", "misnamed_arm_joints", "joint_goal_to_q",
     "joint_state_sample", "joint_state_to_q", "pose_stamped_to_matrix",
     "pose_stamped_to_se3", "pose_to_matrix", "prefixed", "stamp_to_s", "trajectory_points",

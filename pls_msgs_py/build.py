@@ -45,6 +45,22 @@ def time_msg(factory: Any, t_s: float = 0.0) -> Any:
     return as_factory(factory)("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
 
 
+def time_msg_ns(factory: Any, t_ns: int) -> Any:
+    """builtin_interfaces/Time of ``t_ns`` nanoseconds, exactly."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return as_factory(factory)("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+
+
+def goal_results(factory: Any, results: Iterable[tuple[str, int, str, Mapping[str, Any]]], stamp_s: float = 0.0,
+                 node_name: str = "pls_planner") -> Any:
+    """diagnostic_msgs/DiagnosticArray with one status per goal, named ``<node_name>: goal <uuid
+    hex>``, from ``(uuid hex, level, message, values)`` per goal."""
+    f = as_factory(factory)
+    return diagnostic_array(f, [diagnostic_status(f, level, f"{node_name}: goal {hx}", message, values,
+                                                  hardware_id="ur10e") for hx, level, message, values in results],
+                            stamp_s)
+
+
 def duration_msg(factory: Any, t_s: float) -> Any:
     sec, nsec = _split_s(t_s)
     return as_factory(factory)("builtin_interfaces/msg/Duration", sec=sec, nanosec=nsec)
@@ -243,9 +259,9 @@ def planner_diagnostics(factory: Any, level: int, message: str, *, cycle_ms: flo
     return diagnostic_array(factory, [st], stamp_s)
 
 
-def goal_status_array(factory: Any, goals: Iterable[tuple[bytes, float, int]], stamp_s: float = 0.0) -> Any:
-    """action_msgs/GoalStatusArray from ``(uuid (16 bytes), accepted at [s], status code)`` per
-    goal (codes of action_msgs/GoalStatus)."""
+def goal_status_array(factory: Any, goals: Iterable[tuple[bytes, float | int, int]], stamp_s: float = 0.0) -> Any:
+    """action_msgs/GoalStatusArray from ``(uuid (16 bytes), stamp, status code)`` per goal (codes
+    of action_msgs/GoalStatus); the stamp in seconds (float) or exactly in nanoseconds (int)."""
     f = as_factory(factory)
     out = []
     for uid, t_s, status in goals:
@@ -253,7 +269,7 @@ def goal_status_array(factory: Any, goals: Iterable[tuple[bytes, float, int]], s
         if len(b) != 16:
             raise ShapeError(f"goal uuid: expected 16 bytes, got {len(b)}")
         info = f("action_msgs/msg/GoalInfo", goal_id=f("unique_identifier_msgs/msg/UUID", uuid=np.frombuffer(b, np.uint8).copy()),
-                 stamp=time_msg(f, t_s))
+                 stamp=time_msg_ns(f, t_s) if isinstance(t_s, (int, np.integer)) else time_msg(f, t_s))
         out.append(f("action_msgs/msg/GoalStatus", goal_info=info, status=int(status)))
     return f("action_msgs/msg/GoalStatusArray", status_list=out)
 

@@ -88,9 +88,11 @@ def goal_request(kind: str, msg: Any, robot: Any) -> GoalRequest:
     why)."""
     k = GoalKind(kind)
     frame = str(msg.header.frame_id) if k == GoalKind.POSE else ""
+    st = msg.header.stamp
+    stamp_ns = max(0, int(st.sec) * 1_000_000_000 + int(st.nanosec))
     try:
         if k == GoalKind.JOINTS:
-            return GoalRequest(k, q=joint_goal_to_q(msg, robot.joint_names))
-        return GoalRequest(k, pose=pose_to_matrix(msg.pose), frame=frame)
+            return GoalRequest(k, q=joint_goal_to_q(msg, robot.joint_names), stamp_ns=stamp_ns)
+        return GoalRequest(k, pose=pose_to_matrix(msg.pose), frame=frame, stamp_ns=stamp_ns)
     except PlsError as exc:
-        return GoalRequest(k, frame=frame, error=str(exc))
+        return GoalRequest(k, frame=frame, error=str(exc), stamp_ns=stamp_ns)

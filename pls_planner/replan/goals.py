@@ -94,13 +94,15 @@ class GoalKind(StrEnum):
 class GoalRequest:
     """A goal as the node converted it: ``q`` (6,) [rad] for a joints goal, ``pose`` (4, 4) of
     the tool in ``frame`` for a pose goal; ``error``: why its message could not be converted (the
-    goal is then rejected with that reason)."""
+    goal is then rejected with that reason); ``stamp_ns``: its message's header stamp [ns] (0:
+    none; the goal is then known by its receive time)."""
 
     kind: GoalKind
     q: np.ndarray | None = None
     pose: np.ndarray | None = None
     frame: str = ""
     error: str = ""
+    stamp_ns: int = 0
 
 
 @dataclass(frozen=True)
@@ -179,19 +181,22 @@ def decide_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, wo
 
 
 # -- the goal unit's steps over the cycle's state ----------------------------------------------------
-def apply_goal(st: CycleState, d: GoalDecision) -> bool:
+def apply_goal(st: CycleState, d: GoalDecision, stamp_ns: int = 0, received_s: float | None = None) -> bool:
     """Take a goal decision: an accepted goal preempts the current one (CANCELED), a rejected
-    one is recorded. True when the goal changed."""
+    one is recorded (with its message's stamp ``stamp_ns``, else the time it was received,
+    ``received_s``, else now). True when the goal changed."""
     seq = st.goal_state.seq + 1
+    t_s = st.clock()
+    stamp_ns = int(stamp_ns) or int(round((t_s if received_s is None else received_s) * 1e9))
     if d.accepted:
         prev = st.goals.set_active(CANCELED, f"preempted by goal {seq}")
         if prev is not None:
             st.log.info(f"goal {prev.seq} ({prev.hex}) canceled: preempted by goal {seq}")
-        st.goals.add(seq, st.clock(), True)
+        st.goals.add(seq, t_s, True, stamp_ns=stamp_ns)
         st.not_following = None
         st.allow_direct = True  # a new goal: the next PLS step may plan straight to it
     else:
-        st.goals.add(seq, st.clock(), False, f"rejected: {d.reason}")
+        st.goals.add(seq, t_s, False, f"rejected: {d.reason}", stamp_ns=stamp_ns)
     gs = st.goal_state
     gs.seq += 1
     if d.accepted:
@@ -208,16 +213,20 @@ def take_goals(st: CycleState, io: CycleIO, own: tuple[np.ndarray, np.ndarray] |
     preempt = False
     pending = st.inbox.take()
     if len(pending) > 1:  # goals in a burst: only the latest is validated (bounded work per cycle)
+        first = st.goal_state.seq + 1
         out.events.append(st.goal_state.supersede(len(pending) - 1))
         st.stats["superseded_goals"] += len(pending) - 1
+        for k, (req, t_recv) in enumerate(pending[:-1]):  # each listed, so that its client finds it
+            st.goals.add(first + k, t_recv, False, f"superseded by goal {st.goal_state.seq + 1} before validation",
+                         stamp_ns=req.stamp_ns, status=CANCELED)
         pending = pending[-1:]
-    for req, _t in pending:
+    for req, t_recv in pending:
         d = decide_goal(req, st.robot, st.static_world, st.world, own[0] if own else None, st.cfg.ik,
                         st.cfg.robot.tool_frame, seed=s.seed, frames=st.frames)
         if st.goal_state.same_again(d):  # the current goal re-sent: no preemption, the segment goes on
             out.events.append(st.goal_state.status[1])
             continue
-        apply_goal(st, d)
+        apply_goal(st, d, req.stamp_ns, t_recv)
         status = st.goal_state.status[1]
         out.events.append(status)
         if d.accepted:  # separate call sites: rclpy loggers keep one severity per site

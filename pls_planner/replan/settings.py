@@ -240,6 +240,8 @@ class NodeSettings:
                                       unit="s", low=0.0, high=60.0)
     on_rejected_goal: str = param("keep", "A rejected goal: keep the previous goal (keep) or hold and drop it (hold).",
                                   choices=("keep", "hold"))
+    goal_history: int = param(10, "Goals listed on ~/goal_status and ~/goal_results (the latest; terminal ones stay "
+                                  "listed until newer goals push them out).", low=1, high=1000, read_only=True)
     goal_timeout_s: float = param(0.0, "A goal not reached this long after it was accepted is given up: hold, "
                                         "ABORTED (0: never).", unit="s", low=0.0, high=3600.0)
     model_fallback: bool = param(True, "A PLS model that is missing, corrupt or for another robot: plan with "

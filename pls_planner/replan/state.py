@@ -155,6 +155,7 @@ class CycleState:
                  frames=frames,
                  following=FollowingMonitor(s.following_tolerance_rad, s.following_timeout_s, s.following_lag_s))
         st.jumps = ClockJumps(st.own, st.other, st.faults)
+        st.goals.clock, st.goals.keep = st.clock, s.goal_history
         return st
 
     # -- the worlds and the goal -------------------------------------------------------------------

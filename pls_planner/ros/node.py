@@ -65,7 +65,7 @@ from ..config import resolve_model_dir
 from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
 from ..replan.cycle import PlannerCore
-from ..replan.goal_status import STATUS_NAMES, GoalRecord
+from ..replan.goal_status import GoalRecord, goal_values
 from ..replan.inputs import Arm
 from ..replan.timeline import Receipt
 from ..replan.report import CycleOutput, DiagnosticsRate, Level
@@ -203,6 +203,7 @@ class PlsPlannerNode(Node):
         self.cycle_pub = self.create_publisher(DiagnosticArray, s.cycle_topic, RELIABLE)
         self._diagnostics_rate = DiagnosticsRate(s.diagnostics_period_s)
         self.goal_status_pub = self.create_publisher(GoalStatusArray, "~/goal_status", LATCHED)
+        self.goal_results_pub = self.create_publisher(DiagnosticArray, "~/goal_results", LATCHED)
         self.core.goals.sink = self._publish_goal_status
         self._publish_goal_status([])
         self.create_subscription(Float64, s.speed_scaling_topic, self._on_speed_scaling, qos_profile_sensor_data,
@@ -394,12 +395,7 @@ class PlsPlannerNode(Node):
         extra["commands"] = ",".join(c.kind for c in out.commands) or "none"
         extra["own_states_received"] = self.feed.received.get(Arm.OWN, 0)
         extra["other_states_received"] = self.feed.received.get(Arm.OTHER, 0)
-        goals = self.core.goals.records()
-        if goals:
-            g = goals[-1]
-            extra.update({"goal_id": g.hex, "goal_state": STATUS_NAMES[g.status]})
-            if g.reason:
-                extra["goal_reason"] = g.reason
+        extra.update(goal_values(self.core.goals, self.core.goal is not None))
         msg = pm.planner_diagnostics(f, out.level, out.message, cycle_ms=cycle_ms, predicted_t95_s=out.predicted_t95_s,
                                      planning_time_s=out.planning_time_s, stamp_s=now, extra=extra)
         self.cycle_pub.publish(msg)
@@ -407,7 +403,12 @@ class PlsPlannerNode(Node):
             self.diagnostics_pub.publish(msg)
 
     def _publish_goal_status(self, goals: list[GoalRecord]) -> None:
-        self.goal_status_pub.publish(pm.goal_status_array(self._factory, [(g.uuid, g.accepted_s, g.status) for g in goals]))
+        """~/goal_status (each goal's UUID, its message's stamp, its state) and ~/goal_results
+        (each goal's result: state, reason, time to goal), on every change of a goal."""
+        f = self._factory
+        self.goal_status_pub.publish(pm.goal_status_array(f, [(g.uuid, g.stamp_ns, g.status) for g in goals]))
+        self.goal_results_pub.publish(pm.goal_results(f, [(g.hex, *g.result()) for g in goals], self.now_s(),
+                                                      NODE_NAME))
 
     def _send_command(self, cmd: Command) -> None:
         self.trajectory_pub.publish(self._command_msg(cmd))

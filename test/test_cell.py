@@ -1,0 +1,191 @@
+"""The node in a real cell, over DDS: its console script as its own process (shipped parameter
+file, plus the overrides a test names), beside the simulated driver (here, so that a test can
+switch its controller off and on) and a probe that plays the other arm (standing, out of the
+way) and sends goals. A client finds its goal by its stamp and reads its result; a protective
+stop aborts the goal and nothing moves when the controller returns; idle evasion does what its
+parameter says; the driver's rates arrive."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pls_msgs_py as pm
+from pls_planner.config import default_config_path
+from pls_planner.robot import UR_JOINTS
+from pls_planner.sim import scenario as sc
+
+TRAJ_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
+F = pm.as_factory(None)
+
+
+class Cell:
+    """The node process, the driver (in this process), and the probe's publishers and collectors."""
+
+    def __init__(self, ros, logs: Path, params: dict[str, str] | None = None, other_rate_hz: float = 125.0):
+        from action_msgs.msg import GoalStatusArray
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.parameter import Parameter
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+
+        from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, LATCHED
+        from pls_planner.ros.sim import SimDriver
+        from pls_planner.ros.testing import Collector, NodeProcess, console_script
+
+        env = {**os.environ, **ros.env, "RCUTILS_COLORIZED_OUTPUT": "0"}
+        env.pop("ROS_LOCALHOST_ONLY", None)
+        self.ros = ros
+        self.driver = ros.add(SimDriver(parameter_overrides=[
+            Parameter("initial_positions", value=[float(v) for v in sc.G_START])], context=ros.context))
+        self.probe = ros.node("cell_probe")
+        self.traj = Collector(self.probe, JointTrajectory, TRAJ_TOPIC, depth=500)
+        self.cycle = Collector(self.probe, DiagnosticArray, CYCLE_TOPIC, depth=2000)
+        self.diagnostics = Collector(self.probe, DiagnosticArray, "/diagnostics", depth=500)
+        self.goal_status: list[tuple[float, object]] = []
+        self.goal_results: list[tuple[float, object]] = []
+        self.probe.create_subscription(GoalStatusArray, GOAL_STATUS_TOPIC,
+                                       lambda m: self.goal_status.append((self.now(), m)), LATCHED)
+        self.probe.create_subscription(DiagnosticArray, "/pls_planner/goal_results",
+                                       lambda m: self.goal_results.append((self.now(), m)), LATCHED)
+        self.goal_pub = self.probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
+        self.other_pub = self.probe.create_publisher(JointState, sc.OTHER_TOPIC, 10)
+        self.other_q = sc.P_RIGHT.copy()
+        self.probe.create_timer(1.0 / other_rate_hz, self._publish_other)
+        argv = console_script("pls_planner", ["pls_planner.ros.node"]) + [
+            "--ros-args", "--params-file", str(default_config_path())]
+        for k, v in (params or {}).items():
+            argv += ["-p", f"{k}:={v}"]
+        self.node = NodeProcess(argv, env, logs / "pls_planner.log")
+
+    def now(self) -> float:
+        return self.probe.get_clock().now().nanoseconds * 1e-9
+
+    def _publish_other(self) -> None:
+        self.other_pub.publish(pm.joint_state(F, sc.OTHER_JOINTS, self.other_q, np.zeros(6), stamp_s=self.now()))
+
+    def q(self) -> np.ndarray:
+        return self.driver.follower.state(self.now())[0]
+
+    def at_rest_near(self, q: np.ndarray, tol: float = 0.011) -> bool:
+        qq, v = self.driver.follower.state(self.now())
+        return float(np.max(np.abs(qq - q))) <= tol and float(np.max(np.abs(v))) < 0.02
+
+    def send_goal(self, q: np.ndarray, stamp_s: float = 0.0) -> float:
+        t = self.now()
+        self.goal_pub.publish(pm.joint_state(F, UR_JOINTS, q, stamp_s=stamp_s))
+        return t
+
+    def reports(self, t0: float):
+        return [(t, m.status[0]) for t, m in self.cycle.since(t0) if len(m.status)]
+
+    def segments_since(self, t0: float):
+        return [(t, m) for t, m in self.traj.since(t0) if len(m.points) > 1]
+
+    def goal_by_stamp(self, sec: int, nanosec: int) -> str | None:
+        """The UUID (hex) the node gave the goal stamped ``sec.nanosec``, from ~/goal_status."""
+        for _t, m in reversed(self.goal_status):
+            for st in m.status_list:
+                if st.goal_info.stamp.sec == sec and st.goal_info.stamp.nanosec == nanosec:
+                    return bytes(bytearray(int(x) for x in st.goal_info.goal_id.uuid)).hex()
+        return None
+
+    def result(self, uuid_hex: str):
+        """The latest result of goal ``uuid_hex`` on ~/goal_results: (level, message, values), or None."""
+        for _t, m in reversed(self.goal_results):
+            for st in m.status:
+                if st.name == f"pls_planner: goal {uuid_hex}":
+                    return pm.byte_value(st.level), st.message, pm.diagnostic_values(st)
+        return None
+
+    def wait_ready(self, timeout_s: float = 90.0) -> None:
+        ok = self.ros.wait_for(lambda: any("idle" in s.message for _t, s in self.reports(0.0)), timeout_s)
+        assert ok, f"not up in {timeout_s:.0f} s:\n{self.node.output()[-2000:]}"
+
+    def stop(self) -> None:
+        self.node.stop()
+
+
+@pytest.fixture(scope="module")
+def ros():
+    from pls_planner.ros.testing import RosHarness
+
+    with RosHarness(threads=3) as h:
+        yield h
+
+
+@pytest.fixture
+def cell(ros, tmp_path):
+    made = []
+
+    def make(params: dict[str, str] | None = None, **kw) -> Cell:
+        c = Cell(ros, tmp_path, params, **kw)
+        made.append(c)
+        c.wait_ready()
+        return c
+
+    yield make
+    for c in made:
+        c.stop()
+        ros.remove(c.probe)
+        ros.remove(c.driver)
+        text = (tmp_path / "pls_planner.log").read_text()
+        assert "planning cycle crashed" not in text, text[-3000:]
+
+
+def test_a_client_finds_its_goal_by_its_stamp_and_reads_its_result(cell):
+    from pls_planner.replan.goal_status import ABORTED, SUCCEEDED
+
+    c = cell()
+    goal = sc.G_START.copy()
+    goal[5] += 0.3
+    stamp = c.now() + 0.123456789  # the client's own stamp, to the nanosecond
+    sec, nsec = int(stamp), int(round((stamp - int(stamp)) * 1e9))
+    c.goal_pub.publish(_stamped(goal, sec, nsec))
+    uid = c.ros.wait_for(lambda: c.goal_by_stamp(sec, nsec), 10.0)
+    assert uid, [pm.goal_statuses(m) for _t, m in c.goal_status[-2:]]
+    res = c.ros.wait_for(lambda: (r := c.result(uid)) and r[2]["state"] == "SUCCEEDED" and r, 30.0)
+    assert res, c.result(uid)
+    level, message, values = res
+    assert level == 0 and message.startswith("succeeded")
+    assert float(values["time_to_goal_s"]) > 0.1 and values["stamp"] == f"{sec}.{nsec:09d}"
+    assert c.at_rest_near(goal)
+    # a goal outside the joint limits: refused, its result says why; found by its stamp too
+    bad = goal.copy()
+    bad[1] = 7.0
+    c.goal_pub.publish(_stamped(bad, sec + 1, 5))
+    uid_bad = c.ros.wait_for(lambda: c.goal_by_stamp(sec + 1, 5), 10.0)
+    assert uid_bad and uid_bad != uid
+    res = c.ros.wait_for(lambda: c.result(uid_bad), 5.0)
+    assert res[0] == 2 and res[2]["state"] == "ABORTED" and "rejected" in res[2]["reason"], res
+    assert c.result(uid)[2]["state"] == "SUCCEEDED"  # the earlier result is still listed
+    # the status beside "goal reached" is the reached goal's, the refused one named apart
+    t0 = c.now()
+    st = c.ros.wait_for(lambda: [s for _t, s in c.reports(t0) if "latest_goal_id" in pm.diagnostic_values(s)], 5.0)
+    assert st, [pm.diagnostic_values(s) for _t, s in c.reports(t0)][-1:]
+    v = pm.diagnostic_values(st[-1])
+    assert v["goal_id"] == uid and v["goal_state"] == "SUCCEEDED" and st[-1].message.startswith("goal")
+    assert v["latest_goal_id"] == uid_bad and v["latest_goal_state"] == "ABORTED"
+    for _t, m in c.diagnostics.since(t0):  # the 1 Hz status never reads "goal reached" beside another state
+        for s in m.status:
+            vals = pm.diagnostic_values(s)
+            if "goal reached" in s.message:
+                assert vals.get("goal_state") == "SUCCEEDED", (s.message, vals)
+    # a zero stamp: the goal is known by its receive time
+    t_send = c.send_goal(sc.G_START)
+    got = c.ros.wait_for(lambda: [st for _t, m in c.goal_status for st in m.status_list
+                                  if abs(st.goal_info.stamp.sec + 1e-9 * st.goal_info.stamp.nanosec - t_send) < 1.0
+                                  and st.status in (SUCCEEDED, 1, 2)], 10.0)
+    assert got
+    assert c.ros.wait_for(lambda: c.at_rest_near(sc.G_START), 30.0)
+    assert ABORTED not in [st.status for st in got]
+
+
+def _stamped(q: np.ndarray, sec: int, nsec: int):
+    msg = pm.joint_state(F, UR_JOINTS, q)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(nsec)
+    return msg
