@@ -112,6 +112,8 @@
         timeout_s: 0.2  # Off by more than the tolerance this long: not following (ERROR, hold). [s]
         lag_s: 0.15  # How far the arm may lag the commanded timeline (command latency, controller tracking). [s]
         retry_s: 1.0  # After a not-following hold, plan again from the measured state once the arm moves, the speed scaling comes back from 0, or after this long. [s]
+      not_following_abort_s: 2.0  # The arm has not followed the commanded segments for this long (a protective stop, the controller inactive): the goal is ABORTED and nothing more is sent until a new goal (0: never, it retries). [s]
+      program_running_topic: "/io_and_status_controller/robot_program_running"  # The std_msgs/Bool of the robot program (ur_robot_driver): false aborts the goal at once, as not_following_abort_s does (empty: not subscribed).
       goal_frame:
         extra_name: ""  # One more frame goal poses may be given in (e.g. world; empty: only base_link and base).
         extra_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # The pose of base_link in that frame [x, y, z, qx, qy, qz, qw]. [m, quaternion]

@@ -189,3 +189,60 @@ def _stamped(q: np.ndarray, sec: int, nsec: int):
     msg = pm.joint_state(F, UR_JOINTS, q)
     msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(nsec)
     return msg
+
+
+def _result_when(c: Cell, t0: float, pred, timeout_s: float):
+    """The first (receipt time, uuid hex, values) on ~/goal_results since ``t0`` whose values pass ``pred``."""
+    def find():
+        for t, m in c.goal_results:
+            if t < t0:
+                continue
+            for st in m.status:
+                v = pm.diagnostic_values(st)
+                if pred(v):
+                    return t, st.name.rsplit(" ", 1)[-1], v
+        return None
+    return c.ros.wait_for(find, timeout_s)
+
+
+def test_a_protective_stop_aborts_the_goal_and_nothing_moves_when_the_controller_returns(cell):
+    from std_msgs.msg import Bool
+
+    c = cell()
+    t0 = c.send_goal(sc.G_GOAL)
+    assert c.ros.wait_for(lambda: c.segments_since(t0), 10.0)
+    time.sleep(0.4)  # mid-motion
+    c.driver.set_controller_active(False)  # a protective stop: the arm stops, trajectories refused
+    t_stop = c.now()
+    q_stop = c.q()
+    got = _result_when(c, t0, lambda v: v["state"] == "ABORTED", 6.0)
+    assert got, [s.message for _t, s in c.reports(t_stop)][-3:]
+    t_abort, uid, values = got
+    assert "not followed" in values["reason"] and "not_following_abort_s" in values["reason"], values
+    assert 1.5 <= t_abort - t_stop <= 4.0, t_abort - t_stop  # node.not_following_abort_s: 2 s (shipped)
+    c.driver.set_controller_active(True)  # the controller comes back: nothing is sent, nothing moves
+    time.sleep(2.5)
+    late = [(t - t_abort, len(m.points)) for t, m in c.traj.since(t_abort + 0.1)]
+    assert not late, late
+    assert np.allclose(c.q(), q_stop, atol=1e-6)
+    assert pm.byte_value(c.result(uid)[0]) == 2
+    # a new goal starts over
+    t1 = c.send_goal(sc.G_START)
+    assert c.ros.wait_for(lambda: c.segments_since(t1), 10.0)
+    assert c.ros.wait_for(lambda: c.at_rest_near(sc.G_START), 30.0)
+    # the robot program stops mid-motion: aborted at once
+    pub = c.probe.create_publisher(Bool, "/io_and_status_controller/robot_program_running", 10)
+    assert c.ros.wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+    t2 = c.send_goal(sc.G_GOAL)
+    assert c.ros.wait_for(lambda: c.segments_since(t2), 10.0)
+    time.sleep(0.4)
+    c.driver.set_controller_active(False)
+    t_prog = c.now()
+    pub.publish(Bool(data=False))
+    got = _result_when(c, t2, lambda v: v["state"] == "ABORTED" and v["seq"] != values["seq"], 2.0)
+    assert got and "robot program stopped" in got[2]["reason"], got
+    assert got[0] - t_prog <= 0.5
+    c.driver.set_controller_active(True)
+    time.sleep(1.5)
+    late = [(t - got[0], len(m.points)) for t, m in c.traj.since(got[0] + 0.1)]
+    assert not late, late

@@ -1208,13 +1208,13 @@ def test_node_checks_the_running_segment_on_the_speed_scaled_timeline(stack, rob
 def test_node_reports_an_arm_that_does_not_follow_and_holds(stack):
     """The controller refuses every trajectory (inactive): within 1 s of the first segment the
     node reports that the arm does not follow (ERROR, on /diagnostics at once) and holds; it
-    plans again from the measured state later, and once the controller is active the goal
-    succeeds."""
+    plans again from the measured state later (node.not_following_abort_s 0: it never gives up), and
+    once the controller is active the goal succeeds."""
     from rclpy.parameter import Parameter
 
     from pls_planner.replan.goal_status import SUCCEEDED
 
-    s = stack(sim_params=[("controller_active", False)])
+    s = stack(sim_params=[("controller_active", False)], overrides=[("node.not_following_abort_s", 0.0)])
     t_goal = s.send_joint_goal(sc.G_GOAL)
     g = _new_goal(s, set())
     first = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_goal) if len(m.points) > 2], 10.0)

@@ -43,7 +43,7 @@ from .commands import CycleIO, Send, hold
 from .following import FollowingMonitor
 from .goals import GoalDecision, GoalFrames, GoalRequest, apply_goal, cancel, validate_goal_q
 from .inputs import Arm, InputFault
-from .cycle_steps import run_cycle
+from .cycle_steps import abort_goal, run_cycle
 from .report import CycleOutput, Level, MarkerData, cycle_values, worse
 from .segments import ActiveSegment, Command, CommandKind, SegmentKind
 from .settings import NodeSettings
@@ -183,6 +183,16 @@ class PlannerCore:
         through ``send``), drop the goal, its status CANCELED. Returns (whether a goal was
         active, what was done)."""
         return cancel(self.state, CycleIO(CycleOutput(), send))
+
+    def program_stopped(self, why: str) -> bool:
+        """The robot program stopped (ur_robot_driver's robot_program_running false): the pursued
+        goal is ABORTED at once and nothing more is sent until a new goal. True when a goal was
+        aborted."""
+        st = self.state
+        if st.goal is None:
+            return False
+        abort_goal(st, CycleIO(), why)
+        return True
 
     def on_speed_scaling(self, value: float, recv_s: float | None = None) -> None:
         """The controller's speed scaling (``node.speed_scaling.unit``: percent or fraction);

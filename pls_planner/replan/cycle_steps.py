@@ -15,6 +15,7 @@ import numpy as np
 
 from .commands import CycleIO, hold, publish, start_state
 from .following import MIN_SCALING
+from .goal_status import ABORTED
 from .goals import give_up_late_goal, goal_reached, take_goals
 from .inputs import Arm, age_s, assess_other, assess_own
 from .prediction import Prediction
@@ -158,6 +159,8 @@ def next_start(st: CycleState, io: CycleIO, q_now: np.ndarray, v_now: np.ndarray
             if not verdict.following:
                 arm_not_following(st, io, q_now, verdict.error_rad, verdict.off_for_s, now)
                 return None
+            if float(np.max(np.abs(q_now - seg.trajectory.positions[0]))) > st.settings.start_tolerance_rad:
+                st.not_following_since = None  # it moves along the segment: following again
             left = st.remaining_s(seg, now)
             out.level, out.message = OK, (f"executing {seg.kind} segment ({left:.2f} s left)" if math.isfinite(left)
                                           else f"executing {seg.kind} segment, paused (speed scaling 0)")
@@ -246,8 +249,37 @@ def arm_not_following(st: CycleState, io: CycleIO, q_now: np.ndarray, err: float
     st.stats["not_following"] += 1
     hold(st, io, q_now, "the arm does not follow the commanded segment")
     st.not_following = (now, q_now.copy(), st.scaling.factor())
+    if st.not_following_since is None:
+        st.not_following_since = now
     io.out.level, io.out.message = ERROR, why
     io.out.values["following"] = False
+    abort_when_not_following(st, io, now)
+
+
+def abort_when_not_following(st: CycleState, io: CycleIO, now: float) -> bool:
+    """The arm has not followed for ``not_following_abort_s``: the goal is ABORTED and dropped,
+    nothing more is sent (True). The hold that went out when it stopped following stays the last
+    command; a new goal starts over."""
+    limit = st.settings.not_following_abort_s
+    if limit <= 0 or st.not_following_since is None or now - st.not_following_since < limit:
+        return False
+    abort_goal(st, io, f"the arm has not followed the commanded segments for {now - st.not_following_since:.1f} s "
+                       "(protective stop, controller inactive, or program not running): goal aborted, nothing more "
+                       "is sent until a new goal (node.not_following_abort_s)")
+    return True
+
+
+def abort_goal(st: CycleState, io: CycleIO, why: str) -> None:
+    """ABORT the pursued goal with ``why``: dropped, the running segment forgotten, nothing sent."""
+    rec = st.goals.set_active(ABORTED, why)
+    st.goal_state.drop()
+    st.goal_state.status = (ERROR, f"goal {rec.seq} aborted: {why}" if rec is not None else why)
+    st.not_following = st.not_following_since = None
+    st.segment = None
+    st.stats["aborted_goals"] = st.stats.get("aborted_goals", 0) + 1
+    st.log.error(st.goal_state.status[1])
+    io.out.level, io.out.message = ERROR, st.goal_state.status[1]
+    io.notes.append((ERROR, st.goal_state.status[1]))
 
 
 def wait_after_not_following(st: CycleState, io: CycleIO, q_now: np.ndarray, now: float) -> bool:
@@ -255,6 +287,8 @@ def wait_after_not_following(st: CycleState, io: CycleIO, q_now: np.ndarray, now
     where it was held, the speed scaling comes back from 0, or ``following.retry_s`` passes;
     then False (plan from the measured state)."""
     s, out = st.settings, io.out
+    if abort_when_not_following(st, io, now):
+        return True
     t_hold, q_hold, f_then = st.not_following
     moved = float(np.max(np.abs(q_now - q_hold))) > s.start_tolerance_rad
     resumed = f_then < MIN_SCALING <= st.scaling.factor()

@@ -193,7 +193,7 @@ def apply_goal(st: CycleState, d: GoalDecision, stamp_ns: int = 0, received_s: f
         if prev is not None:
             st.log.info(f"goal {prev.seq} ({prev.hex}) canceled: preempted by goal {seq}")
         st.goals.add(seq, t_s, True, stamp_ns=stamp_ns)
-        st.not_following = None
+        st.not_following = st.not_following_since = None
         st.allow_direct = True  # a new goal: the next PLS step may plan straight to it
     else:
         st.goals.add(seq, t_s, False, f"rejected: {d.reason}", stamp_ns=stamp_ns)

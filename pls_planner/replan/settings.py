@@ -314,6 +314,13 @@ class NodeSettings:
     following_retry_s: float = param(1.0, "After a not-following hold, plan again from the measured state once the "
                                           "arm moves, the speed scaling comes back from 0, or after this long.",
                                      unit="s", low=0.05, high=60.0)
+    not_following_abort_s: float = param(2.0, "The arm has not followed the commanded segments for this long "
+                                               "(a protective stop, the controller inactive): the goal is ABORTED "
+                                               "and nothing more is sent until a new goal (0: never, it retries).",
+                                         unit="s", low=0.0, high=600.0)
+    program_running_topic: str = param("/io_and_status_controller/robot_program_running", "The std_msgs/Bool of the "
+                                       "robot program (ur_robot_driver): false aborts the goal at once, as "
+                                       "not_following_abort_s does (empty: not subscribed).", read_only=True)
     goal_frame_extra_name: str = param("", "One more frame goal poses may be given in (e.g. world; empty: only "
                                            "base_link and base).", read_only=True)
     goal_frame_extra_pose: tuple[float, ...] = param((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), "The pose of base_link in "

@@ -133,6 +133,7 @@ class CycleState:
     scaling: SpeedScaling = field(default_factory=SpeedScaling)  # the controller's speed scaling
     following: FollowingMonitor | None = None
     not_following: tuple[float, np.ndarray, float] | None = None  # (held at, where, scaling then)
+    not_following_since: float | None = None  # when the arm last stopped following (reset once it follows)
     inbox: GoalInbox = field(default_factory=GoalInbox)
     faults: InputFaults = field(default_factory=InputFaults)
     jumps: ClockJumps | None = None  # jumps of the clock (sim time)

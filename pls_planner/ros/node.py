@@ -45,7 +45,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from action_msgs.msg import GoalStatusArray
 from geometry_msgs.msg import PoseStamped
-from std_msgs.msg import Float64
+from std_msgs.msg import Bool, Float64
 from std_srvs.srv import Trigger
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -209,6 +209,9 @@ class PlsPlannerNode(Node):
         self.create_subscription(Float64, s.speed_scaling_topic, self._on_speed_scaling, qos_profile_sensor_data,
                                  callback_group=self._sub_group)
         self.create_service(Trigger, "~/cancel", self._on_cancel, callback_group=self._timer_group)
+        if s.program_running_topic:  # reliable, volatile: matches the driver's transient-local publisher
+            self.create_subscription(Bool, s.program_running_topic, self._on_program_running, RELIABLE,
+                                     callback_group=self._timer_group)
         self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._bad_input_logged: dict[str, float] = {}  # kind -> when last logged
@@ -297,6 +300,13 @@ class PlsPlannerNode(Node):
             self.core.on_speed_scaling(msg.data, self.now_s())
         except ValueError as exc:
             self._bad_input(self.core.settings.speed_scaling_topic, exc)
+
+    def _on_program_running(self, msg: Bool) -> None:
+        if msg.data:
+            return
+        with self._cycle_lock:  # between cycles
+            self.core.program_stopped(f"the robot program stopped ({self.core.settings.program_running_topic} false): "
+                                      "goal aborted, nothing more is sent until a new goal")
 
     def _on_cancel(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._cycle_lock:  # never in the middle of a cycle (goals start cycles from their callbacks)

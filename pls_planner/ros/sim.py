@@ -108,8 +108,18 @@ class SimDriver(Node):
             elif p.name == "paused":
                 self.paused = bool(p.value)
             elif p.name == "controller_active":
-                self.controller_active = bool(p.value)
+                self.set_controller_active(bool(p.value))
         return SetParametersResult(successful=True)
+
+    def set_controller_active(self, active: bool) -> None:
+        """Deactivate (as a protective stop does): the arm stops where it is and every trajectory is
+        refused; activate: it holds there, as joint_trajectory_controller does on activation (the
+        trajectory it was running is not resumed)."""
+        if self.controller_active and not active:
+            now = self._advance()
+            q, _v = self.follower.state(now)
+            self.follower.set_trajectory(now, list(self.joint_names), [0.0], q[None], np.zeros((1, len(q))))
+        self.controller_active = active
 
     def _on_clock_jump(self, dt_s: float) -> None:
         """The clock jumped by ``dt_s``: the trajectory clock does not (no time passed for the arm)."""
