@@ -92,6 +92,7 @@
       check_tail_s: 0.3  # The end state of a segment is also checked for this long after the segment's end. [s]
       check_time_margin_s: 0.1  # The robot may run this much early or late against the other arm's extrapolated motion (latency). [s]
       check_margin_growth: 0.3  # The time margin grows by this many seconds per second of look-ahead (the other arm may speed up or slow down along its path). [s/s]
+      evade_when_idle: true  # At its reached goal the arm moves out of the way of the other arm when that is predicted to hit it, and back to the goal once clear, with a WARN (true); or it stays and only warns (false).
       threat_horizon_s: 1.0  # When no segment towards the goal is safe and staying put is predicted to be hit within this, retreat to an earlier rest state, else escape (0: never). [s]
       escape_budget_s: 0.03  # When staying put is predicted to be hit and no retreat works, search this much wall time for an escape segment away from the other arm's predicted path (0: never). [s]
       escape_candidates: 32  # Escape targets sampled near the current state (arm raised, pan turned, random 0.3-1.0 rad offsets).

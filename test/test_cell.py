@@ -55,6 +55,7 @@ class Cell:
         self.goal_pub = self.probe.create_publisher(JointState, "/pls_planner/goal_joints", 10)
         self.other_pub = self.probe.create_publisher(JointState, sc.OTHER_TOPIC, 10)
         self.other_q = sc.P_RIGHT.copy()
+        self.other_fn = None  # a function of time (the probe's clock) instead of other_q
         self.probe.create_timer(1.0 / other_rate_hz, self._publish_other)
         argv = console_script("pls_planner", ["pls_planner.ros.node"]) + [
             "--ros-args", "--params-file", str(default_config_path())]
@@ -66,7 +67,9 @@ class Cell:
         return self.probe.get_clock().now().nanoseconds * 1e-9
 
     def _publish_other(self) -> None:
-        self.other_pub.publish(pm.joint_state(F, sc.OTHER_JOINTS, self.other_q, np.zeros(6), stamp_s=self.now()))
+        t = self.now()
+        q = self.other_fn(t) if self.other_fn is not None else self.other_q
+        self.other_pub.publish(pm.joint_state(F, sc.OTHER_JOINTS, q, np.zeros(6), stamp_s=t))
 
     def q(self) -> np.ndarray:
         return self.driver.follower.state(self.now())[0]
@@ -246,3 +249,36 @@ def test_a_protective_stop_aborts_the_goal_and_nothing_moves_when_the_controller
     time.sleep(1.5)
     late = [(t - got[0], len(m.points)) for t, m in c.traj.since(got[0] + 0.1)]
     assert not late, late
+
+
+# our arm's rest there is crossed by the other arm's sweep (6 s, right to left) 2.6-3.2 s into it
+Q_IN_THE_SWEEP = np.array([-0.44, -1.208, 1.951, -2.314, -1.571, -1.011])
+
+
+@pytest.mark.parametrize("evade", [True, False])
+def test_idle_evasion_does_what_its_parameter_says(cell, evade):
+    c = cell({"node.evade_when_idle": "true" if evade else "false"})
+    t0 = c.send_goal(Q_IN_THE_SWEEP)
+    done = _result_when(c, t0, lambda v: v["state"] == "SUCCEEDED", 30.0)
+    assert done, [s.message for _t, s in c.reports(t0)][-3:]
+    _t, uid, _v = done
+    assert c.ros.wait_for(lambda: c.at_rest_near(Q_IN_THE_SWEEP), 10.0)
+    time.sleep(0.5)
+    t_sweep = c.now()
+    script = sc.OtherArmScript(t0_s=t_sweep + 0.5, duration_s=6.0)
+    c.other_fn = lambda t: script.at(t)[0]
+    time.sleep(7.0)
+    c.other_fn = None
+    c.other_q = sc.P_LEFT.copy()
+    moved = c.segments_since(t_sweep)
+    warns = [s for _t, m in c.diagnostics.since(t_sweep) for s in m.status if pm.byte_value(s.level) == 1]
+    if evade:
+        assert moved, [s.message for _t, s in c.reports(t_sweep)][-5:]
+        assert any("evading the other arm while idle" in s.message for s in warns), [s.message for s in warns]
+        level, message, values = c.result(uid)
+        assert level == 1 and values["state"] == "SUCCEEDED" and "evading" in values["note"], (level, values)
+        assert c.ros.wait_for(lambda: c.at_rest_near(Q_IN_THE_SWEEP), 20.0), c.q()  # and back at the goal
+    else:
+        assert not moved and not [m for _t, m in c.traj.since(t_sweep)]
+        assert any("staying at the goal" in s.message for s in warns), [s.message for s in warns]
+        assert c.result(uid)[0] == 0 and c.at_rest_near(Q_IN_THE_SWEEP)

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from .commands import CycleIO, hold, publish, start_state
+from .motion_check import hold_trajectory
 from .following import MIN_SCALING
 from .goal_status import ABORTED
 from .goals import give_up_late_goal, goal_reached, take_goals
@@ -82,11 +83,7 @@ def run_cycle(st: CycleState, io: CycleIO) -> None:
         return
     if np.max(np.abs(q_now - st.goal)) <= s.goal_tolerance_rad and float(np.max(np.abs(v_now))) < 0.05:
         goal_reached(st, io)
-        # resting at the goal is a hold too: out of the way of the other arm when it is coming
-        away = recover(st, io, q_now, pred, s.plan_budget_s)
-        if away is not None:
-            publish(st, io, q_now, away)
-            st.goal_state.reached = False
+        evade_when_idle(st, io, q_now, pred)
         return
     plan_step(st, io, q_start, pred)
 
@@ -238,6 +235,35 @@ def recover(st: CycleState, io: CycleIO, q_start: np.ndarray, pred: Prediction |
     if p is not None and p.kind == SegmentKind.ESCAPE:
         st.stats["escapes"] += 1
     return p
+
+
+def evade_when_idle(st: CycleState, io: CycleIO, q_now: np.ndarray, pred: Prediction | None) -> bool:
+    """The arm rests at its reached goal and the other arm is predicted to hit it: with
+    ``node.evade_when_idle`` it moves out of the way (a retreat or an escape) and back to the goal
+    once clear, and says so at WARN (the cycle's status and a note on the goal's result); without,
+    it stays and says that at WARN. True when it moved."""
+    s = st.settings
+    if s.evade_when_idle:
+        away = recover(st, io, q_now, pred, s.plan_budget_s)  # resting at the goal is a hold too
+        if away is None or not publish(st, io, q_now, away):
+            return False
+        st.goal_state.reached = False
+        rec = st.goals.pursued()
+        text = (f"evading the other arm while idle: goal {rec.seq if rec else '?'} was reached, the arm moves "
+                f"away ({away.kind} segment) and back to the goal once clear (node.evade_when_idle)")
+        st.goals.note(text)
+        st.log.warning(text)
+        io.notes.append((WARN, text))
+        return True
+    if pred is None or not pred.moving or s.threat_horizon_s <= 0:
+        return False
+    now = st.clock()
+    stay = st.check_params().check(st.world, hold_trajectory(q_now), now, now, pred, tail_s=s.threat_horizon_s)
+    io.out.values["threatened"] = not stay.ok
+    if not stay.ok:
+        io.notes.append((WARN, f"the other arm is predicted to reach the arm at rest ({stay.describe(now)}): "
+                               "staying at the goal (node.evade_when_idle false)"))
+    return False
 
 
 def arm_not_following(st: CycleState, io: CycleIO, q_now: np.ndarray, err: float, off_s: float, now: float) -> None:

@@ -274,6 +274,9 @@ class NodeSettings:
     check_margin_growth: float = param(0.3, "The time margin grows by this many seconds per second of look-ahead "
                                             "(the other arm may speed up or slow down along its path).", unit="s/s",
                                        low=0.0, high=2.0)
+    evade_when_idle: bool = param(True, "At its reached goal the arm moves out of the way of the other arm when that "
+                                        "is predicted to hit it, and back to the goal once clear, with a WARN "
+                                        "(true); or it stays and only warns (false).")
     threat_horizon_s: float = param(1.0, "When no segment towards the goal is safe and staying put is predicted to be "
                                          "hit within this, retreat to an earlier rest state, else escape (0: never).",
                                     unit="s", low=0.0, high=10.0)
