@@ -7,6 +7,7 @@ parameter says; the driver's rates arrive."""
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -282,3 +283,85 @@ def test_idle_evasion_does_what_its_parameter_says(cell, evade):
         assert not moved and not [m for _t, m in c.traj.since(t_sweep)]
         assert any("staying at the goal" in s.message for s in warns), [s.message for s in warns]
         assert c.result(uid)[0] == 0 and c.at_rest_near(Q_IN_THE_SWEEP)
+
+
+BOX_ON_THE_WAY = dict(ns="cell", id=1, xyz=(0.78, -0.01, 0.25), size=(0.2, 0.2, 0.5))  # on G_START -> G_GOAL
+
+
+def _marker(ns="cell", id=1, mtype=1, action=0, xyz=(0.0, 0.0, 0.0), size=(0.1, 0.1, 0.1), frame="base_link"):
+    from visualization_msgs.msg import Marker
+
+    m = Marker()
+    m.header.frame_id = frame
+    m.ns, m.id, m.type, m.action = ns, int(id), int(mtype), int(action)
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = map(float, xyz)
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = map(float, size)
+    return m
+
+
+def _array(*markers):
+    from visualization_msgs.msg import MarkerArray
+
+    return MarkerArray(markers=list(markers))
+
+
+def _touches(robot, cfg, states, obstacle) -> list:
+    """The recorded states that collide with ``obstacle`` (the scene's table beside it)."""
+    from pls_planner.collision import CollisionWorld
+    from pls_planner.replan.settings import NodeSettings, obstacles_from
+    from pls_planner.scene import Scene
+
+    world = CollisionWorld(robot, Scene(obstacles_from(NodeSettings()) + (obstacle,)), cfg.collision)
+    return [q for q in states if world.collides(q)]
+
+
+def test_live_obstacles_are_avoided_deleted_and_bad_ones_refused(cell, robot):
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
+
+    from pls_planner.config import load_config
+    from pls_planner.ros.node import LATCHED, OBSTACLES_QOS
+    from pls_planner.ros.testing import Collector
+    from pls_planner.scene import Obstacle
+
+    cfg = load_config()
+    box = Obstacle("box", (*BOX_ON_THE_WAY["xyz"], 0.0, 0.0, 0.0, 1.0), size=BOX_ON_THE_WAY["size"])
+    c = cell()
+    states = Collector(c.probe, JointState, "/joint_states", reliable=False, depth=20000)
+    scenes: list = []
+    c.probe.create_subscription(MarkerArray, "/pls_planner/scene", scenes.append, LATCHED)
+    pub = c.probe.create_publisher(MarkerArray, "/pls_planner/obstacles", OBSTACLES_QOS)
+    assert c.ros.wait_for(lambda: pub.get_subscription_count() > 0 and scenes, 10.0)
+    assert [m.ns for m in scenes[-1].markers[1:]] == ["static"]  # the table
+    # added while the arm runs its straight segment across: held at once, then around it
+    t0 = c.send_goal(sc.G_GOAL)
+    assert c.ros.wait_for(lambda: c.segments_since(t0), 10.0)
+    time.sleep(0.15)
+    t_add = c.now()
+    pub.publish(_array(_marker(**BOX_ON_THE_WAY)))
+    hold = c.ros.wait_for(lambda: [t for t, m in c.traj.since(t_add) if len(m.points) == 1], 2.0)
+    assert hold and hold[0] - t_add <= 0.35, [s.message for _t, s in c.reports(t_add)][-3:]
+    assert c.ros.wait_for(lambda: scenes[-1].markers[-1].ns == "live/cell", 2.0)
+    assert c.ros.wait_for(lambda: c.at_rest_near(sc.G_GOAL), 40.0), [s.message for _t, s in c.reports(t_add)][-3:]
+    recorded = [pm.joint_state_to_q(m, UR_JOINTS) for t, m in states.since(t_add)]
+    assert len(recorded) > 100 and not _touches(robot, cfg, recorded, box)  # checked offline, every state
+    # deleted: the next goal goes straight through where it stood
+    pub.publish(_array(_marker(ns="cell", id=1, action=2)))
+    assert c.ros.wait_for(lambda: all(m.ns != "live/cell" for m in scenes[-1].markers), 2.0)
+    t1 = c.send_goal(sc.G_START)
+    assert c.ros.wait_for(lambda: c.at_rest_near(sc.G_START), 30.0)
+    recorded = [pm.joint_state_to_q(m, UR_JOINTS) for t, m in states.since(t1)]
+    assert _touches(robot, cfg, recorded, box), "the arm still went around the deleted obstacle"
+    # bad markers: refused with their reasons, the good one beside them applies
+    t2 = c.now()
+    pub.publish(_array(_marker(ns="bad", id=1, mtype=7), _marker(ns="bad", id=2, size=(math.nan, 0.1, 0.1)),
+                       _marker(ns="bad", id=3, size=(0.1, -0.1, 0.1)), _marker(ns="bad", id=4, frame="world"),
+                       _marker(ns="good", id=1, xyz=(0.5, 0.8, 0.1))))
+    refused = c.ros.wait_for(lambda: [s for _t, m in c.diagnostics.since(t2) for s in m.status
+                                      if s.name == "pls_planner: scene" and pm.byte_value(s.level) == 1], 3.0)
+    assert refused, [s.name for _t, m in c.diagnostics.since(t2) for s in m.status]
+    text = refused[0].message
+    assert "4 of 5" in text and "type 7" in text and "not finite" in text and "positive" in text \
+        and "'world'" in text, text
+    assert c.ros.wait_for(lambda: [m.ns for m in scenes[-1].markers[1:]] == ["static", "live/good"], 2.0)

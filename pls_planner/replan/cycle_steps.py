@@ -19,6 +19,7 @@ from .following import MIN_SCALING
 from .goal_status import ABORTED
 from .goals import give_up_late_goal, goal_reached, take_goals
 from .inputs import Arm, age_s, assess_other, assess_own
+from .live_scene import apply_scene
 from .prediction import Prediction
 from .recovery import Recovery, retreat
 from .report import Level, worse
@@ -48,6 +49,7 @@ def run_cycle(st: CycleState, io: CycleIO) -> None:
             out.level, out.message = WARN, why
             return
         out.events.append("fresh joint states after the clock jump: planning again")
+    apply_scene(st, io, now)  # obstacles added, moved or deleted since the last cycle
     own = st.own_state()
     preempt = take_goals(st, io, own, now)
     give_up_late_goal(st, io, own, now)

@@ -29,6 +29,7 @@ from .following import MIN_SCALING, FollowingMonitor, SpeedScaling
 from .goal_status import GoalTracker
 from .report import Level
 from .inputs import Arm, InputFault, InputFaults
+from .live_scene import LiveScene
 from .motion_check import CheckParams
 from .prediction import ArmStateEstimator, Prediction
 from .segments import ActiveSegment
@@ -142,6 +143,7 @@ class CycleState:
     rest_states: deque = field(default_factory=lambda: deque(maxlen=4))  # where segments started from rest
     allow_direct: bool = True  # False after a PLS step planned straight to the goal and failed
     stats: dict[str, int] = field(default_factory=new_stats)
+    live_scene: LiveScene = field(default_factory=LiveScene)  # the static and live obstacles
 
     @classmethod
     def build(cls, robot: Robot, cfg: PlsConfig, settings: NodeSettings, obstacles: tuple[Obstacle, ...] = (),
@@ -157,6 +159,7 @@ class CycleState:
                  following=FollowingMonitor(s.following_tolerance_rad, s.following_timeout_s, s.following_lag_s))
         st.jumps = ClockJumps(st.own, st.other, st.faults)
         st.goals.clock, st.goals.keep = st.clock, s.goal_history
+        st.live_scene = LiveScene(tuple(obstacles))
         return st
 
     # -- the worlds and the goal -------------------------------------------------------------------

@@ -64,6 +64,17 @@ class Worlds:
         self.cfg = cfg
         self.stale_padding_m = stale_padding_m
 
+    def set_obstacles(self, obstacles: tuple[Obstacle, ...]) -> None:
+        """Replace the obstacles (the live scene changed): every world is rebuilt with them, the
+        other arm kept at its base (its state is set again by the next check)."""
+        self.obstacles = tuple(obstacles)
+        arms = self.latest.scene.other_arms
+        self.static = CollisionWorld(self.robot, Scene(self.obstacles), self.cfg)
+        self.latest = CollisionWorld(self.robot, Scene(self.obstacles, arms), self.cfg)
+        self._inflated = None
+        if self._swept is not None:
+            self._swept = self._make_swept(len(self._swept.scene.other_arms))
+
     def swept(self, pred: Prediction | None, q_start: np.ndarray, goal: np.ndarray | None, now_s: float,
               samples: int, sweep_s: float) -> CollisionWorld | None:
         """The scene with the other arm at ``samples`` predicted states over the next ``sweep_s``

@@ -59,6 +59,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 import pls_msgs_py as pm
+import pls_msgs_py.scene as pm_scene
 
 from ..cpu_affinity import parse_cpu_list, pin_process
 from ..config import resolve_model_dir
@@ -87,6 +88,8 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durabil
                       history=HistoryPolicy.KEEP_LAST, depth=10)
 LATCHED = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      history=HistoryPolicy.KEEP_LAST, depth=1)
+OBSTACLES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                           history=HistoryPolicy.KEEP_LAST, depth=50)
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -204,6 +207,12 @@ class PlsPlannerNode(Node):
         self._diagnostics_rate = DiagnosticsRate(s.diagnostics_period_s)
         self.goal_status_pub = self.create_publisher(GoalStatusArray, "~/goal_status", LATCHED)
         self.goal_results_pub = self.create_publisher(DiagnosticArray, "~/goal_results", LATCHED)
+        # the live collision scene: obstacles in, the whole scene out (for RViz)
+        self.scene_pub = self.create_publisher(MarkerArray, "~/scene", LATCHED)
+        self.create_subscription(MarkerArray, "~/obstacles", self._on_obstacles, OBSTACLES_QOS,
+                                 callback_group=self._sub_group)
+        self._scene_version = -1
+        self._publish_scene()
         self.core.goals.sink = self._publish_goal_status
         self._publish_goal_status([])
         self.create_subscription(Float64, s.speed_scaling_topic, self._on_speed_scaling, qos_profile_sensor_data,
@@ -300,6 +309,32 @@ class PlsPlannerNode(Node):
             self.core.on_speed_scaling(msg.data, self.now_s())
         except ValueError as exc:
             self._bad_input(self.core.settings.speed_scaling_topic, exc)
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        """An ~/obstacles MarkerArray: its edits go to the next cycle; the markers refused, with
+        their reasons, on /diagnostics at once (status ``pls_planner: scene``)."""
+        edits, errors = pm_scene.scene_edits(msg, self.core.state.frames)
+        self.core.state.live_scene.submit(edits)
+        n = len(msg.markers)
+        if errors:
+            text = f"{len(errors)} of {n} obstacle marker(s) refused: " + "; ".join(errors[:5]) + (
+                f"; and {len(errors) - 5} more" if len(errors) > 5 else "")
+            self.get_logger().warning(text)
+            level = Level.WARN
+        else:
+            text, level = f"{n} obstacle marker(s) taken", Level.OK
+        st = pm.diagnostic_status(self._factory, level, f"{NODE_NAME}: scene", text,
+                                  {"refused": len(errors), "markers": n, **{f"refused_{k}": e for k, e in enumerate(errors[:20])}},
+                                  hardware_id="ur10e")
+        self.diagnostics_pub.publish(pm.diagnostic_array(self._factory, [st], self.now_s()))
+
+    def _publish_scene(self) -> None:
+        ls = self.core.state.live_scene
+        if ls.version == self._scene_version:
+            return
+        self._scene_version = ls.version
+        self.scene_pub.publish(pm_scene.scene_markers(self._factory, self.robot.base_frame, ls.static, ls.live(),
+                                                      self.now_s()))
 
     def _on_program_running(self, msg: Bool) -> None:
         if msg.data:
@@ -409,6 +444,7 @@ class PlsPlannerNode(Node):
         msg = pm.planner_diagnostics(f, out.level, out.message, cycle_ms=cycle_ms, predicted_t95_s=out.predicted_t95_s,
                                      planning_time_s=out.planning_time_s, stamp_s=now, extra=extra)
         self.cycle_pub.publish(msg)
+        self._publish_scene()
         if self._diagnostics_rate.due(now, out.level):
             self.diagnostics_pub.publish(msg)
 

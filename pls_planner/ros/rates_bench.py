@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rclpy.qos import qos_profile_sensor_data
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +87,6 @@ def _run_mode(mode: str, own_hz: float, other_hz: float, phase_s: float, events:
     from action_msgs.msg import GoalStatusArray
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
-    from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
