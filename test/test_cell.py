@@ -27,7 +27,8 @@ F = pm.as_factory(None)
 class Cell:
     """The node process, the driver (in this process), and the probe's publishers and collectors."""
 
-    def __init__(self, ros, logs: Path, params: dict[str, str] | None = None, other_rate_hz: float = 125.0):
+    def __init__(self, ros, logs: Path, params: dict[str, str] | None = None, other_rate_hz: float = 125.0,
+                 driver_params: dict | None = None):
         from action_msgs.msg import GoalStatusArray
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.parameter import Parameter
@@ -42,7 +43,8 @@ class Cell:
         env.pop("ROS_LOCALHOST_ONLY", None)
         self.ros = ros
         self.driver = ros.add(SimDriver(parameter_overrides=[
-            Parameter("initial_positions", value=[float(v) for v in sc.G_START])], context=ros.context))
+            Parameter("initial_positions", value=[float(v) for v in sc.G_START])]
+            + [Parameter(k, value=v) for k, v in (driver_params or {}).items()], context=ros.context))
         self.probe = ros.node("cell_probe")
         self.traj = Collector(self.probe, JointTrajectory, TRAJ_TOPIC, depth=500)
         self.cycle = Collector(self.probe, DiagnosticArray, CYCLE_TOPIC, depth=2000)
@@ -57,7 +59,8 @@ class Cell:
         self.other_pub = self.probe.create_publisher(JointState, sc.OTHER_TOPIC, 10)
         self.other_q = sc.P_RIGHT.copy()
         self.other_fn = None  # a function of time (the probe's clock) instead of other_q
-        self.probe.create_timer(1.0 / other_rate_hz, self._publish_other)
+        if other_rate_hz > 0:
+            self.probe.create_timer(1.0 / other_rate_hz, self._publish_other)
         argv = console_script("pls_planner", ["pls_planner.ros.node"]) + [
             "--ros-args", "--params-file", str(default_config_path())]
         for k, v in (params or {}).items():
@@ -126,10 +129,11 @@ def ros():
 def cell(ros, tmp_path):
     made = []
 
-    def make(params: dict[str, str] | None = None, **kw) -> Cell:
+    def make(params: dict[str, str] | None = None, ready: bool = True, **kw) -> Cell:
         c = Cell(ros, tmp_path, params, **kw)
         made.append(c)
-        c.wait_ready()
+        if ready:
+            c.wait_ready()
         return c
 
     yield make
@@ -365,3 +369,53 @@ def test_live_obstacles_are_avoided_deleted_and_bad_ones_refused(cell, robot):
     assert "4 of 5" in text and "type 7" in text and "not finite" in text and "positive" in text \
         and "'world'" in text, text
     assert c.ros.wait_for(lambda: [m.ns for m in scenes[-1].markers[1:]] == ["static", "live/good"], 2.0)
+
+
+def test_both_arms_at_the_drivers_500_hz_arrive_and_goals_are_reached(cell):
+    """Both arms' joint states at 500 Hz (ur_robot_driver's rate), published from plain threads:
+    the node takes every one of them (its own count on ~/cycle) and reaches its goals."""
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    from pls_planner.ros.load_bench import _LoadThread, _Template
+
+    c = cell(other_rate_hz=0.0, driver_params={"joint_states_topic": "/cell_test/unused_joint_states"}, ready=False)
+    own_pub = c.probe.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
+    own_t, other_t = _Template(list(UR_JOINTS)), _Template(list(sc.OTHER_JOINTS))
+
+    def send_own():
+        t = c.now()
+        q, v = c.driver.follower.state(t)
+        own_pub.publish(own_t.bytes(t, q, v))
+
+    threads = [_LoadThread(send_own, 500.0),
+               _LoadThread(lambda: c.other_pub.publish(other_t.bytes(c.now(), sc.P_RIGHT, np.zeros(6))), 500.0)]
+    for th in threads:
+        th.start()
+    try:
+        c.wait_ready()
+
+        def counts():
+            r = c.reports(0.0)
+            if not r:
+                return None
+            v = pm.diagnostic_values(r[-1][1])
+            return int(v["own_states_received"]), int(v["other_states_received"])
+
+        assert c.ros.wait_for(lambda: (n := counts()) and min(n) > 0, 10.0)
+        time.sleep(0.5)
+        sent0, got0 = [th.sent for th in threads], counts()
+        goal = sc.G_START.copy()
+        goal[5] += 0.3
+        t0 = c.send_goal(goal)
+        assert c.ros.wait_for(lambda: c.segments_since(t0), 5.0)
+        assert c.ros.wait_for(lambda: c.at_rest_near(goal), 20.0)
+        time.sleep(0.3)
+        sent = [th.sent - a for th, a in zip(threads, sent0)]
+        got = [b - a for a, b in zip(got0, counts())]
+    finally:
+        for th in threads:
+            th.stop()
+    assert min(sent) > 500
+    for s_, g_ in zip(sent, got):
+        assert g_ >= 0.9 * s_ - 60, (sent, got)  # all of them (less the last cycle's), not one executor callback each
