@@ -243,8 +243,11 @@ def test_replaying_the_two_arm_bag_twice_with_sim_time(ros):
     from pls_planner.ros.node import PlsPlannerNode
 
     n_err = len(ros.errors)
+    # the replayed arm follows the bag, not the node: without not_following_abort_s 0 its goal
+    # would be aborted after 2 s of not following
     planner = ros.add(PlsPlannerNode(parameter_overrides=[Parameter("use_sim_time", value=True),
-                                                          Parameter("node.fallback_rrtconnect", value=True)],
+                                                          Parameter("node.fallback_rrtconnect", value=True),
+                                                          Parameter("node.not_following_abort_s", value=0.0)],
                                      context=ros.context))
     io = ros.node("bag_clock")
     player = BagPlayer(io, TWO_ARM, clock_hz=100.0, loops=2)

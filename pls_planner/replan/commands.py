@@ -53,6 +53,7 @@ def emit(st: CycleState, io: CycleIO, cmd: Command) -> bool:
 
 def hold(st: CycleState, io: CycleIO, q: np.ndarray, reason: str) -> None:
     """Hold the arm at its freshest measured state (``q`` when there is none)."""
+    st.pull_states()
     latest = st.own.latest()  # the freshest state, not the cycle's snapshot
     if latest is not None:
         q = latest[1]

@@ -144,6 +144,9 @@ class CycleState:
     allow_direct: bool = True  # False after a PLS step planned straight to the goal and failed
     stats: dict[str, int] = field(default_factory=new_stats)
     live_scene: LiveScene = field(default_factory=LiveScene)  # the static and live obstacles
+    # the node's hook that takes the queued joint states in, before a hold reads the freshest state
+    # (a state fed by on_state alone has nothing to take)
+    pull_states: Callable[[], Any] = lambda: 0
 
     @classmethod
     def build(cls, robot: Robot, cfg: PlsConfig, settings: NodeSettings, obstacles: tuple[Obstacle, ...] = (),

@@ -171,6 +171,7 @@ class PlsPlannerNode(Node):
             cpus = pin_process(parse_cpu_list(settings.cpu_affinity))
             self.get_logger().info(f"pinned to CPU(s) {sorted(cpus)} (node.cpu_affinity)")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
+        self.core.state.pull_states = self.pull_states  # a hold is at the freshest state
         self.feed = pm.StateFeed(self.core, deserialize=lambda raw: deserialize_message(raw, JointState))
         self.robot = robot
         self._flat = flat
@@ -268,8 +269,8 @@ class PlsPlannerNode(Node):
     # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized), taken when a
     # cycle needs them and read in place; the core notes the clock's epoch, they carry their receipt time
     def pull_states(self) -> int:
-        """Take the queued joint states of both arms into the core, before a cycle (none arrive
-        during one, as with one executor thread); returns how many."""
+        """Take the queued joint states of both arms into the core: before a cycle, and when a
+        hold reads the freshest state; returns how many."""
         n = 0
         with self._state_lock:
             epoch = self.core.timeline.epoch  # first the epoch, then the time (a jump between: dropped)

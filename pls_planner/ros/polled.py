@@ -5,8 +5,9 @@ rclpy's executor costs a few hundred microseconds of Python per message it hands
 500 Hz, for our arm and for the other one, that alone is about 40 % of a core. A joint-state
 subscription here is an ordinary rclpy subscription (remapping, QoS and the graph see it as
 usual) in a callback group the executor never waits on; its messages queue in DDS (KEEP_LAST
-``depth``) and :meth:`PolledSubscription.take` drains them, serialized, before each cycle. Each comes with when it arrived: the
-middleware's reception time, moved onto the node's clock by its age.
+``depth``) and :meth:`PolledSubscription.take` drains them, serialized, before each cycle. Each
+comes with when it arrived: the middleware's reception time, moved onto the node's clock by its
+age.
 """
 
 from __future__ import annotations
