@@ -91,10 +91,12 @@ def _cmd_bench_two_arm(args) -> int:
     settings = node_settings(args.config)
     runs = args.runs or (3 if args.quick else 100)
     modes = MODES if args.mode == "both" else (args.mode,)
+    if args.modes:
+        modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
     if not args.verbose:
         CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
     model = None
-    if "pls" in modes and args.model:
+    if any(m.startswith("pls") for m in modes) and args.model:
         from .sim.two_arm_bench import load_model
 
         model = load_model(replace(cfg, pls=replace(cfg.pls, model_dir=str(resolve_model_dir(args.model)))))
@@ -103,6 +105,31 @@ def _cmd_bench_two_arm(args) -> int:
     print(format_two_arm(summary))
     if args.out:
         print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
+    write_json(args.json, summary)
+    return 0
+
+
+def _cmd_bench_closed_loop(args) -> int:
+    """``pls bench closed-loop``: the node's cycle in closed loop on the simulated clock on a problem
+    file, per mode (pls_planner/sim/closed_loop_bench.py)."""
+    from .scene import load_problems
+    from .sim.closed_loop_bench import CORE_LOG, bench_closed_loop, format_closed_loop
+    from .sim.two_arm_bench import node_settings
+
+    cfg = load_config(args.config)
+    settings = node_settings(args.config)
+    problems, errors = load_problems(args.problems)
+    if errors:
+        raise SystemExit(f"{args.problems}: {errors[0]}")
+    if args.limit:
+        problems = problems[:args.limit]
+    if not args.verbose:
+        CORE_LOG.setLevel(logging.ERROR)
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    summary = bench_closed_loop(problems, cfg, settings, modes, runs=args.runs, seed=args.seed,
+                                duration_s=args.duration_s, out=args.out)
+    summary["problems_file"] = str(args.problems)
+    print(format_closed_loop(summary))
     write_json(args.json, summary)
     return 0
 
@@ -183,10 +210,23 @@ def add_bench(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the first scenario (run i: seed + i)")
     p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
                    help="PLS, the RRTConnect fallback, or both on the same scenarios (default)")
+    p.add_argument("--modes", help="comma-separated modes instead of --mode: pls, rrtconnect, and each with -stop "
+                   "(the cycle that stops at every corner and plans each step from rest), e.g. pls,pls-stop")
     p.add_argument("--model", help="model directory (default pls.model_dir of the config)")
     p.add_argument("--duration-s", type=positive_float, default=30.0, help="give up a run after this, simulated (30)")
     p.add_argument("--out", help="write summary.json, runs.csv, cycles.csv and two_arm.png here")
     p.add_argument("--quick", action="store_true", help="3 runs unless --runs")
+
+    p = bench("closed-loop", _cmd_bench_closed_loop, "the node's cycle in closed loop on the simulated clock on a "
+              "problem file (the scene static, its second arm standing), per mode")
+    p.add_argument("--problems", required=True, help="problem file (JSONL)")
+    p.add_argument("--modes", default="pls,line,rrtconnect", help="comma-separated: pls, line, rrtconnect, each "
+                   "also with -stop (the cycle that stops at every corner); default pls,line,rrtconnect")
+    p.add_argument("--runs", type=COUNT, default=3, help="runs per problem and mode (3)")
+    p.add_argument("--duration-s", type=positive_float, default=30.0, help="give up a run after this, simulated (30)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first run (run k: seed + k)")
+    p.add_argument("--limit", type=COUNT0, default=0, help="only the first N problems (0: all)")
+    p.add_argument("--out", help="write summary.json and runs.csv here")
 
     p = bench("soak", _cmd_bench_soak, "the node over DDS beside the simulated driver and other arm, for a long run")
     p.add_argument("--duration-s", type=positive_float, default=600.0, help="how long [s] (600)")

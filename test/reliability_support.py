@@ -138,7 +138,7 @@ class Checker:
             return
         self.segments += 1
         assert times[0] == 0.0 and np.all(np.diff(times) > 0)
-        assert np.allclose(vel[0], 0.0)
+        # from rest, or (planned ahead) moving on from the running segment's state: at the current state either way
         assert np.max(np.abs(pos[0] - q_now)) <= self.tol, (pos[0], q_now)  # starts at the current state
         if other_q is not None:
             self.world.set_other_arm_q(0, other_q)

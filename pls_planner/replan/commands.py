@@ -85,11 +85,13 @@ def publish(st: CycleState, io: CycleIO, q_start: np.ndarray, p: Segment) -> boo
     out.commands.append(cmd)
     if io.send is not None:
         io.send(cmd)  # published now, not at the end of the cycle
-    st.segment = ActiveSegment(p.traj, st.clock(), np.asarray(p.target, dtype=float).copy(), p.kind)
+    st.segment = ActiveSegment(p.traj, st.clock(), np.asarray(p.target, dtype=float).copy(), p.kind, p.path)
+    st.wait_budget_s = 0.0
     st.following.start()
     st.goals.set_active(EXECUTING)
     st.stats["segments"] += 1
-    if p.kind not in (SegmentKind.RETREAT, SegmentKind.ESCAPE) and (
+    at_rest = float(np.max(np.abs(p.traj.velocities[0]))) < 1e-6
+    if at_rest and p.kind not in (SegmentKind.RETREAT, SegmentKind.ESCAPE) and (
             not st.rest_states or np.max(np.abs(st.rest_states[-1] - q_start)) > 1e-3):
         st.rest_states.append(q_start.copy())
     out.markers = markers(st.robot, st.cfg.robot.tool_frame, p.step, p.traj, st.goal)

@@ -20,12 +20,13 @@ from .inputs import Arm, age_s, assess_other, assess_own
 from .prediction import Prediction
 from .recovery import Recovery, retreat
 from .report import Level, worse
-from .segment_plan import plan_segment
-from .segments import Failure, Segment, SegmentKind
+from .segment_plan import LeadIn, plan_segment
+from .segments import ActiveSegment, Failure, Segment, SegmentKind
 from .state import CycleState
 from .timeline import TimeJump
 
-__all__ = ["run_cycle", "other_arm", "after_jump", "next_start", "start_from", "plan_step", "recover",
+__all__ = ["run_cycle", "other_arm", "after_jump", "next_start", "start_from", "plan_step", "plan_ahead", "path_after",
+           "recover",
            "arm_not_following", "wait_after_not_following"]
 
 OK, WARN, ERROR = Level.OK, Level.WARN, Level.ERROR
@@ -161,11 +162,15 @@ def next_start(st: CycleState, io: CycleIO, q_now: np.ndarray, v_now: np.ndarray
             out.level, out.message = OK, (f"executing {seg.kind} segment ({left:.2f} s left)" if math.isfinite(left)
                                           else f"executing {seg.kind} segment, paused (speed scaling 0)")
             out.values["segment_left_s"] = left
+            if seg.kind == SegmentKind.SUBGOAL:
+                plan_ahead(st, io, seg, pred, now)  # the next step while the arm moves
             return None
         else:
             need_plan = True
     elif preempt:
         if seg is not None and not seg.is_hold and st.running(now):
+            if plan_ahead(st, io, seg, pred, now, to_new_goal=True):
+                return None
             hold(st, io, q_now, "new goal: preempting the running segment")
         need_plan = True
     elif seg is not None and seg.is_hold:
@@ -207,10 +212,13 @@ def plan_step(st: CycleState, io: CycleIO, q_start: np.ndarray, pred: Prediction
     s, out = st.settings, io.out
     # every RRTConnect run of this cycle shares one budget: the cycle stays short, a plan that
     # does not fit is given up (held at rest) and tried again next cycle
-    budget = s.plan_budget_s if st.pls is not None else min(s.plan_budget_s, s.fallback_time_limit_s)
+    base = s.plan_budget_s if st.pls is not None else min(s.plan_budget_s, s.fallback_time_limit_s)
+    # waiting at rest: each cycle whose plans all failed doubles the next one's budget (bounded)
+    budget = max(base, min(st.wait_budget_s, s.wait_budget_max_s))
     out.values["plan_budget_s"] = budget
     planned: Segment | Failure | None = plan_segment(st, out, q_start, st.goal, pred, budget)
     if isinstance(planned, Failure):
+        st.wait_budget_s = min(2.0 * budget, max(base, s.wait_budget_max_s))
         out.level = WARN
         out.add_message(f"no collision-free segment: {planned.describe()}")
         planned = recover(st, io, q_start, pred, budget)  # a cycle's RRTConnect: at most 2 budgets
@@ -221,6 +229,43 @@ def plan_step(st: CycleState, io: CycleIO, q_start: np.ndarray, pred: Prediction
         own = st.own_state()
         if own is not None and float(np.max(np.abs(own[1]))) > 1e-3:
             hold(st, io, own[0], "no collision-free segment")
+
+
+def plan_ahead(st: CycleState, io: CycleIO, seg: ActiveSegment, pred: Prediction | None, now: float, *,
+               to_new_goal: bool = False) -> bool:
+    """The next step while the arm moves on ``seg``: from ``seg``'s subgoal (or, for a new goal,
+    from the takeover state), planned and checked as from rest, taking over ``node.plan_ahead_s``
+    ahead on ``seg`` (on a straight piece of it, not inside a blend); when clear it replaces
+    ``seg``'s tail and True. The arm passes the subgoal without waiting for a plan."""
+    s = st.settings
+    f = st.scaling.factor()
+    if s.plan_ahead_s <= 0 or seg.path is None or st.goal is None or f < MIN_SCALING:
+        return False
+    traj = seg.trajectory
+    dur = traj.duration_s
+    tau = min(dur, st.progress(seg, now) + s.plan_ahead_s * f)
+    while tau < dur and not traj.on_path(tau):
+        tau = min(dur, tau + 0.02)
+    q_h = traj.state(tau)[0]
+    if to_new_goal:
+        lead, q_from = q_h[None], q_h
+    else:
+        lead, q_from = np.concatenate([q_h[None], path_after(seg.path, q_h)]), seg.target
+    planned = plan_segment(st, io.out, q_from, st.goal, pred, s.plan_budget_s, LeadIn(seg, tau, lead))
+    if isinstance(planned, Failure):
+        io.out.values["plan_ahead"] = planned.describe(1)
+        return False
+    io.out.events.append(f"planned ahead: {planned.kind} segment takes over {tau - st.progress(seg, now):.2f} s ahead")
+    return publish(st, io, planned.traj.positions[0].copy(), planned)
+
+
+def path_after(path: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The vertices of ``path`` (N, 6) after the edge that ``q`` (6,) lies on (nearest to)."""
+    a, b = path[:-1], path[1:]
+    d = b - a
+    w = np.clip(np.einsum("ij,ij->i", q - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0.0, 1.0)
+    dist = np.linalg.norm(a + w[:, None] * d - q, axis=1)
+    return path[int(np.argmin(dist)) + 1:]
 
 
 def recover(st: CycleState, io: CycleIO, q_start: np.ndarray, pred: Prediction | None,

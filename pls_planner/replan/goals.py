@@ -190,6 +190,7 @@ def apply_goal(st: CycleState, d: GoalDecision) -> bool:
         st.goals.add(seq, st.clock(), True)
         st.not_following = None
         st.allow_direct = True  # a new goal: the next PLS step may plan straight to it
+        st.wait_budget_s = 0.0
     else:
         st.goals.add(seq, st.clock(), False, f"rejected: {d.reason}")
     gs = st.goal_state

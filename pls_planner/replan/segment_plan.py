@@ -9,7 +9,7 @@ other arm's latest state and its extrapolation (:mod:`.motion_check`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -17,15 +17,15 @@ from ..collision import CollisionWorld
 from ..config import PlsConfig
 from ..planning import PlanResult, PlanStatus, plan
 from ..pls import PlsPlanner, Step
-from ..robot import Robot
+from ..shortening import shorten
 from ..trajectory import Trajectory, time_parameterize
 from .motion_check import Cause
 from .prediction import Prediction
 from .report import CycleOutput, markers
-from .segments import MIN_PLAN_S, Failure, Segment, SegmentKind
+from .segments import MIN_PLAN_S, ActiveSegment, Failure, Segment, SegmentKind
 from .state import CycleState
 
-__all__ = ["Attempt", "plan_once", "shape", "plan_segment"]
+__all__ = ["Attempt", "LeadIn", "plan_once", "shape", "splice", "plan_segment"]
 
 
 @dataclass(frozen=True)
@@ -51,20 +51,68 @@ def plan_once(pls: PlsPlanner | None, cfg: PlsConfig, world: CollisionWorld, q_s
     return Attempt(res, None, goal, SegmentKind.GOAL)
 
 
-def shape(robot: Robot, cfg: PlsConfig, path: np.ndarray, start_velocity: np.ndarray | None = None) -> Trajectory:
-    """The trajectory of a planned ``path`` (N, 6) [rad]: time-parameterized within the robot's
-    limits, from ``start_velocity`` (6,) [rad/s] (None: rest) to rest at its end."""
-    return time_parameterize(path, robot.velocity_limits, cfg.trajectory, start_velocity=start_velocity)
+@dataclass(frozen=True)
+class LeadIn:
+    """A segment planned while the arm moves on ``running`` (an :class:`~.segments.ActiveSegment`):
+    the new trajectory takes over at segment time ``tau_s`` of it, from its state there, and first
+    follows ``path`` (``path[0]`` that state, then what is left of the running path up to where the
+    new plan starts)."""
+
+    running: ActiveSegment
+    tau_s: float
+    path: np.ndarray
+
+
+def shape(st: CycleState, world: CollisionWorld, path: np.ndarray, lead: LeadIn | None = None,
+          ) -> tuple[Trajectory, np.ndarray]:
+    """The trajectory of a planned ``path`` (N, 6) [rad] and the polyline it follows: shortened
+    against ``world`` (``node.shorten_segments``), time-parameterized within the robot's limits
+    with its corners blended where the static scene allows (``node.blend_corners``), from rest or,
+    with ``lead``, from the running segment's state at the takeover, to rest at its end."""
+    s, cfg = st.settings, st.cfg
+    res = cfg.planning.resolution_rad
+    v0 = a0 = None
+    if lead is not None:
+        _q, v0, a0 = lead.running.trajectory.state(lead.tau_s)
+        path = np.concatenate([lead.path, path[1:]])
+    if s.shorten_segments and len(path) > 2:
+        head = 1 if lead is not None and np.any(v0) else 0  # keep the takeover's first edge (the arm moves on it)
+        short = shorten(world, path[head:], res, s.shorten_budget_s, st.rng)
+        path = np.concatenate([path[:head], short]) if head else short
+    valid = st.static_world.valid_batch if s.blend_corners else None
+    traj = time_parameterize(path, st.robot.velocity_limits, cfg.trajectory, start_velocity=v0,
+                             start_acceleration=a0, valid=valid, resolution_rad=res)
+    return traj, path
+
+
+def splice(lead: LeadIn, tau_from_s: float, tail: Trajectory) -> Trajectory:
+    """The running segment from its segment time ``tau_from_s`` to the takeover, then ``tail``
+    (which starts at the running segment's state at the takeover): one trajectory from 0."""
+    shift = lead.tau_s - tau_from_s
+    if shift <= 1e-9:
+        return tail
+    t = lead.running.trajectory.times_s
+    ts = np.concatenate([[tau_from_s], t[(t > tau_from_s + 1e-9) & (t < lead.tau_s - 1e-9)]])
+    head = [lead.running.trajectory.state(float(x)) for x in ts]
+    pos, vel, acc = (np.array([h[k] for h in head]) for k in range(3))
+    return replace(tail, times_s=np.concatenate([ts - tau_from_s, tail.times_s + shift]),
+                   positions=np.concatenate([pos, tail.positions]),
+                   velocities=np.concatenate([vel, tail.velocities]),
+                   accelerations=np.concatenate([acc, tail.accelerations]),
+                   off_path_s=tuple((a + shift, b + shift) for a, b in tail.off_path_s))
 
 
 def plan_segment(st: CycleState, out: CycleOutput, q_start: np.ndarray, target: np.ndarray, pred: Prediction | None,
-                 budget_s: float) -> Segment | Failure:
+                 budget_s: float, lead: LeadIn | None = None) -> Segment | Failure:
     """Up to ``node.max_plan_attempts`` plans from ``q_start`` towards ``target`` (the goal)
     that share ``budget_s`` of RRTConnect: first around the other arm's predicted sweep, then
     against its latest state, or, after a segment predicted to hit it, against its state at
     that moment. Each plan is shaped and checked over time against the other arm's latest
     prediction (states may have arrived while planning); the first clear one is returned, else
-    why each failed. Updates ``st.allow_direct``, ``st.last_step`` and the counters."""
+    why each failed. With ``lead`` the arm moves on a running segment: the plan starts at
+    ``q_start`` (where ``lead.path`` ends) and the segment returned takes over from the running one
+    (:func:`splice`) at the moment it is checked. Updates ``st.allow_direct``, ``st.last_step``
+    and the counters."""
     s = st.settings
     world_now = st.world
     sweep = st.worlds.swept(pred, q_start, target, st.clock(), s.plan_sweep_samples, s.plan_sweep_s)
@@ -111,13 +159,22 @@ def plan_segment(st: CycleState, out: CycleOutput, q_start: np.ndarray, target: 
                     break  # the arm itself is in collision: replanning from here cannot help
                 other_q = None  # in collision with a predicted state: back to the latest one
             continue
-        traj = shape(st.robot, st.cfg, res.path)
+        traj, path = shape(st, world, res.path, lead)
+        if traj.samples_valid is False:
+            reasons.append(f"{at.kind} segment rejected: its shortened path touches the scene")
+            continue
         t_pub = st.clock()
+        if lead is not None:
+            tau = st.progress(lead.running, t_pub)
+            if tau >= lead.tau_s:
+                reasons.append(f"{at.kind} segment too late: the arm passed the takeover point while planning")
+                break
+            traj = splice(lead, tau, traj)
         chk = check.check(world_now, traj, t_pub, t_pub, st.latest_prediction(pred))  # the latest scene
         if not chk.ok:
             st.stats["rejected_segments"] += 1
             reasons.append(f"{at.kind} segment rejected: {chk.describe(t_pub)}")
             other_q = chk.other_q_hit if chk.cause == Cause.EXTRAPOLATED else None
             continue
-        return Segment(traj, at.target, at.kind, res, chk, step)
+        return Segment(traj, at.target, at.kind, res, chk, step, path)
     return Failure(tuple(reasons))

@@ -54,6 +54,7 @@ class ActiveSegment:
     start_s: float
     target: np.ndarray
     kind: SegmentKind
+    path: np.ndarray | None = None  # (N, 6) the polyline it follows [rad] (None: a hold)
 
     @property
     def end_s(self) -> float:
@@ -77,6 +78,7 @@ class Segment:
     plan: Any
     check: Any
     step: Any = None
+    path: np.ndarray | None = None  # (N, 6) the polyline ``traj`` follows [rad]
 
 
 @dataclass(frozen=True)

@@ -251,6 +251,20 @@ class NodeSettings:
     plan_budget_s: float = param(0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: at "
                                        "most fallback_time_limit_s); a plan that does not fit is tried again next "
                                        "cycle.", unit="s", low=0.002, high=10.0)
+    shorten_segments: bool = param(True, "Shorten each planned path (vertex skipping, then partial shortcuts within "
+                                          "shorten_budget_s) before it is time-parameterized.")
+    shorten_budget_s: float = param(0.005, "Time for partial shortcuts per planned path (0: vertex skipping only).",
+                                    unit="s", low=0.0, high=1.0)
+    blend_corners: bool = param(True, "Pass the corners of a segment within trajectory.blend_tolerance_rad instead of "
+                                      "stopping there (a blend that touches the scene shrinks, down to a stop).")
+    plan_ahead_s: float = param(0.25, "While a segment to a subgoal runs (or a new goal arrives while the arm "
+                                      "moves), plan the next step from a state this far ahead on it and, when clear, "
+                                      "replace the segment's tail, so that the arm does not stop (0: plan from rest "
+                                      "only).", unit="s", low=0.0, high=5.0)
+    wait_budget_max_s: float = param(0.08, "While the arm waits at rest for a plan, each cycle whose plans all fail "
+                                           "doubles its RRTConnect budget, up to this (back to plan_budget_s once "
+                                           "a segment is published or a new goal arrives).", unit="s", low=0.002,
+                                     high=10.0)
     max_plan_attempts: int = param(3, "Plans tried per cycle when a plan fails or its segment is predicted to "
                                       "collide.", low=1, high=20)
     goal_tolerance_rad: float = param(0.01, "The goal is reached when every joint is within this of it.", unit="rad",

@@ -140,6 +140,7 @@ class CycleState:
     last_step: Step | None = None
     rest_states: deque = field(default_factory=lambda: deque(maxlen=4))  # where segments started from rest
     allow_direct: bool = True  # False after a PLS step planned straight to the goal and failed
+    wait_budget_s: float = 0.0  # the RRTConnect budget of a cycle waiting at rest (0: node.plan_budget_s)
     stats: dict[str, int] = field(default_factory=new_stats)
 
     @classmethod

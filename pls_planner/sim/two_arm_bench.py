@@ -40,6 +40,14 @@ __all__ = ["MODES", "bench_two_arm", "run_scenario", "format_two_arm", "node_set
 log = logging.getLogger(__name__)
 CORE_LOG = logging.getLogger("pls_planner.two_arm.core")  # the cores' own messages (holds, replans)
 MODES = ("pls", "rrtconnect")
+STOP = "-stop"  # a mode's suffix: the cycle that stops at every corner and subgoal (see :func:`stop_and_go`)
+
+
+def stop_and_go(settings: NodeSettings) -> NodeSettings:
+    """``settings`` with the cycle as it moved before corner blending: no shortening, a stop at
+    every corner, each step planned only once the arm rests, one plan budget per cycle."""
+    return replace(settings, shorten_segments=False, blend_corners=False, plan_ahead_s=0.0,
+                   wait_budget_max_s=settings.plan_budget_s)
 GOAL_TOL_RAD = 0.011  # the demo's: goal_tolerance_rad plus the follower's interpolation
 
 
@@ -58,12 +66,15 @@ def run_scenario(scn: sc.TwoArmScenario, robot: Robot, cfg: PlsConfig, settings:
                  mode: str, duration_s: float = 30.0) -> tuple[dict[str, Any], list[tuple[float, bool]]]:
     """One closed-loop run of ``scn`` in ``mode`` ('pls' | 'rrtconnect'). Returns the run's row and
     its cycles as (cycle_s, planned)."""
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    s = replace(settings, fallback_rrtconnect=(mode == "rrtconnect"), seed=int(scn.seed) % (2**31 - 1),
+    base = mode.removesuffix(STOP)
+    if base not in MODES:
+        raise ValueError(f"mode must be one of {MODES} (each also with {STOP!r}), got {mode!r}")
+    s = replace(settings, fallback_rrtconnect=(base == "rrtconnect"), seed=int(scn.seed) % (2**31 - 1),
                 other_arm_base_pose=tuple(sc.OTHER_BASE_POSE), other_arm_enabled=True)
+    if mode.endswith(STOP):
+        s = stop_and_go(s)
     clock = SimClock()
-    core = PlannerCore(robot, cfg, s, (sc.TABLE,), model=model if mode == "pls" else None, clock=clock,
+    core = PlannerCore(robot, cfg, s, (sc.TABLE,), model=model if base == "pls" else None, clock=clock,
                        logger=CORE_LOG)
     t_wall = time.perf_counter()
     lg = run_closed_loop_simulated(core, scn.start, scn.goal, scn.script, duration_s, goal_at_s=scn.goal_at_s,
@@ -146,7 +157,7 @@ def bench_two_arm(runs: int, seed: int, cfg: PlsConfig, settings: NodeSettings, 
     from tqdm import tqdm
 
     robot = Robot(cfg.robot.urdf_path or None, cfg.robot.tf_prefix)
-    if "pls" in modes and model is None:
+    if any(m.removesuffix(STOP) == "pls" for m in modes) and model is None:
         model = load_model(cfg)
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     cycles: dict[str, list[tuple[float, bool]]] = {m: [] for m in modes}
@@ -264,6 +275,10 @@ def format_two_arm(summary: dict) -> str:
         lines.append(f"pls / rrtconnect: cycle p95 {_ratio(a['cycle_ms_p95'], b['cycle_ms_p95'])}, "
                      f"cycle max {_ratio(a['cycle_ms_max'], b['cycle_ms_max'])}, "
                      f"time to goal p50 {_ratio(a['time_to_goal_s_p50'], b['time_to_goal_s_p50'])}")
+    for m in modes:
+        if m + STOP in modes:
+            a, b = modes[m], modes[m + STOP]
+            lines.append(f"{m} / {m}{STOP}: time to goal p50 {_ratio(a['time_to_goal_s_p50'], b['time_to_goal_s_p50'])}")
     for m, f in modes.items():
         if f["failed_seeds"]:
             lines.append(f"{m}: not reached or collided: seeds {f['failed_seeds']}")
