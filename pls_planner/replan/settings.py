@@ -261,7 +261,7 @@ class NodeSettings:
                                       "moves), plan the next step from a state this far ahead on it and, when clear, "
                                       "replace the segment's tail, so that the arm does not stop (0: plan from rest "
                                       "only).", unit="s", low=0.0, high=5.0)
-    wait_budget_max_s: float = param(0.08, "While the arm waits at rest for a plan, each cycle whose plans all fail "
+    wait_budget_max_s: float = param(0.05, "While the arm waits at rest for a plan, each cycle whose plans all fail "
                                            "doubles its RRTConnect budget, up to this (back to plan_budget_s once "
                                            "a segment is published or a new goal arrives).", unit="s", low=0.002,
                                      high=10.0)

@@ -12,9 +12,10 @@ Per run: reached within ``duration_s``; time to goal (from the goal to the first
 within the goal tolerance) split into moving (joint speed above ``MOVING_RAD_S``) and waiting;
 stops before the goal (intervals at rest away from the goal after the arm first moved);
 collisions with the scene and the standing arm (every recorded state, 4 ms, no padding) and the
-smallest clearance. Per problem a reference execution time: RRTConnect with a generous budget,
-shortened (:func:`shortening.shorten`), time-parameterized with its corners blended
-(:func:`trajectory.time_parameterize`), the same limits.
+smallest clearance. Per problem a reference execution time: the fastest of three RRTConnect
+paths (2 s each at most), each shortened (:func:`shortening.shorten`, 0.3 s) and
+time-parameterized with its corners blended (:func:`trajectory.time_parameterize`), the same
+limits.
 """
 
 from __future__ import annotations
@@ -47,8 +48,9 @@ CORE_LOG = logging.getLogger("pls_planner.closed_loop.core")
 MODES = ("pls", "line", "rrtconnect")
 GOAL_TOL_RAD = 0.011  # goal_tolerance_rad plus the follower's interpolation (as pls bench two-arm)
 MOVING_RAD_S = 0.02  # joint speed (L2) above which the arm counts as moving
-REFERENCE_PLAN_S = 2.0
+REFERENCE_PLAN_S = 2.0  # each of REFERENCE_TRIES RRTConnect plans (full range), shortened for REFERENCE_SHORTEN_S
 REFERENCE_SHORTEN_S = 0.3
+REFERENCE_TRIES = 3
 
 
 class StandingArm:
@@ -74,14 +76,19 @@ def reference_time(robot: Robot, cfg: PlsConfig, prob: Problem, seed: int = 0) -
     """The reference execution time [s] of ``prob`` (see the module docstring); nan when no
     path is found within ``REFERENCE_PLAN_S``."""
     world = CollisionWorld(robot, prob.scene, cfg.collision)
-    res = plan(world, prob.start, prob.goal, cfg.planning, time_limit_s=REFERENCE_PLAN_S)
-    if not res.solved:
-        return math.nan
     res_rad = cfg.planning.resolution_rad
-    path = shorten(world, res.path, res_rad, REFERENCE_SHORTEN_S, np.random.default_rng(seed), max_shortcuts=400)
-    traj = time_parameterize(path, robot.velocity_limits, cfg.trajectory, valid=world.valid_batch,
-                             resolution_rad=res_rad)
-    return float(traj.duration_s)
+    rng = np.random.default_rng(seed)
+    best = math.nan
+    for _ in range(REFERENCE_TRIES):
+        res = plan(world, prob.start, prob.goal, cfg.planning, time_limit_s=REFERENCE_PLAN_S)
+        if not res.solved:
+            continue
+        path = shorten(world, res.path, res_rad, REFERENCE_SHORTEN_S, rng, max_shortcuts=400)
+        traj = time_parameterize(path, robot.velocity_limits, cfg.trajectory, valid=world.valid_batch,
+                                 resolution_rad=res_rad)
+        if traj.samples_valid is not False and not traj.duration_s >= best:
+            best = float(traj.duration_s)
+    return best
 
 
 def _settings_for(prob: Problem, settings: NodeSettings, mode: str, seed: int) -> NodeSettings:
@@ -243,8 +250,8 @@ def format_closed_loop(summary: dict[str, Any]) -> str:
     """The tables ``pls bench closed-loop`` prints."""
     lines = [f"{summary.get('problems', '?')} problems x {summary.get('runs', '?')} runs, "
              f"{summary.get('duration_s', 30):.0f} s each at most; clock: {summary.get('clock', '')}",
-             f"reference execution time per problem (RRTConnect {REFERENCE_PLAN_S:.0f} s, shortened, corners "
-             f"blended): p50 {summary['reference_s_p50']:.2f} s"]
+             f"reference execution time per problem (best of {REFERENCE_TRIES} RRTConnect paths, shortened, "
+             f"corners blended): p50 {summary['reference_s_p50']:.2f} s"]
     refs = summary.get("reference_s", {})
     if refs:
         lines.append("  " + ", ".join(f"{p} {v:.2f}" for p, v in refs.items()))
