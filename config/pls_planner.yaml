@@ -80,6 +80,7 @@
       model_fallback: true  # A PLS model that is missing, corrupt or for another robot: plan with range-shaped RRTConnect with a WARN (true), or refuse to start with a ModelFileError (false).
       start_tolerance_rad: 0.05  # A segment is published only if the measured state is within this of its first point (it starts at the current state). [rad]
       fallback_rrtconnect: false  # Plan straight to the goal with range-shaped RRTConnect instead of PLS (also used when the model is missing).
+      proposer: "model"  # What offers the PLS step's subgoals: model (the learned model of pls.model_dir) or line (candidates on and near the straight line to the goal, times from a distance-only model, no network: Line-S of pls eval). Ignored with fallback_rrtconnect.
       fallback_time_limit_s: 0.5  # RRTConnect budget per cycle in fallback mode. [s]
       plan_budget_s: 0.02  # RRTConnect time per cycle, all plan attempts together (fallback mode: at most fallback_time_limit_s); a plan that does not fit is tried again next cycle. [s]
       shorten_segments: true  # Shorten each planned path (vertex skipping, then partial shortcuts within shorten_budget_s) before it is time-parameterized.

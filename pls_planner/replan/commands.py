@@ -62,8 +62,9 @@ def hold(st: CycleState, io: CycleIO, q: np.ndarray, reason: str) -> None:
     io.out.events.append(f"hold: {reason}")
 
 
-def publish(st: CycleState, io: CycleIO, q_start: np.ndarray, p: Segment) -> bool:
-    """The publish gate, then ``p`` is sent and becomes the running segment (True)."""
+def publish(st: CycleState, io: CycleIO, q_start: np.ndarray, p: Segment, hold_if_refused: bool = True) -> bool:
+    """The publish gate, then ``p`` is sent and becomes the running segment (True). A segment
+    the gate refuses is not sent; the arm is held (``hold_if_refused``) or goes on as it moves."""
     out, s, now = io.out, st.settings, st.clock()
     if st.jumps.stale:  # planned on a timeline the clock has left
         st.stats["dropped_across_jump"] += 1
@@ -73,12 +74,12 @@ def publish(st: CycleState, io: CycleIO, q_start: np.ndarray, p: Segment) -> boo
                         velocity_limits=st.robot.velocity_limits, own=st.own, now_s=now,
                         state_timeout_s=s.joint_state_timeout_s, start_tolerance_rad=s.start_tolerance_rad,
                         bad_input_recent=st.recent_fault(Arm.OWN, now) is not None)
-    if why:  # never published: hold where the arm is, plan again next cycle
+    if why:  # never published: hold where the arm is (or let it go on), plan again next cycle
         st.stats["unsafe_segments"] += 1
         st.log.warning(f"{p.kind} segment not published: {why}")
         out.warn(f"{p.kind} segment not published: {why}")
         latest = st.own.latest()
-        if latest is not None:
+        if latest is not None and hold_if_refused:
             hold(st, io, latest[1], why)
         return False
     cmd = Command(CommandKind.TRAJECTORY, q_start.copy(), p.traj)
@@ -103,14 +104,17 @@ def publish(st: CycleState, io: CycleIO, q_start: np.ndarray, p: Segment) -> boo
 
 
 # -- the gate -------------------------------------------------------------------------------------
-def start_deviation(own: ArmStateEstimator, q: np.ndarray, now_s: float) -> float:
+def start_deviation(own: ArmStateEstimator, q: np.ndarray, now_s: float, moving: bool = False) -> float:
     """How far [rad] the arm is from ``q``: the latest measured state, and that state moved on
     at its measured velocity since (a state up to joint_state_timeout_s old may lag an arm
-    still moving, e.g. into a hold); the larger of the two."""
+    still moving, e.g. into a hold); the larger of the two. ``moving``: ``q`` is where a moving
+    arm is now (a segment planned ahead): the moved-on state only."""
     latest = own.latest()
     if latest is None:
         return math.inf
     q_est = latest[1] + own.velocity() * max(0.0, now_s - own.last_receipt_s)
+    if moving:
+        return float(np.max(np.abs(q_est - q)))
     return max(float(np.max(np.abs(latest[1] - q))), float(np.max(np.abs(q_est - q))))
 
 
@@ -133,7 +137,7 @@ def unsafe_reason(traj: Trajectory, q_start: np.ndarray, *, lower: np.ndarray, u
         return "joint states went stale while planning"
     if bad_input_recent:
         return "bad joint states arrived while planning"
-    dev = start_deviation(own, pos[0], now_s)
+    dev = start_deviation(own, pos[0], now_s, moving=bool(np.any(np.abs(vel[0]) > 1e-6)))
     if dev > start_tolerance_rad or float(np.max(np.abs(pos[0] - q_start))) > 1e-9:
         return f"segment does not start at the measured state ({dev:.3f} rad off)"
     return ""

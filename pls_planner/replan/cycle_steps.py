@@ -256,7 +256,7 @@ def plan_ahead(st: CycleState, io: CycleIO, seg: ActiveSegment, pred: Prediction
         io.out.values["plan_ahead"] = planned.describe(1)
         return False
     io.out.events.append(f"planned ahead: {planned.kind} segment takes over {tau - st.progress(seg, now):.2f} s ahead")
-    return publish(st, io, planned.traj.positions[0].copy(), planned)
+    return publish(st, io, planned.traj.positions[0].copy(), planned, hold_if_refused=False)
 
 
 def path_after(path: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -16,7 +16,8 @@ import numpy as np
 from ..collision import CollisionWorld
 from ..config import PlsConfig
 from ..planning import PlanResult, PlanStatus, plan
-from ..pls import PlsPlanner, Step
+from ..learning.line_proposer import LineProposer
+from ..pls import PlsPlanner, Step, Variant
 from ..shortening import shorten
 from ..trajectory import Trajectory, time_parameterize
 from .motion_check import Cause
@@ -45,7 +46,10 @@ def plan_once(pls: PlsPlanner | None, cfg: PlsConfig, world: CollisionWorld, q_s
     (``allow_direct`` False: not straight to the goal), or, without ``pls``, RRTConnect to the goal."""
     if pls is not None:
         ctx = pls.context(world.scene, world)
-        st = pls.step(ctx, q_start, goal, rng, time_limit_s=time_limit_s, allow_direct=allow_direct)
+        variant = None  # the configured one
+        if isinstance(pls.model, LineProposer):  # the no-network proposer: as Line-S
+            variant = replace(Variant.parse("Line-S"), direct_attempt=cfg.pls.direct_attempt_s > 0)
+        st = pls.step(ctx, q_start, goal, rng, variant, time_limit_s=time_limit_s, allow_direct=allow_direct)
         return Attempt(st.plan, st, st.target, SegmentKind(st.kind))
     res = plan(world, q_start, goal, cfg.planning, shaping=cfg.range_shaping, time_limit_s=time_limit_s)
     return Attempt(res, None, goal, SegmentKind.GOAL)

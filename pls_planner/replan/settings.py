@@ -246,6 +246,10 @@ class NodeSettings:
                                        low=1e-4, high=0.5)
     fallback_rrtconnect: bool = param(False, "Plan straight to the goal with range-shaped RRTConnect instead of PLS "
                                              "(also used when the model is missing).")
+    proposer: str = param("model", "What offers the PLS step's subgoals: model (the learned model of pls.model_dir) "
+                                   "or line (candidates on and near the straight line to the goal, times from a "
+                                   "distance-only model, no network: Line-S of pls eval). Ignored with "
+                                   "fallback_rrtconnect.", choices=("model", "line"))
     fallback_time_limit_s: float = param(0.5, "RRTConnect budget per cycle in fallback mode.", unit="s", low=0.005,
                                          high=10.0)
     plan_budget_s: float = param(0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: at "

@@ -22,6 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..config import PlsConfig
+from ..learning.line_proposer import LineProposer, load_line_proposer
 from ..pls import PlsPlanner, Step
 from ..robot import Robot
 from ..scene import Obstacle
@@ -42,19 +43,28 @@ log = logging.getLogger(__name__)
 
 
 class Mode(StrEnum):
-    """How the cycle plans a step: a PLS step, or RRTConnect straight to the goal."""
+    """How the cycle plans a step: a PLS step with the learned model's or the line proposer's
+    subgoals, or RRTConnect straight to the goal."""
 
     PLS = "pls"
+    LINE = "line"
     RRTCONNECT = "rrtconnect"
 
 
-def mode_of(planner: PlsPlanner | None) -> str:
-    return Mode.PLS if planner is not None else Mode.RRTCONNECT
+def mode_of(planner: PlsPlanner | None) -> Mode:
+    if planner is None:
+        return Mode.RRTCONNECT
+    return Mode.LINE if isinstance(planner.model, LineProposer) else Mode.PLS
 
 
 def make_planner(robot: Robot, cfg: PlsConfig, settings: NodeSettings, model: Any) -> PlsPlanner | None:
-    """The PLS planner of the cycle, or None for the RRTConnect fallback."""
-    if model is None or settings.fallback_rrtconnect:
+    """The PLS planner of the cycle (``node.proposer``: the learned ``model``, or the line
+    proposer), or None for the RRTConnect fallback (``node.fallback_rrtconnect``, or no model)."""
+    if settings.fallback_rrtconnect:
+        return None
+    if settings.proposer == Mode.LINE:
+        return PlsPlanner(robot, load_line_proposer(robot), cfg)
+    if model is None:
         return None
     return PlsPlanner(robot, model, cfg)
 

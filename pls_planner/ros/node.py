@@ -156,7 +156,7 @@ class PlsPlannerNode(Node):
                               f"got {list(self.controller_joint_names)}")
         obstacles = obstacles_from(settings)
         self._injected_model = model
-        if model is None and not settings.fallback_rrtconnect:
+        if model is None and not settings.fallback_rrtconnect and settings.proposer == "model":
             model = load_model(cfg, self.get_logger(), settings.model_fallback)
         elif settings.fallback_rrtconnect:
             self.get_logger().warning("node.fallback_rrtconnect: planning straight to the goal with range-shaped "
@@ -216,7 +216,7 @@ class PlsPlannerNode(Node):
                           min_backward=Duration(nanoseconds=-int(self.core.timeline.backward_tolerance_s * 1e9)),
                           on_clock_change=False), post_callback=self._on_time_jump)
         self.get_logger().info(
-            f"pls_planner ready: mode {'PLS' if self.core.pls is not None else 'RRTConnect fallback'}, "
+            f"pls_planner ready: mode {self.core.state.mode}, "
             f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
             f"{'on ' + other_topic if s.other_arm_enabled else 'off'}, commands on {s.trajectory_topic}")
 

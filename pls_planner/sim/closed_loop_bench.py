@@ -41,7 +41,7 @@ from ..trajectory import time_parameterize
 from .closed_loop import SimClock, collisions_over_time, run_closed_loop_simulated
 from .two_arm_bench import STOP, load_model, stop_and_go
 
-__all__ = ["MODES", "bench_closed_loop", "run_problem", "reference_time", "format_closed_loop", "line_model"]
+__all__ = ["MODES", "bench_closed_loop", "run_problem", "reference_time", "format_closed_loop"]
 
 log = logging.getLogger(__name__)
 CORE_LOG = logging.getLogger("pls_planner.closed_loop.core")
@@ -63,13 +63,6 @@ class StandingArm:
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return self.q.copy(), np.zeros(6)
-
-
-def line_model(robot: Robot) -> Any:
-    """The Line-S proposer with the shipped distance-time model."""
-    from ..offline.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
-
-    return LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
 
 
 def reference_time(robot: Robot, cfg: PlsConfig, prob: Problem, seed: int = 0) -> float:
@@ -94,8 +87,8 @@ def reference_time(robot: Robot, cfg: PlsConfig, prob: Problem, seed: int = 0) -
 def _settings_for(prob: Problem, settings: NodeSettings, mode: str, seed: int) -> NodeSettings:
     base = mode.removesuffix(STOP)
     arms = prob.scene.other_arms
-    s = replace(settings, fallback_rrtconnect=(base == "rrtconnect"), seed=seed % (2**31 - 1),
-                other_arm_enabled=bool(arms), goal_timeout_s=0.0)
+    s = replace(settings, fallback_rrtconnect=(base == "rrtconnect"), proposer="line" if base == "line" else "model",
+                other_arm_enabled=bool(arms), goal_timeout_s=0.0, seed=seed % (2**31 - 1))
     if arms:
         s = replace(s, other_arm_base_pose=tuple(arms[0].base_pose))
     return stop_and_go(s) if mode.endswith(STOP) else s
@@ -213,8 +206,6 @@ def bench_closed_loop(problems: Sequence[Problem], cfg: PlsConfig, settings: Nod
     models: dict[str, Any] = {}
     if "pls" in bases:
         models["pls"] = load_model(cfg)
-    if "line" in bases:
-        models["line"] = line_model(robot)
     t0 = time.perf_counter()
     refs = {p.id: reference_time(robot, cfg, p, seed) for p in tqdm(problems, desc="references", disable=not progress)}
     rows: dict[str, list[dict]] = {m: [] for m in modes}
