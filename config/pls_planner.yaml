@@ -86,7 +86,7 @@
       shorten_segments: true  # Shorten each planned path (vertex skipping, then partial shortcuts within shorten_budget_s) before it is time-parameterized.
       shorten_budget_s: 0.005  # Time for partial shortcuts per planned path (0: vertex skipping only). [s]
       blend_corners: true  # Pass the corners of a segment within trajectory.blend_tolerance_rad instead of stopping there (a blend that touches the scene shrinks, down to a stop).
-      plan_ahead_s: 0.25  # While a segment to a subgoal runs (or a new goal arrives while the arm moves), plan the next step from a state this far ahead on it and, when clear, replace the segment's tail, so that the arm does not stop (0: plan from rest only). [s]
+      plan_ahead_s: 0.25  # While a segment to a subgoal runs, plan the next step from a state this far ahead on it and, when clear, replace the segment's tail, so that the arm does not wait at the subgoal (0: plan from rest only). [s]
       wait_budget_max_s: 0.05  # While the arm waits at rest for a plan, each cycle whose plans all fail doubles its RRTConnect budget, up to this (back to plan_budget_s once a segment is published or a new goal arrives). [s]
       max_plan_attempts: 3  # Plans tried per cycle when a plan fails or its segment is predicted to collide.
       goal_tolerance_rad: 0.01  # The goal is reached when every joint is within this of it. [rad]

@@ -169,8 +169,8 @@ def next_start(st: CycleState, io: CycleIO, q_now: np.ndarray, v_now: np.ndarray
             need_plan = True
     elif preempt:
         if seg is not None and not seg.is_hold and st.running(now):
-            if plan_ahead(st, io, seg, pred, now, to_new_goal=True):
-                return None
+            # (planned ahead from the running segment instead, a new goal in another direction was
+            # reached later than after this hold: the arm has to brake either way)
             hold(st, io, q_now, "new goal: preempting the running segment")
         need_plan = True
     elif seg is not None and seg.is_hold:
@@ -231,12 +231,12 @@ def plan_step(st: CycleState, io: CycleIO, q_start: np.ndarray, pred: Prediction
             hold(st, io, own[0], "no collision-free segment")
 
 
-def plan_ahead(st: CycleState, io: CycleIO, seg: ActiveSegment, pred: Prediction | None, now: float, *,
-               to_new_goal: bool = False) -> bool:
-    """The next step while the arm moves on ``seg``: from ``seg``'s subgoal (or, for a new goal,
-    from the takeover state), planned and checked as from rest, taking over ``node.plan_ahead_s``
-    ahead on ``seg`` (on a straight piece of it, not inside a blend); when clear it replaces
-    ``seg``'s tail and True. The arm passes the subgoal without waiting for a plan."""
+def plan_ahead(st: CycleState, io: CycleIO, seg: ActiveSegment, pred: Prediction | None, now: float) -> bool:
+    """The next step while the arm moves on ``seg``: from ``seg``'s subgoal, planned and checked
+    as from rest, taking over ``node.plan_ahead_s`` ahead on ``seg`` (on a straight piece of it,
+    not inside a blend) and following what is left of ``seg``'s path to the subgoal first; when
+    clear it replaces ``seg``'s tail and True. The arm passes the subgoal without waiting for a
+    plan (and, where the blend there is clear, without stopping)."""
     s = st.settings
     f = st.scaling.factor()
     if s.plan_ahead_s <= 0 or seg.path is None or st.goal is None or f < MIN_SCALING:
@@ -247,11 +247,8 @@ def plan_ahead(st: CycleState, io: CycleIO, seg: ActiveSegment, pred: Prediction
     while tau < dur and not traj.on_path(tau):
         tau = min(dur, tau + 0.02)
     q_h = traj.state(tau)[0]
-    if to_new_goal:
-        lead, q_from = q_h[None], q_h
-    else:
-        lead, q_from = np.concatenate([q_h[None], path_after(seg.path, q_h)]), seg.target
-    planned = plan_segment(st, io.out, q_from, st.goal, pred, s.plan_budget_s, LeadIn(seg, tau, lead))
+    lead = np.concatenate([q_h[None], path_after(seg.path, q_h)])
+    planned = plan_segment(st, io.out, seg.target, st.goal, pred, s.plan_budget_s, LeadIn(seg, tau, lead))
     if isinstance(planned, Failure):
         io.out.values["plan_ahead"] = planned.describe(1)
         return False

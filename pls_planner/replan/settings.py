@@ -261,10 +261,10 @@ class NodeSettings:
                                     unit="s", low=0.0, high=1.0)
     blend_corners: bool = param(True, "Pass the corners of a segment within trajectory.blend_tolerance_rad instead of "
                                       "stopping there (a blend that touches the scene shrinks, down to a stop).")
-    plan_ahead_s: float = param(0.25, "While a segment to a subgoal runs (or a new goal arrives while the arm "
-                                      "moves), plan the next step from a state this far ahead on it and, when clear, "
-                                      "replace the segment's tail, so that the arm does not stop (0: plan from rest "
-                                      "only).", unit="s", low=0.0, high=5.0)
+    plan_ahead_s: float = param(0.25, "While a segment to a subgoal runs, plan the next step from a state this far "
+                                      "ahead on it and, when clear, replace the segment's tail, so that the arm "
+                                      "does not wait at the subgoal (0: plan from rest only).", unit="s", low=0.0,
+                                high=5.0)
     wait_budget_max_s: float = param(0.05, "While the arm waits at rest for a plan, each cycle whose plans all fail "
                                            "doubles its RRTConnect budget, up to this (back to plan_budget_s once "
                                            "a segment is published or a new goal arrives).", unit="s", low=0.002,

@@ -201,19 +201,25 @@ def run_closed_loop_simulated(core: PlannerCore, start: np.ndarray, goal: np.nda
     next_cycle = t0
     stop_at = math.inf
 
-    def apply(cmd) -> None:
-        _apply_command(follower, names, core, log, cmd, clock(), t0)
-
-    while True:
-        now = clock()
-        # the world up to now: recorded motion, and states at the state rate
+    def record(until_s: float) -> None:  # the motion up to ``until_s``, every dt_rec
+        nonlocal t_rec
         t = t_rec + dt_rec
-        while t <= now + 1e-12:
+        while t <= until_s + 1e-12:
             log.times.append(t - t0)
             log.own_q.append(follower.state(t)[0])
             log.other_q.append(script.at(t - t0)[0] if script is not None else np.zeros(6))
             t_rec = t
             t += dt_rec
+
+    def apply(cmd) -> None:
+        t_cmd = clock()
+        record(t_cmd)  # the motion until the command, before it replaces the trajectory
+        _apply_command(follower, names, core, log, cmd, t_cmd, t0)
+
+    while True:
+        now = clock()
+        # the world up to now: recorded motion, and states at the state rate
+        record(now)
         t_fed = _feed_states(core, follower, script, t0, t_fed, now + 1e-12, dt_state)
         if now - t0 > duration_s or now >= stop_at:
             break
