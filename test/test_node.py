@@ -394,9 +394,9 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
     cycle()
     assert [c.kind for c in sent][-1] == "trajectory" and core.segment.start_s == pytest.approx(clock.t)
     # a jump while a segment is being planned: that segment is never published
-    from pls_planner.replan import segment_plan as attempt
+    from pls_planner.replan import segment_plan as attempt  # fallback mode: its RRTConnect
 
-    real = attempt.plan_once
+    real = attempt.plan
 
     def plan_then_jump(*a, **kw):
         res = real(*a, **kw)
@@ -405,10 +405,10 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
         return res
 
     core.segment = None  # plan again from rest
-    attempt.plan_once = plan_then_jump
+    attempt.plan = plan_then_jump
     n = len(sent)
     cycle()
-    attempt.plan_once = real
+    attempt.plan = real
     assert len(sent) == n and core.stats["dropped_across_jump"] == 1
     out = cycle()
     assert "clock jumped forward by 5.0" in out.message and out.values["time_jumps"] == 2

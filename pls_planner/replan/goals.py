@@ -39,7 +39,7 @@ from .goal_status import ABORTED, CANCELED, EXECUTING, SUCCEEDED
 from .report import Level
 from .state import CycleState
 
-__all__ = ["GoalKind", "GoalRequest", "GoalDecision", "GoalFrames", "BASE_TO_BASE_LINK", "decide_goal", "joint_goal",
+__all__ = ["GoalKind", "GoalRequest", "GoalDecision", "GoalFrames", "BASE_TO_BASE_LINK", "joint_goal",
            "pose_goal", "validate_goal_q", "apply_goal", "take_goals", "give_up_late_goal", "goal_reached", "cancel"]
 
 # pose of UR's `base` in `base_link`: a rotation by pi about z
@@ -169,14 +169,6 @@ def pose_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, curr
     return d
 
 
-def decide_goal(req: GoalRequest, robot: Robot, static_world: CollisionWorld, world: CollisionWorld,
-                current: np.ndarray | None, ik_cfg: IkConfig, tool_frame: str, seed: int = 0,
-                frames: GoalFrames | None = None) -> GoalDecision:
-    """Accept or reject a goal request (:func:`joint_goal`, :func:`pose_goal`)."""
-    if req.kind == GoalKind.JOINTS:
-        return joint_goal(req, robot, static_world, world)
-    return pose_goal(req, robot, static_world, current, ik_cfg, tool_frame, world, seed=seed, frames=frames)
-
 
 # -- the goal unit's steps over the cycle's state ----------------------------------------------------
 def apply_goal(st: CycleState, d: GoalDecision) -> bool:
@@ -213,8 +205,11 @@ def take_goals(st: CycleState, io: CycleIO, own: tuple[np.ndarray, np.ndarray] |
         st.stats["superseded_goals"] += len(pending) - 1
         pending = pending[-1:]
     for req, _t in pending:
-        d = decide_goal(req, st.robot, st.static_world, st.world, own[0] if own else None, st.cfg.ik,
-                        st.cfg.robot.tool_frame, seed=s.seed, frames=st.frames)
+        if req.kind == GoalKind.JOINTS:
+            d = joint_goal(req, st.robot, st.static_world, st.world)
+        else:
+            d = pose_goal(req, st.robot, st.static_world, own[0] if own else None, st.cfg.ik, st.cfg.robot.tool_frame,
+                          st.world, seed=s.seed, frames=st.frames)
         if st.goal_state.same_again(d):  # the current goal re-sent: no preemption, the segment goes on
             out.events.append(st.goal_state.status[1])
             continue

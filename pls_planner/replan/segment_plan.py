@@ -2,8 +2,7 @@
 shaped and checked :class:`~.segments.Segment`, or a :class:`~.segments.Failure`.
 
 :func:`plan_segment` makes up to ``node.max_plan_attempts`` plans that share one RRTConnect
-budget; each is one :func:`plan_once` (a PLS step, or range-shaped RRTConnect to the goal in
-fallback mode), shaped into a trajectory (:func:`shape`) and checked over time against the
+budget; each is one PLS step (or range-shaped RRTConnect to the goal in fallback mode), shaped into a trajectory (:func:`shape`) and checked over time against the
 other arm's latest state and its extrapolation (:mod:`.motion_check`).
 """
 
@@ -14,10 +13,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..collision import CollisionWorld
-from ..config import PlsConfig
-from ..planning import PlanResult, PlanStatus, plan
+from ..planning import PlanStatus, plan
 from ..learning.line_proposer import LineProposer
-from ..pls import PlsPlanner, Step, Variant
+from ..pls import Variant
 from ..shortening import shorten
 from ..trajectory import Trajectory, time_parameterize
 from .motion_check import Cause
@@ -26,33 +24,7 @@ from .report import CycleOutput, markers
 from .segments import MIN_PLAN_S, ActiveSegment, Failure, Segment, SegmentKind
 from .state import CycleState
 
-__all__ = ["Attempt", "LeadIn", "plan_once", "shape", "splice", "plan_segment"]
-
-
-@dataclass(frozen=True)
-class Attempt:
-    """One plan: the planner's result, the PLS step (None in fallback mode), the target (6,)
-    [rad] and its kind."""
-
-    plan: PlanResult
-    step: Step | None
-    target: np.ndarray
-    kind: SegmentKind
-
-
-def plan_once(pls: PlsPlanner | None, cfg: PlsConfig, world: CollisionWorld, q_start: np.ndarray, goal: np.ndarray,
-              rng: np.random.Generator, *, time_limit_s: float, allow_direct: bool = True) -> Attempt:
-    """One plan from ``q_start`` in ``world`` within ``time_limit_s`` of RRTConnect: a PLS step
-    (``allow_direct`` False: not straight to the goal), or, without ``pls``, RRTConnect to the goal."""
-    if pls is not None:
-        ctx = pls.context(world.scene, world)
-        variant = None  # the configured one
-        if isinstance(pls.model, LineProposer):  # the no-network proposer: as Line-S
-            variant = replace(Variant.parse("Line-S"), direct_attempt=cfg.pls.direct_attempt_s > 0)
-        st = pls.step(ctx, q_start, goal, rng, variant, time_limit_s=time_limit_s, allow_direct=allow_direct)
-        return Attempt(st.plan, st, st.target, SegmentKind(st.kind))
-    res = plan(world, q_start, goal, cfg.planning, shaping=cfg.range_shaping, time_limit_s=time_limit_s)
-    return Attempt(res, None, goal, SegmentKind.GOAL)
+__all__ = ["LeadIn", "shape", "splice", "plan_segment"]
 
 
 @dataclass(frozen=True)
@@ -121,6 +93,9 @@ def plan_segment(st: CycleState, out: CycleOutput, q_start: np.ndarray, target: 
     world_now = st.world
     sweep = st.worlds.swept(pred, q_start, target, st.clock(), s.plan_sweep_samples, s.plan_sweep_s)
     check = st.check_params()
+    variant = None  # the configured one; the no-network proposer: as Line-S
+    if st.pls is not None and isinstance(st.pls.model, LineProposer):
+        variant = replace(Variant.parse("Line-S"), direct_attempt=st.cfg.pls.direct_attempt_s > 0)
     reasons: list[str] = []
     other_q = None
     spent = 0.0
@@ -133,15 +108,19 @@ def plan_segment(st: CycleState, out: CycleOutput, q_start: np.ndarray, target: 
             world = sweep
         elif other_q is not None:
             world_now.set_other_arm_q(0, other_q)
-        try:
-            at = plan_once(st.pls, st.cfg, world, q_start, target, st.rng, time_limit_s=budget_s - spent,
-                           allow_direct=st.allow_direct)
+        try:  # one PLS step (``allow_direct`` False: not straight to the goal), or RRTConnect to it
+            if st.pls is not None:
+                step = st.pls.step(st.pls.context(world.scene, world), q_start, target, st.rng, variant,
+                                   time_limit_s=budget_s - spent, allow_direct=st.allow_direct)
+                res, to, kind = step.plan, step.target, SegmentKind(step.kind)
+                st.allow_direct = not (kind == SegmentKind.GOAL and not step.solved)
+            else:
+                step, to, kind = None, target, SegmentKind.GOAL
+                res = plan(world, q_start, target, st.cfg.planning, shaping=st.cfg.range_shaping,
+                           time_limit_s=budget_s - spent)
         finally:
             if other_q is not None and pred is not None:
                 world_now.set_other_arm_q(0, pred.q)
-        if at.step is not None:
-            st.allow_direct = not (at.kind == SegmentKind.GOAL and not at.step.solved)
-        res, step = at.plan, at.step
         spent += res.time_s
         out.values["plan_time_s"] = spent
         out.values["plan_world"] = "sweep" if world is sweep else ("predicted" if other_q is not None else "latest")
@@ -154,10 +133,10 @@ def plan_segment(st: CycleState, out: CycleOutput, q_start: np.ndarray, target: 
                                "t95_goal_s": step.t95_goal_s, "fits": step.fits,
                                "candidates_valid": step.n_valid, "candidates_fitting": step.n_fitting})
             out.markers = markers(st.robot, st.cfg.robot.tool_frame, step, None, target)
-        out.values.update({"target": at.target, "plan_status": res.status.value, "plan_checks": res.checks,
+        out.values.update({"target": to, "plan_status": res.status.value, "plan_checks": res.checks,
                            "planner": res.planner, "attempt": attempt + 1})
         if not res.solved:
-            reasons.append(f"{at.kind} plan {res.status.value}: {res.reason}")
+            reasons.append(f"{kind} plan {res.status.value}: {res.reason}")
             if res.status is PlanStatus.INVALID and "start" in res.reason:
                 if other_q is None and world is world_now:
                     break  # the arm itself is in collision: replanning from here cannot help
@@ -165,20 +144,20 @@ def plan_segment(st: CycleState, out: CycleOutput, q_start: np.ndarray, target: 
             continue
         traj, path = shape(st, world, res.path, lead)
         if traj.samples_valid is False:
-            reasons.append(f"{at.kind} segment rejected: its shortened path touches the scene")
+            reasons.append(f"{kind} segment rejected: its shortened path touches the scene")
             continue
         t_pub = st.clock()
         if lead is not None:
             tau = st.progress(lead.running, t_pub)
             if tau >= lead.tau_s:
-                reasons.append(f"{at.kind} segment too late: the arm passed the takeover point while planning")
+                reasons.append(f"{kind} segment too late: the arm passed the takeover point while planning")
                 break
             traj = splice(lead, tau, traj)
         chk = check.check(world_now, traj, t_pub, t_pub, st.latest_prediction(pred))  # the latest scene
         if not chk.ok:
             st.stats["rejected_segments"] += 1
-            reasons.append(f"{at.kind} segment rejected: {chk.describe(t_pub)}")
+            reasons.append(f"{kind} segment rejected: {chk.describe(t_pub)}")
             other_q = chk.other_q_hit if chk.cause == Cause.EXTRAPOLATED else None
             continue
-        return Segment(traj, at.target, at.kind, res, chk, step, path)
+        return Segment(traj, to, kind, res, chk, step, path)
     return Failure(tuple(reasons))
