@@ -244,16 +244,18 @@ def _draw_arm(ax, robot: Robot, q: np.ndarray, base, color: str, alpha: float = 
 
 
 def snapshots(png: Path, robot: Robot, t_own, q_own, t_oth, q_oth, segments, t0: float, t1: float, n: int = 6) -> None:
-    """A strip of ``n`` 3D snapshots between ``t0`` and ``t1`` (Fig. 3 style)."""
+    """A strip of ``n`` 3D snapshots between ``t0`` and ``t1`` (Fig. 3 style), and beside them our
+    arm's joint speed over that time, with the times segments were published: the arm passes its
+    subgoals and corners where the speed stays above zero."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     other_base = pose_to_se3(sc.OTHER_BASE_POSE)
-    fig = plt.figure(figsize=(4.0 * n, 4.4))
+    fig = plt.figure(figsize=(4.0 * (n + 1), 4.4))
     for i, t in enumerate(np.linspace(t0, t1, n)):
-        ax = fig.add_subplot(1, n, i + 1, projection="3d")
+        ax = fig.add_subplot(1, n + 1, i + 1, projection="3d")
         q = np.array([np.interp(t, t_own, q_own[:, j]) for j in range(6)])
         qo = np.array([np.interp(t, t_oth, q_oth[:, j]) for j in range(6)])
         x0, y0, z0 = sc.TABLE.pose[:3]
@@ -276,6 +278,19 @@ def snapshots(png: Path, robot: Robot, t_own, q_own, t_oth, q_oth, segments, t0:
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_zticks([])
+    ax = fig.add_subplot(1, n + 1, n + 1)
+    t_own, q_own = np.asarray(t_own, dtype=float), np.asarray(q_own, dtype=float)
+    keep = (t_own >= t0) & (t_own <= t1)
+    if keep.sum() > 2:
+        tk, qk = t_own[keep], q_own[keep]
+        speed = np.linalg.norm(np.diff(qk, axis=0), axis=1) / np.maximum(np.diff(tk), 1e-9)
+        ax.plot(tk[1:] - t0, speed, color="#555555")
+    for ts, m in segments:
+        if t0 <= ts <= t1 and len(m.points) > 1:
+            ax.axvline(ts - t0, color="#f2c200", lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("joint speed [rad/s] (L2)")
+    ax.set_title("our arm's joint speed; yellow: a segment published", fontsize=10)
     fig.suptitle("gray: our UR10e   pink: other arm (fixed trajectory, right to left)   yellow: subgoal of "
                  "the running segment   green: goal", fontsize=10)
     fig.tight_layout()
