@@ -55,3 +55,27 @@ def test_line_proposer_is_a_mode_of_the_cycle(robot, cfg):
     out = core.cycle()
     assert core.goal_reached and out.values["mode"] == "line"
     assert log.segments
+
+
+def test_a_cycle_waiting_at_rest_doubles_its_budget_up_to_the_cap(robot, cfg, monkeypatch):
+    """Every plan fails: each cycle's RRTConnect budget doubles from node.plan_budget_s up to
+    node.wait_budget_max_s; a new goal starts again from plan_budget_s."""
+    from pls_msgs_py import as_factory, deliver_joint_state, joint_state
+    from pls_planner.planning import PlanResult, PlanStatus
+    from pls_planner.replan import segment_plan
+
+    monkeypatch.setattr(segment_plan, "plan", lambda *a, time_limit_s=None, **k: PlanResult(
+        PlanStatus.TIMEOUT, reason="test", time_s=time_limit_s))
+    s = NodeSettings(fallback_rrtconnect=True, other_arm_enabled=False, plan_budget_s=0.01, wait_budget_max_s=0.035,
+                     max_plan_attempts=1, threat_horizon_s=0.0)
+    clock = SimClock(0.0)
+    core = PlannerCore(robot, cfg, s, (sc.TABLE,), model=None, clock=clock)
+    budgets = []
+    for k in range(5):
+        deliver_joint_state(core, "own", joint_state(as_factory(None), robot.joint_names, sc.G_START, np.zeros(6),
+                                                     stamp_s=clock()), clock())
+        if k == 0 or k == 4:
+            core.set_goal_q(sc.G_GOAL if k == 0 else sc.G_GOAL * 0.99 + 0.01 * sc.G_START)
+        budgets.append(core.cycle().values["plan_budget_s"])
+        clock.advance_to(clock() + 0.1)
+    assert budgets == pytest.approx([0.01, 0.02, 0.035, 0.035, 0.01])
