@@ -410,7 +410,7 @@ def test_both_arms_at_the_drivers_500_hz_arrive_and_goals_are_reached(cell):
         t0 = c.send_goal(goal)
         assert c.ros.wait_for(lambda: c.segments_since(t0), 5.0)
         assert c.ros.wait_for(lambda: c.at_rest_near(goal), 20.0)
-        time.sleep(0.3)
+        time.sleep(max(0.3, 2.0 - (c.now() - t0)))  # at least 2 s of states counted
         sent = [th.sent - a for th, a in zip(threads, sent0)]
         got = [b - a for a, b in zip(got0, counts())]
     finally:

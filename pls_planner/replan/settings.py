@@ -252,11 +252,29 @@ class NodeSettings:
                                        low=1e-4, high=0.5)
     fallback_rrtconnect: bool = param(False, "Plan straight to the goal with range-shaped RRTConnect instead of PLS "
                                              "(also used when the model is missing).")
+    proposer: str = param("model", "What offers the PLS step's subgoals: model (the learned model of pls.model_dir) "
+                                   "or line (candidates on and near the straight line to the goal, times from a "
+                                   "distance-only model, no network: Line-S of pls eval). Ignored with "
+                                   "fallback_rrtconnect.", choices=("model", "line"))
     fallback_time_limit_s: float = param(0.5, "RRTConnect budget per cycle in fallback mode.", unit="s", low=0.005,
                                          high=10.0)
     plan_budget_s: float = param(0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: at "
                                        "most fallback_time_limit_s); a plan that does not fit is tried again next "
                                        "cycle.", unit="s", low=0.002, high=10.0)
+    shorten_segments: bool = param(True, "Shorten each planned path (vertex skipping, then partial shortcuts within "
+                                          "shorten_budget_s) before it is time-parameterized.")
+    shorten_budget_s: float = param(0.005, "Time for partial shortcuts per planned path (0: vertex skipping only).",
+                                    unit="s", low=0.0, high=1.0)
+    blend_corners: bool = param(True, "Pass the corners of a segment within trajectory.blend_tolerance_rad instead of "
+                                      "stopping there (a blend that touches the scene shrinks, down to a stop).")
+    plan_ahead_s: float = param(0.25, "While a segment to a subgoal runs, plan the next step from a state this far "
+                                      "ahead on it and, when clear, replace the segment's tail, so that the arm "
+                                      "does not wait at the subgoal (0: plan from rest only).", unit="s", low=0.0,
+                                high=5.0)
+    wait_budget_max_s: float = param(0.05, "While the arm waits at rest for a plan, each cycle whose plans all fail "
+                                           "doubles its RRTConnect budget, up to this (back to plan_budget_s once "
+                                           "a segment is published or a new goal arrives).", unit="s", low=0.002,
+                                     high=10.0)
     max_plan_attempts: int = param(3, "Plans tried per cycle when a plan fails or its segment is predicted to "
                                       "collide.", low=1, high=20)
     goal_tolerance_rad: float = param(0.01, "The goal is reached when every joint is within this of it.", unit="rad",
