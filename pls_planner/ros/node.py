@@ -101,6 +101,9 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return d
 
 
+_MODE_NAMES = {"pls": "PLS", "line": "PLS (line proposer)", "rrtconnect": "RRTConnect fallback"}
+
+
 def load_model(cfg: Any, logger: Any, fallback: bool = True) -> Any:
     """The model of ``cfg.pls.model_dir`` (either kind: :func:`learning.geometry_runtime.load_any`).
     When it is missing, corrupt or for another
@@ -216,7 +219,7 @@ class PlsPlannerNode(Node):
                           min_backward=Duration(nanoseconds=-int(self.core.timeline.backward_tolerance_s * 1e9)),
                           on_clock_change=False), post_callback=self._on_time_jump)
         self.get_logger().info(
-            f"pls_planner ready: mode {self.core.state.mode}, "
+            f"pls_planner ready: mode {_MODE_NAMES[self.core.state.mode]}, "
             f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
             f"{'on ' + other_topic if s.other_arm_enabled else 'off'}, commands on {s.trajectory_topic}")
 
