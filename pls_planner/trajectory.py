@@ -45,6 +45,7 @@ A nonzero start velocity ``v0`` (the arm is moving when the plan starts):
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -58,7 +59,8 @@ from .robot import NDOF
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Trajectory", "time_parameterize", "max_deviation_from_path", "velocity_bound_s", "ValidFn"]
+__all__ = ["Trajectory", "time_parameterize", "max_deviation_from_path", "velocity_bound_s", "ValidFn", "Continuation",
+           "continuation"]
 
 ValidFn = Callable[[np.ndarray], np.ndarray]
 """(T, 6) joint states [rad] -> (T,) bool, True where valid (e.g. ``CollisionWorld.valid_batch``)."""
@@ -136,6 +138,17 @@ class Trajectory:
         i = int(np.searchsorted(times, t, side="right")) - 1
         w = (t - times[i]) / (times[i + 1] - times[i])
         return pos, vel, (1 - w) * self.accelerations[i] + w * self.accelerations[i + 1]
+
+    def retimed(self, factor: float) -> "Trajectory":
+        """The same motion run ``factor`` (> 0) times as fast, as a controller's speed scaling
+        runs it: times divided by the factor, velocities times it, accelerations times its
+        square, :attr:`off_path_s` divided by it; the other fields kept."""
+        f = float(factor)
+        if not (np.isfinite(f) and f > 0):
+            raise ConfigError(f"retiming factor must be a positive number, got {factor!r}")
+        return dataclasses.replace(self, times_s=np.asarray(self.times_s) / f, velocities=np.asarray(self.velocities) * f,
+                                   accelerations=np.asarray(self.accelerations) * f * f,
+                                   off_path_s=tuple((a / f, b / f) for a, b in self.off_path_s))
 
     def on_path(self, t: float) -> bool:
         """Whether time ``t`` [s] lies outside every interval of :attr:`off_path_s`."""
@@ -458,15 +471,22 @@ class _Blender:
         if prof is None:
             return None
         piece = _Free(prof, k)
-        length = float(prof.duration) * v  # about the blend's arc length
-        n = max(_MIN_BLEND_SAMPLES, int(np.ceil(length / self.res)))
+        n = max(_MIN_BLEND_SAMPLES, int(np.ceil(float(prof.duration) * v / self.res)))
         m = n * _DEVIATION_OVERSAMPLING
         x = piece.states(m)
+        arc = float(np.sum(np.linalg.norm(np.diff(x, axis=0), axis=1)))
+        if arc > n * self.res:  # checked states at most the resolution apart along the blend
+            n = int(np.ceil(arc / self.res))
+            m = n * _DEVIATION_OVERSAMPLING
+            x = piece.states(m)
         dist = self.corner_distances(k, x)
-        i = int(np.argmax(dist))  # refined around the largest: the peak may lie between two states
-        step = piece.duration / m
-        xr = piece.at_times(np.linspace(max(0.0, (i - 1) * step), min(piece.duration, (i + 1) * step), 17))[0]
-        dev = max(float(dist[i]), float(np.max(self.corner_distances(k, xr))))
+        i = int(np.argmax(dist))
+        dev, t_peak, step = float(dist[i]), i * piece.duration / m, piece.duration / m
+        for _ in range(3):  # zoom in on the peak: it is a kink where the nearest segment changes
+            ts = np.linspace(max(0.0, t_peak - step), min(piece.duration, t_peak + step), 17)
+            d = self.corner_distances(k, piece.at_times(ts)[0])
+            j = int(np.argmax(d))
+            dev, t_peak, step = max(dev, float(d[j])), float(ts[j]), step / 8
         return piece, r, dev, x[::_DEVIATION_OVERSAMPLING]
 
     def corner_distances(self, k: int, x: np.ndarray) -> np.ndarray:
@@ -530,7 +550,7 @@ class _Blender:
         va, vb = float(self.v[k]), float(self.v[k + 1])
         aa = self.sdd0 if k == 0 else 0.0
         if d <= _MIN_SEGMENT_RAD and abs(va - vb) < 1e-9 and aa == 0.0:
-            return _Move(self.P[k] + a * self.u[k], self.u[k], _still(d))
+            return _Move(self.P[k] + a * self.u[k], self.u[k], _still())
         try:
             prof = self.par.line_move(d, self.u[k], va, aa, vb)
         except PlsError:
@@ -610,7 +630,7 @@ class _Blender:
         return out
 
 
-def _still(length: float) -> ruckig.Trajectory:
+def _still() -> ruckig.Trajectory:
     """A zero-duration 1-DoF profile (no motion)."""
     inp = ruckig.InputParameter(1)
     inp.current_position = [0.0]
@@ -669,7 +689,7 @@ def _start(par: _Parameterizer, pts: list[np.ndarray], v0: np.ndarray, a0: np.nd
     speed = float(np.linalg.norm(v0))
     if speed == 0 and not np.any(a0):
         return _follow(par, pts, 0.0, 0.0, blend)
-    along_first = len(pts) >= 2 and _same_direction(pts[1] - pts[0], v0)
+    along_first = len(pts) >= 2 and _same_direction(pts[1] - pts[0], v0 if speed > 0 else a0)
     if along_first:
         u0 = (pts[1] - pts[0]) / np.linalg.norm(pts[1] - pts[0])
         a_along = float(a0 @ u0)
@@ -677,7 +697,7 @@ def _start(par: _Parameterizer, pts: list[np.ndarray], v0: np.ndarray, a0: np.nd
             plan = _follow(par, pts, float(v0 @ u0), a_along, blend)
             if plan is not None:
                 return plan
-    if speed == 0:  # at rest with an acceleration: along the first segment it was handled above
+    if speed == 0:  # at rest with an acceleration that cannot be followed along the first segment
         u_v = a0 / np.linalg.norm(a0)
     else:
         u_v = v0 / speed
@@ -815,6 +835,45 @@ def velocity_bound_s(path: np.ndarray, velocity_limits: np.ndarray) -> float:
         return 0.0
     d = np.abs(np.diff(p, axis=0))
     return float(np.sum(np.max(d / vlim, axis=1)))
+
+
+@dataclass(frozen=True)
+class Continuation:
+    """Where a new plan can take over a running trajectory: at ``t_s`` [s] (its own time axis)
+    the arm is at ``q`` moving with ``v`` and ``a`` along the segment ``path[index - 1] ->
+    path[index]``; a new path ``[q, path[index], ...]`` started with ``start_velocity=v,
+    start_acceleration=a`` continues it without a stop."""
+
+    t_s: float
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    index: int
+
+
+def continuation(traj: Trajectory, path: np.ndarray, t_min_s: float) -> Continuation | None:
+    """The first sample of ``traj`` (parameterized along ``path`` (N, 6)) at or after
+    ``t_min_s`` [s] that moves along one of the path's straight segments, outside its blends and
+    brake (:attr:`Trajectory.off_path_s`); None when there is none before its end (the arm is
+    then in its last blend or on the final approach; a new plan starts at the end)."""
+    p = np.asarray(path, dtype=float)
+    if p.ndim != 2 or p.shape[1] != NDOF or len(p) < 2:
+        raise ShapeError(f"path: expected (N >= 2, {NDOF}) waypoints, got shape {p.shape}")
+    a, d = p[:-1], np.diff(p, axis=0)
+    dd = np.einsum("sj,sj->s", d, d)
+    for i in np.flatnonzero(traj.times_s >= t_min_s):
+        t = float(traj.times_s[i])
+        if i == len(traj) - 1 or not traj.on_path(t):
+            continue
+        q, v, acc = traj.positions[i], traj.velocities[i], traj.accelerations[i]
+        if not np.any(v):
+            continue
+        w = np.einsum("sj,sj->s", q - a, d) / np.where(dd > 0, dd, 1.0)
+        dist = np.linalg.norm(q - a - np.clip(w, 0, 1)[:, None] * d, axis=1)
+        ok = np.flatnonzero((dd > 0) & (dist < 1e-9) & (w < 1 - 1e-9) & (d @ v > 0))
+        if len(ok):
+            return Continuation(t, q.copy(), v.copy(), acc.copy(), int(ok[0]) + 1)
+    return None
 
 
 def max_deviation_from_path(traj: Trajectory, path: np.ndarray) -> float:

@@ -440,3 +440,82 @@ def test_off_path_intervals_and_state(vlim):
     assert braked.off_path_s[0][0] == 0.0 and braked.brake_distance_rad > 0
     assert not braked.on_path(0.01)
     assert time_parameterize(path, vlim, DENSE).off_path_s == ()
+
+
+def test_continuation_takes_over_without_a_stop(vlim):
+    from pls_planner.trajectory import continuation
+
+    path = random_path(38, n=5, spread=1.5)
+    run = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    blend1 = run.off_path_s[0]
+    c = continuation(run, path, blend1[0])  # asked inside the first blend: the next straight piece
+    assert c is not None and c.t_s >= blend1[1] and c.index == 2
+    np.testing.assert_array_equal(c.q, run.positions[np.searchsorted(run.times_s, c.t_s)])
+    # a new plan from there: the rest of the segment, then somewhere else
+    other = path[2] + np.r_[0.5, -0.5, 0.3, 0, 0, 0]
+    new_path = np.array([c.q, path[2], other])
+    new = time_parameterize(new_path, vlim, DENSE, start_velocity=c.v, start_acceleration=c.a, valid=always_valid)
+    assert new.brake_distance_rad == 0 and new.stops == 0 and new.corners == 1
+    np.testing.assert_array_equal(new.velocities[0], c.v)
+    assert continuation(run, path, run.duration_s) is None
+    last = continuation(run, path, run.off_path_s[-1][1])  # on the final approach
+    assert last is not None and last.index == len(path) - 1
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_random_paths_limits_obstacles_and_start_states(vlim, seed):
+    """Random paths (2-8 waypoints, duplicates, short and long segments), limits, tolerances,
+    balls near the corners and start states: the limits hold on the samples, only states on the
+    path's straight segments may be invalid, the deviation bound holds beyond the brake."""
+    rng = np.random.default_rng(500 + seed)
+    lim, cfg = random_limits(seed, vlim)
+    cfg = dataclasses.replace(cfg, sample_period_s=float(rng.choice([0.001, 0.004])))
+    n = int(rng.integers(2, 9))
+    path = rng.uniform(-1, 1, (n, 6)) * rng.uniform(0.05, 2.0)
+    if n > 3 and rng.random() < 0.3:
+        path[2] = path[1]
+    centers = []
+    for k in range(1, n - 1):
+        if rng.random() < 0.5:
+            d = rng.normal(size=6)
+            centers.append(path[k] + d / np.linalg.norm(d) * rng.uniform(0.02, 0.2))
+    balls = Recorder(centers, radius=0.015)
+    v0 = a0 = None
+    if rng.random() < 0.5:
+        u = (path[1] - path[0]) / np.linalg.norm(path[1] - path[0])
+        v_max = float(np.min(lim * cfg.velocity_scale / np.maximum(np.abs(u), 1e-12)))  # within the limits
+        v0, a0 = u * rng.uniform(0, v_max), u * rng.uniform(-3, 3)
+    traj = time_parameterize(path, lim, cfg, start_velocity=v0, start_acceleration=a0, valid=balls)
+    amax = max(cfg.acceleration_limit_rad_s2, 0.0 if a0 is None else float(np.abs(a0).max()))
+    check_limits(traj, lim * cfg.velocity_scale, amax, cfg.jerk_limit_rad_s3)
+    np.testing.assert_allclose(traj.positions[-1], path[-1])
+    bad = ~balls(traj.positions)
+    assert np.all(per_sample_deviation(traj, path)[bad] < 1e-9)
+    assert max_deviation_from_path(traj, path) <= max(cfg.blend_tolerance_rad * (1 + 1e-3),
+                                                      traj.brake_distance_rad + cfg.blend_tolerance_rad)
+
+
+def test_sample_waypoints_with_blends_samples_each_piece_start(vlim):
+    path = random_path(39, n=4, spread=1.5)
+    traj = time_parameterize(path, vlim, CFG, sample_waypoints=True, valid=always_valid)
+    for a, b in traj.off_path_s:  # each blend's ends are samples, on the path
+        for t in (a, b):
+            i = int(np.argmin(np.abs(traj.times_s - t)))
+            assert abs(traj.times_s[i] - t) < 1e-9
+            assert per_sample_deviation(Trajectory(traj.times_s[i:i + 1], traj.positions[i:i + 1],
+                                                   traj.velocities[i:i + 1], traj.accelerations[i:i + 1]), path)[0] < 1e-9
+    assert np.all(np.diff(traj.times_s) > 0)
+
+
+def test_retimed_keeps_the_blend_fields(vlim):
+    path = random_path(40, n=4, spread=1.5)
+    traj = time_parameterize(path, vlim, DENSE, valid=always_valid)
+    slow = traj.retimed(0.5)
+    np.testing.assert_allclose(slow.times_s, traj.times_s * 2)
+    np.testing.assert_allclose(slow.velocities, traj.velocities / 2)
+    np.testing.assert_allclose(slow.accelerations, traj.accelerations / 4)
+    assert slow.off_path_s == tuple((2 * a, 2 * b) for a, b in traj.off_path_s)
+    assert (slow.corners, slow.stops, slow.blend_deviation_rad) == (traj.corners, traj.stops, traj.blend_deviation_rad)
+    check_limits(slow, vlim / 2, DENSE.acceleration_limit_rad_s2 / 4, DENSE.jerk_limit_rad_s3 / 8)
+    with pytest.raises(ValueError):
+        traj.retimed(0.0)
