@@ -85,8 +85,7 @@
       proposer: "model"  # What offers the PLS step's subgoals: model (the learned model of pls.model_dir) or line (candidates on and near the straight line to the goal, times from a distance-only model, no network: Line-S of pls eval). Ignored with fallback_rrtconnect.
       fallback_time_limit_s: 0.5  # RRTConnect budget per cycle in fallback mode. [s]
       plan_budget_s: 0.02  # RRTConnect time per cycle, all plan attempts together (fallback mode: at most fallback_time_limit_s); a plan that does not fit is tried again next cycle. [s]
-      shorten_segments: true  # Shorten each planned path (vertex skipping, then partial shortcuts within shorten_budget_s) before it is time-parameterized.
-      shorten_budget_s: 0.005  # Time for partial shortcuts per planned path (0: vertex skipping only). [s]
+      shorten_segments: true  # Shorten each planned path (shortening.shorten within planning.shorten_time_s and planning.shorten_shortcuts) before it is time-parameterized.
       blend_corners: true  # Pass the corners of a segment within trajectory.blend_tolerance_rad instead of stopping there (a blend that touches the scene shrinks, down to a stop).
       plan_ahead_s: 0.25  # While a segment to a subgoal runs, plan the next step from a state this far ahead on it and, when clear, replace the segment's tail, so that the arm does not wait at the subgoal (0: plan from rest only). [s]
       wait_budget_max_s: 0.05  # While the arm waits at rest for a plan, each cycle whose plans all fail doubles its RRTConnect budget, up to this (back to plan_budget_s once a segment is published or a new goal arrives). [s]

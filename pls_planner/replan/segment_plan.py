@@ -53,7 +53,8 @@ def shape(st: CycleState, world: CollisionWorld, path: np.ndarray, lead: LeadIn 
         path = np.concatenate([lead.path, path[1:]])
     if s.shorten_segments and len(path) > 2:
         head = 1 if lead is not None and np.any(v0) else 0  # keep the takeover's first edge (the arm moves on it)
-        short = shorten(world, path[head:], res, s.shorten_budget_s, st.rng)
+        short = shorten(world, path[head:], res, cfg.planning.shorten_time_s, st.rng,
+                        max_shortcuts=cfg.planning.shorten_shortcuts)
         path = np.concatenate([path[:head], short]) if head else short
     valid = st.static_world.valid_batch if s.blend_corners else None
     traj = time_parameterize(path, st.robot.velocity_limits, cfg.trajectory, start_velocity=v0,

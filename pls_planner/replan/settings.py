@@ -255,10 +255,9 @@ class NodeSettings:
     plan_budget_s: float = param(0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: at "
                                        "most fallback_time_limit_s); a plan that does not fit is tried again next "
                                        "cycle.", unit="s", low=0.002, high=10.0)
-    shorten_segments: bool = param(True, "Shorten each planned path (vertex skipping, then partial shortcuts within "
-                                          "shorten_budget_s) before it is time-parameterized.")
-    shorten_budget_s: float = param(0.005, "Time for partial shortcuts per planned path (0: vertex skipping only).",
-                                    unit="s", low=0.0, high=1.0)
+    shorten_segments: bool = param(True, "Shorten each planned path (shortening.shorten within "
+                                          "planning.shorten_time_s and planning.shorten_shortcuts) before it is "
+                                          "time-parameterized.")
     blend_corners: bool = param(True, "Pass the corners of a segment within trajectory.blend_tolerance_rad instead of "
                                       "stopping there (a blend that touches the scene shrinks, down to a stop).")
     plan_ahead_s: float = param(0.25, "While a segment to a subgoal runs, plan the next step from a state this far "
