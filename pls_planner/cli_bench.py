@@ -56,10 +56,11 @@ def _cmd_bench_trajectory(args) -> int:
     if args.limit:
         problems = problems[: args.limit]
     r = bench_trajectory(problems, cfg, plan_time_s=args.plan_time_s, shorten_time_s=args.shorten_time_s,
-                         max_shortcuts=args.max_shortcuts, seed=args.seed)
+                         max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl,
+                         ompl_time_s=args.ompl_time_s, topp=not args.no_topp)
     print(format_trajectory(r))
     write_json(args.json, r)
-    return 0 if r["summary"]["solved"] and r["summary"]["collisions"] == 0 else 1
+    return 0 if r["summary"]["solved"] and r["summary"]["blend_collisions"] == 0 else 1
 
 
 def _cmd_bench_soak(args) -> int:
@@ -196,16 +197,6 @@ def add_bench(sub) -> None:
     p.add_argument("--runs", type=COUNT, default=3, help="runs per problem (3)")
     p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
 
-    p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
-              "and with its corners blended, against the velocity-only bound")
-    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
-    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
-    p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
-    p.add_argument("--shorten-time-s", type=positive_float, default=0.05,
-                   help="shortening budget per path [s] (0.05)")
-    p.add_argument("--max-shortcuts", type=COUNT0, default=100, help="shortcut attempts per path (100)")
-    p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
-
     p = bench("models", _cmd_bench_models, "a model's scene encoding and candidate batch timings")
     p.add_argument("--model", help="model directory (default models/pls_v0)")
     p.add_argument("--candidates", type=COUNT, default=64, help="candidates per batch (64)")
@@ -265,3 +256,16 @@ def add_bench(sub) -> None:
     p.add_argument("--events", type=int, default=10, help="with --own-hz: goals and cut-ins measured (10 each)")
     p.add_argument("--compare", action="store_true", help="with --own-hz: then again with one executor callback "
                    "per joint state (node.joint_states_polled false), in the same run")
+
+    p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
+              "and with its corners blended, against the velocity-only bound")
+    p.add_argument("--problems", default=str(share_dir() / "data" / "problems" / "detour_heldout30.jsonl"))
+    p.add_argument("--limit", type=COUNT0, default=0, help="first N problems only (0: all)")
+    p.add_argument("--plan-time-s", type=positive_float, default=5.0, help="RRTConnect budget per problem [s] (5)")
+    p.add_argument("--shorten-time-s", type=positive_float, default=10.0,
+                   help="shortening budget per path [s]; generous, so that --max-shortcuts ends it (10)")
+    p.add_argument("--ompl-time-s", type=positive_float, default=0.1, help="OMPL's simplifier's budget per path [s] (0.1)")
+    p.add_argument("--max-shortcuts", type=COUNT0, default=20, help="shortcut attempts per path (20)")
+    p.add_argument("--seed", type=int, default=1, help="OMPL's seed and the shortcuts' (1)")
+    p.add_argument("--no-ompl", action="store_true", help="leave out OMPL's simplifier (slow: it overruns its budget)")
+    p.add_argument("--no-topp", action="store_true", help="leave out TOPP-RA on the blended geometry (toppra)")
