@@ -74,6 +74,7 @@
       executor: "single"  # How the node's callbacks are run: single (one thread, SingleThreadedExecutor) or multi (MultiThreadedExecutor, 3 threads; slow on virtual machines, where each handoff of the Python lock to an idle vCPU costs milliseconds).
       cpu_affinity: ""  # CPUs the node's process runs on, in taskset -c syntax ('1', '0,2-3'); empty: leave the affinity as started.
       joint_states_topic: "/joint_states"  # Joint states of the planned arm.
+      joint_states_polled: true  # Both arms' joint states are taken from their queues when a cycle needs them (true), or each message is handed to a callback by the executor (false: a few hundred microseconds of Python per message).
       trajectory_topic: "/scaled_joint_trajectory_controller/joint_trajectory"  # JointTrajectory command topic of the controller (reliable QoS).
       markers_topic: "~/markers"  # MarkerArray of the cycle.
       diagnostics_topic: "/diagnostics"  # DiagnosticArray: the latest status about every node.diagnostics_period_s, and at once when its level changes.
@@ -82,12 +83,18 @@
       joint_state_timeout_s: 0.2  # Joint states older than this are stale: hold, no new segment, diagnostic STALE. [s]
       input_fault_hold_s: 0.5  # After a bad joint state (NaN/inf, missing, duplicate or misnamed joints of the arm) the node holds, plans nothing and reports ERROR for this long. [s]
       on_rejected_goal: "keep"  # A rejected goal: keep the previous goal (keep) or hold and drop it (hold).
+      goal_history: 10  # Goals listed on ~/goal_status and ~/goal_results (the latest; terminal ones stay listed until newer goals push them out).
       goal_timeout_s: 0.0  # A goal not reached this long after it was accepted is given up: hold, ABORTED (0: never). [s]
       model_fallback: true  # A PLS model that is missing, corrupt or for another robot: plan with range-shaped RRTConnect with a WARN (true), or refuse to start with a ModelFileError (false).
       start_tolerance_rad: 0.05  # A segment is published only if the measured state is within this of its first point (it starts at the current state). [rad]
       fallback_rrtconnect: false  # Plan straight to the goal with range-shaped RRTConnect instead of PLS (also used when the model is missing).
+      proposer: "model"  # What offers the PLS step's subgoals: model (the learned model of pls.model_dir) or line (candidates on and near the straight line to the goal, times from a distance-only model, no network: Line-S of pls eval). Ignored with fallback_rrtconnect.
       fallback_time_limit_s: 0.5  # RRTConnect budget per cycle in fallback mode. [s]
       plan_budget_s: 0.02  # RRTConnect time per cycle, all plan attempts together (fallback mode: at most fallback_time_limit_s); a plan that does not fit is tried again next cycle. [s]
+      shorten_segments: true  # Shorten each planned path (shortening.shorten within planning.shorten_time_s and planning.shorten_shortcuts) before it is time-parameterized.
+      blend_corners: true  # Pass the corners of a segment within trajectory.blend_tolerance_rad instead of stopping there (a blend that touches the scene shrinks, down to a stop).
+      plan_ahead_s: 0.25  # While a segment to a subgoal runs, plan the next step from a state this far ahead on it and, when clear, replace the segment's tail, so that the arm does not wait at the subgoal (0: plan from rest only). [s]
+      wait_budget_max_s: 0.05  # While the arm waits at rest for a plan, each cycle whose plans all fail doubles its RRTConnect budget, up to this (back to plan_budget_s once a segment is published or a new goal arrives). [s]
       max_plan_attempts: 3  # Plans tried per cycle when a plan fails or its segment is predicted to collide.
       goal_tolerance_rad: 0.01  # The goal is reached when every joint is within this of it. [rad]
       hold_time_s: 0.1  # The time_from_start of the hold point: how soon the controller is to stop there. [s]
@@ -96,6 +103,7 @@
       check_tail_s: 0.3  # The end state of a segment is also checked for this long after the segment's end. [s]
       check_time_margin_s: 0.1  # The robot may run this much early or late against the other arm's extrapolated motion (latency). [s]
       check_margin_growth: 0.3  # The time margin grows by this many seconds per second of look-ahead (the other arm may speed up or slow down along its path). [s/s]
+      evade_when_idle: true  # At its reached goal the arm moves out of the way of the other arm when that is predicted to hit it, and back to the goal once clear, with a WARN (true); or it stays and only warns (false).
       threat_horizon_s: 1.0  # When no segment towards the goal is safe and staying put is predicted to be hit within this, retreat to an earlier rest state, else escape (0: never). [s]
       escape_budget_s: 0.03  # When staying put is predicted to be hit and no retreat works, search this much wall time for an escape segment away from the other arm's predicted path (0: never). [s]
       escape_candidates: 32  # Escape targets sampled near the current state (arm raised, pan turned, random 0.3-1.0 rad offsets).
@@ -116,6 +124,8 @@
         timeout_s: 0.2  # Off by more than the tolerance this long: not following (ERROR, hold). [s]
         lag_s: 0.15  # How far the arm may lag the commanded timeline (command latency, controller tracking). [s]
         retry_s: 1.0  # After a not-following hold, plan again from the measured state once the arm moves, the speed scaling comes back from 0, or after this long. [s]
+      not_following_abort_s: 2.0  # The arm has not followed the commanded segments for this long (a protective stop, the controller inactive): the goal is ABORTED and nothing more is sent until a new goal (0: never, it retries). [s]
+      program_running_topic: "/io_and_status_controller/robot_program_running"  # The std_msgs/Bool of the robot program (ur_robot_driver): false aborts the goal at once, as not_following_abort_s does (empty: not subscribed).
       goal_frame:
         extra_name: ""  # One more frame goal poses may be given in (e.g. world; empty: only base_link and base).
         extra_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # The pose of base_link in that frame [x, y, z, qx, qy, qz, qw]. [m, quaternion]

@@ -33,18 +33,25 @@ class StateFeed:
         self.core = core
         self.deserialize = deserialize
         self._decoders: dict[Any, JointStateDecoder] = {}
+        self.received: dict[Any, int] = {}  # messages delivered per arm (good or refused)
 
     def decoder(self, arm: Any) -> JointStateDecoder:
-        names, prefix, what = self.core.input_joints(arm)
         dec = self._decoders.get(arm)
-        if dec is None or dec.tf_prefix != prefix:
+        if dec is None or dec.tf_prefix != self.core.input_prefix(arm):
+            names, prefix, what = self.core.input_joints(arm)
             dec = self._decoders[arm] = JointStateDecoder(names, prefix, what)
         return dec
 
-    def deliver(self, arm: Any, msg: Any, recv_s: float | None = None) -> None:
+    def skip(self, arm: Any, n: int = 1) -> None:
+        """``n`` messages of ``arm`` were received and left undecoded (older than what the core keeps)."""
+        self.received[arm] = self.received.get(arm, 0) + n
+
+    def deliver(self, arm: Any, msg: Any, recv_s: float | None = None, receipt: Any = None) -> None:
         """``msg`` of ``arm`` received at ``recv_s`` (node clock; None: the core reads its clock
-        now, after noting the clock's epoch)."""
-        receipt = self.core.receipt(recv_s)
+        now, after noting the clock's epoch), or at ``receipt`` (the epoch noted before its time
+        was read)."""
+        receipt = receipt or self.core.receipt(recv_s)
+        self.received[arm] = self.received.get(arm, 0) + 1
         dec = self.decoder(arm)
         try:
             if isinstance(msg, (bytes, bytearray, memoryview)):
@@ -76,14 +83,16 @@ def goal_request(kind: str, msg: Any, robot: Any) -> GoalRequest:
     """A goal message -> a goal request for ``robot`` (its ``joint_names``, ``base_frame`` and
     ``tf_prefix``): ``kind`` 'joints' (sensor_msgs/JointState, the robot's joints in any order,
     other joints ignored) or 'pose' (geometry_msgs/PoseStamped of the tool, with its frame; the
-    core accepts the frames of :class:`pls_planner.replan.frames.GoalFrames`). A message that
+    core accepts the frames of :class:`pls_planner.replan.goals.GoalFrames`). A message that
     cannot be converted becomes a request carrying the reason (the cycle rejects it and reports
     why)."""
     k = GoalKind(kind)
     frame = str(msg.header.frame_id) if k == GoalKind.POSE else ""
+    st = msg.header.stamp
+    stamp_ns = max(0, int(st.sec) * 1_000_000_000 + int(st.nanosec))
     try:
         if k == GoalKind.JOINTS:
-            return GoalRequest(k, q=joint_goal_to_q(msg, robot.joint_names))
-        return GoalRequest(k, pose=pose_to_matrix(msg.pose), frame=frame)
+            return GoalRequest(k, q=joint_goal_to_q(msg, robot.joint_names), stamp_ns=stamp_ns)
+        return GoalRequest(k, pose=pose_to_matrix(msg.pose), frame=frame, stamp_ns=stamp_ns)
     except PlsError as exc:
-        return GoalRequest(k, frame=frame, error=str(exc))
+        return GoalRequest(k, frame=frame, error=str(exc), stamp_ns=stamp_ns)

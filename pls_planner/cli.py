@@ -105,7 +105,7 @@ def _variant_planner(args, cfg, robot, v):
     from .pls import PlsPlanner
 
     if v.proposer == "line":
-        from .learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+        from .learning.line_proposer import DistanceTimeModel, LineProposer, default_distance_model_path
 
         model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
     else:
@@ -378,7 +378,7 @@ def _cmd_models(args) -> int:
         return 0
     if args.what == "fit-distance":
         from .lab.training.line_fit import fit_distance_model
-        from .learning.line_baseline import default_distance_model_path
+        from .learning.line_proposer import default_distance_model_path
 
         m = fit_distance_model(args.data or [str(share_dir() / "data" / "dataset" / "shaped")])
         out = Path(args.out) if args.out else default_distance_model_path()
@@ -393,7 +393,7 @@ def _cmd_models(args) -> int:
         from .scene import load_problems
 
         if args.model == "line":
-            from .learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+            from .learning.line_proposer import DistanceTimeModel, LineProposer, default_distance_model_path
 
             model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
         else:

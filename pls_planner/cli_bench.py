@@ -113,6 +113,15 @@ def _cmd_bench_load(args) -> int:
     """``pls bench load``: the node under message load, as its own process (pls_planner/lab/bench/ros/load.py)."""
     from .lab.bench.ros.load import format_load, run_load_bench  # rclpy only here
 
+    if args.own_hz or args.other_hz:  # the driver's rates: idle CPU, goal latency, holds, gaps
+        from .lab.bench.ros.rates import format_rates, run_rates_bench
+
+        r = run_rates_bench(args.own_hz or 500.0, args.other_hz or 500.0, phase_s=args.duration_s, events=args.events,
+                            config=args.config, fallback=args.fallback,
+                            modes=("polled", "callback") if args.compare else ("polled",))
+        print(format_rates(r))
+        write_json(r, args.json)
+        return 0 if all(r["targets"].values()) else 1
     r = run_load_bench(args.duration_s, extra_hz=args.extra_hz, fallback=args.fallback, config=args.config)
     print(format_load(r))
     write_json(args.json, r)
@@ -128,14 +137,43 @@ def _cmd_bench_two_arm(args) -> int:
     settings = node_settings(args.config)
     runs = args.runs or (3 if args.quick else 100)
     modes = MODES if args.mode == "both" else (args.mode,)
+    if args.modes:
+        modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
     if not args.verbose:
         CORE_LOG.setLevel(logging.ERROR)  # the cores' holds and replans: hundreds of lines per run
-    model = resolve_model_dir(args.model) if "pls" in modes and args.model else None
+    model = None
+    if any(m.startswith("pls") for m in modes) and args.model:
+        model = resolve_model_dir(args.model)
     summary = bench_two_arm(runs, args.seed, cfg, settings, modes, out=args.out, model=model,
                             duration_s=args.duration_s)
     print(format_two_arm(summary))
     if args.out:
         print(f"wrote {args.out}/summary.json, runs.csv, cycles.csv, two_arm.png")
+    write_json(args.json, summary)
+    return 0
+
+
+def _cmd_bench_closed_loop(args) -> int:
+    """``pls bench closed-loop``: the node's cycle in closed loop on the simulated clock on a problem
+    file, per mode (pls_planner/lab/bench/closed_loop.py)."""
+    from .scene import load_problems
+    from .lab.bench.closed_loop import CORE_LOG, bench_closed_loop, format_closed_loop
+    from .sim.two_arm_bench import node_settings
+
+    cfg = load_config(args.config)
+    settings = node_settings(args.config)
+    problems, errors = load_problems(args.problems)
+    if errors:
+        raise SystemExit(f"{args.problems}: {errors[0]}")
+    if args.limit:
+        problems = problems[:args.limit]
+    if not args.verbose:
+        CORE_LOG.setLevel(logging.ERROR)
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    summary = bench_closed_loop(problems, cfg, settings, modes, runs=args.runs, seed=args.seed,
+                                duration_s=args.duration_s, out=args.out)
+    summary["problems_file"] = str(args.problems)
+    print(format_closed_loop(summary))
     write_json(args.json, summary)
     return 0
 
@@ -230,10 +268,23 @@ def add_bench(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the first scenario (run i: seed + i)")
     p.add_argument("--mode", choices=["both", "pls", "rrtconnect"], default="both",
                    help="PLS, the RRTConnect fallback, or both on the same scenarios (default)")
+    p.add_argument("--modes", help="comma-separated modes instead of --mode: pls, rrtconnect, and each with -stop "
+                   "(the cycle that stops at every corner and plans each step from rest), e.g. pls,pls-stop")
     p.add_argument("--model", help="model directory (default pls.model_dir of the config)")
     p.add_argument("--duration-s", type=positive_float, default=30.0, help="give up a run after this, simulated (30)")
     p.add_argument("--out", help="write summary.json, runs.csv, cycles.csv and two_arm.png here")
     p.add_argument("--quick", action="store_true", help="3 runs unless --runs")
+
+    p = bench("closed-loop", _cmd_bench_closed_loop, "the node's cycle in closed loop on the simulated clock on a "
+              "problem file (the scene static, its second arm standing), per mode")
+    p.add_argument("--problems", required=True, help="problem file (JSONL)")
+    p.add_argument("--modes", default="pls,line,rrtconnect", help="comma-separated: pls, line, rrtconnect, each "
+                   "also with -stop (the cycle that stops at every corner); default pls,line,rrtconnect")
+    p.add_argument("--runs", type=COUNT, default=3, help="runs per problem and mode (3)")
+    p.add_argument("--duration-s", type=positive_float, default=30.0, help="give up a run after this, simulated (30)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first run (run k: seed + k)")
+    p.add_argument("--limit", type=COUNT0, default=0, help="only the first N problems (0: all)")
+    p.add_argument("--out", help="write summary.json and runs.csv here")
 
     p = bench("soak", _cmd_bench_soak, "the node over DDS beside the simulated driver and other arm, for a long run")
     p.add_argument("--duration-s", type=positive_float, default=600.0, help="how long [s] (600)")
@@ -256,6 +307,13 @@ def add_bench(sub) -> None:
     p.add_argument("--fallback", action="store_true", help="RRTConnect fallback instead of PLS")
     p.add_argument("--extra-hz", type=positive_float, default=100.0,
                    help="rate of the joint states with 5,000 extra names [Hz] (100)")
+    p.add_argument("--own-hz", type=positive_float, default=0.0, help="instead of the load phases: the arm's "
+                   "joint states at this rate [Hz] (the UR driver: 500), the node idle, then goals and cut-ins")
+    p.add_argument("--other-hz", type=positive_float, default=0.0, help="with --own-hz: the other arm's joint "
+                   "states at this rate [Hz] (500)")
+    p.add_argument("--events", type=int, default=10, help="with --own-hz: goals and cut-ins measured (10 each)")
+    p.add_argument("--compare", action="store_true", help="with --own-hz: then again with one executor callback "
+                   "per joint state (node.joint_states_polled false), in the same run")
 
     p = bench("trajectory", _cmd_bench_trajectory, "execution time of a planned path raw, vertex-skipped, shortened "
               "and with its corners blended, against the velocity-only bound")

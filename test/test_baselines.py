@@ -11,8 +11,8 @@ import pytest
 from pls_planner.cli import main
 from pls_planner.config import load_config, share_dir
 from pls_planner.lab.evaluation.variants import paired_difference
-from pls_planner.learning.line_baseline import (DistanceTimeModel, LineProposer, default_distance_model_path,
-                                       fit_distance_arrays)
+from pls_planner.lab.training.line_fit import fit_distance_arrays
+from pls_planner.learning.line_proposer import DistanceTimeModel, LineProposer, default_distance_model_path
 from pls_planner.pls import PlsPlanner, Variant
 from pls_planner.scene import load_problems
 from pls_planner.selection import Selection, select

@@ -60,7 +60,7 @@ def p_at(pan):
 # -- ROS-free logic ----------------------------------------------------------------------------------
 def test_helper_modules_do_not_import_rclpy():
     mods = ["replan.motion_check", "replan.prediction", "replan.goals", "replan.settings", "replan.cycle",
-            "sim.follower", "sim.scenario", "sim.closed_loop", "replan.following", "replan.frames",
+            "sim.follower", "sim.scenario", "sim.closed_loop", "replan.following", "replan.state",
             "replan.goal_status", "replan.report"]
     code = ("import sys, importlib\n"
             f"for m in {mods!r}: importlib.import_module('pls_planner.' + m)\n"
@@ -397,9 +397,9 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
     cycle()
     assert [c.kind for c in sent][-1] == "trajectory" and core.segment.start_s == pytest.approx(clock.t)
     # a jump while a segment is being planned: that segment is never published
-    from pls_planner.replan import attempt
+    from pls_planner.replan import segment_plan as attempt  # fallback mode: its RRTConnect
 
-    real = attempt.plan_once
+    real = attempt.plan
 
     def plan_then_jump(*a, **kw):
         res = real(*a, **kw)
@@ -408,10 +408,10 @@ def test_core_on_a_clock_jump_holds_resets_and_plans_on_fresh_states(robot, cfg,
         return res
 
     core.segment = None  # plan again from rest
-    attempt.plan_once = plan_then_jump
+    attempt.plan = plan_then_jump
     n = len(sent)
     cycle()
-    attempt.plan_once = real
+    attempt.plan = real
     assert len(sent) == n and core.stats["dropped_across_jump"] == 1
     out = cycle()
     assert "clock jumped forward by 5.0" in out.message and out.values["time_jumps"] == 2
@@ -984,7 +984,7 @@ def test_goal_frames_speed_scaling_and_following_without_ros(robot):
     other frames rejected naming the accepted ones; the controller's timeline under speed
     scaling; the following monitor; goal outcomes; the /diagnostics rate."""
     from pls_planner.replan.following import FollowingMonitor, SpeedScaling, scaled_trajectory
-    from pls_planner.replan.frames import GoalFrames
+    from pls_planner.replan.goals import GoalFrames
     from pls_planner.replan.goal_status import ABORTED, ACCEPTED, CANCELED, EXECUTING, SUCCEEDED, GoalTracker
     from pls_planner.replan.report import DiagnosticsRate
 
@@ -1069,7 +1069,7 @@ def test_node_goal_outcomes_pose_in_base_frame_then_preempted(stack, robot):
     transient-local topic: what a late subscriber sees too); a second goal preempts a third's
     predecessor: CANCELED, then the new one SUCCEEDED."""
     from pls_planner.replan.goal_status import ACCEPTED, CANCELED, EXECUTING, SUCCEEDED
-    from pls_planner.replan.frames import BASE_TO_BASE_LINK
+    from pls_planner.replan.goals import BASE_TO_BASE_LINK
 
     s = stack()
     T = robot.fk(sc.G_GOAL)
@@ -1212,13 +1212,13 @@ def test_node_checks_the_running_segment_on_the_speed_scaled_timeline(stack, rob
 def test_node_reports_an_arm_that_does_not_follow_and_holds(stack):
     """The controller refuses every trajectory (inactive): within 1 s of the first segment the
     node reports that the arm does not follow (ERROR, on /diagnostics at once) and holds; it
-    plans again from the measured state later, and once the controller is active the goal
-    succeeds."""
+    plans again from the measured state later (node.not_following_abort_s 0: it never gives up), and
+    once the controller is active the goal succeeds."""
     from rclpy.parameter import Parameter
 
     from pls_planner.replan.goal_status import SUCCEEDED
 
-    s = stack(sim_params=[("controller_active", False)])
+    s = stack(sim_params=[("controller_active", False)], overrides=[("node.not_following_abort_s", 0.0)])
     t_goal = s.send_joint_goal(sc.G_GOAL)
     g = _new_goal(s, set())
     first = s.ros.wait_for(lambda: [(t, m) for t, m in s.traj.since(t_goal) if len(m.points) > 2], 10.0)

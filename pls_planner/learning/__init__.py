@@ -13,7 +13,7 @@ Modules, one concern each:
 - :mod:`.inference`: :class:`~.inference.SubgoalModel`, the deployed class (no torch import);
 - :mod:`.geometry_runtime`: the geometry model (distance-field features along a motion, a
   line/box proposal mixture) on numpy alone; :mod:`.geometry`: its torch modules;
-- :mod:`.line_baseline`: the no-network Line-S proposer and its distance-only time model.
+- :mod:`.line_proposer`: the no-network Line-S proposer and its distance-only time model.
 
 Runtime only: training, the held-out metrics and the ONNX export are in
 :mod:`pls_planner.lab.training`.

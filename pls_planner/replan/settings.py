@@ -117,6 +117,10 @@ class NodeSettings:
                                   "leave the affinity as started.", read_only=True, check=_check_cpus)
     joint_states_topic: str = param("/joint_states", "Joint states of the planned arm.", read_only=True,
                                     check=_check_topic)
+    joint_states_polled: bool = param(True, "Both arms' joint states are taken from their queues when a cycle needs "
+                                            "them (true), or each message is handed to a callback by the executor "
+                                            "(false: a few hundred microseconds of Python per message).",
+                                      read_only=True)
     trajectory_topic: str = param("/scaled_joint_trajectory_controller/joint_trajectory",
                                   "JointTrajectory command topic of the controller (reliable QoS).", read_only=True,
                                   check=_check_topic)
@@ -138,6 +142,8 @@ class NodeSettings:
                                       unit="s", low=0.0, high=60.0)
     on_rejected_goal: str = param("keep", "A rejected goal: keep the previous goal (keep) or hold and drop it (hold).",
                                   choices=("keep", "hold"))
+    goal_history: int = param(10, "Goals listed on ~/goal_status and ~/goal_results (the latest; terminal ones stay "
+                                  "listed until newer goals push them out).", low=1, high=1000, read_only=True)
     goal_timeout_s: float = param(0.0, "A goal not reached this long after it was accepted is given up: hold, "
                                         "ABORTED (0: never).", unit="s", low=0.0, high=3600.0)
     model_fallback: bool = param(True, "A PLS model that is missing, corrupt or for another robot: plan with "
@@ -148,11 +154,28 @@ class NodeSettings:
                                        low=1e-4, high=0.5)
     fallback_rrtconnect: bool = param(False, "Plan straight to the goal with range-shaped RRTConnect instead of PLS "
                                              "(also used when the model is missing).")
+    proposer: str = param("model", "What offers the PLS step's subgoals: model (the learned model of pls.model_dir) "
+                                   "or line (candidates on and near the straight line to the goal, times from a "
+                                   "distance-only model, no network: Line-S of pls eval). Ignored with "
+                                   "fallback_rrtconnect.", choices=("model", "line"))
     fallback_time_limit_s: float = param(0.5, "RRTConnect budget per cycle in fallback mode.", unit="s", low=0.005,
                                          high=10.0)
     plan_budget_s: float = param(0.02, "RRTConnect time per cycle, all plan attempts together (fallback mode: at "
                                        "most fallback_time_limit_s); a plan that does not fit is tried again next "
                                        "cycle.", unit="s", low=0.002, high=10.0)
+    shorten_segments: bool = param(True, "Shorten each planned path (shortening.shorten within "
+                                          "planning.shorten_time_s and planning.shorten_shortcuts) before it is "
+                                          "time-parameterized.")
+    blend_corners: bool = param(True, "Pass the corners of a segment within trajectory.blend_tolerance_rad instead of "
+                                      "stopping there (a blend that touches the scene shrinks, down to a stop).")
+    plan_ahead_s: float = param(0.25, "While a segment to a subgoal runs, plan the next step from a state this far "
+                                      "ahead on it and, when clear, replace the segment's tail, so that the arm "
+                                      "does not wait at the subgoal (0: plan from rest only).", unit="s", low=0.0,
+                                high=5.0)
+    wait_budget_max_s: float = param(0.05, "While the arm waits at rest for a plan, each cycle whose plans all fail "
+                                           "doubles its RRTConnect budget, up to this (back to plan_budget_s once "
+                                           "a segment is published or a new goal arrives).", unit="s", low=0.002,
+                                     high=10.0)
     max_plan_attempts: int = param(3, "Plans tried per cycle when a plan fails or its segment is predicted to "
                                       "collide.", low=1, high=20)
     goal_tolerance_rad: float = param(0.01, "The goal is reached when every joint is within this of it.", unit="rad",
@@ -170,6 +193,9 @@ class NodeSettings:
     check_margin_growth: float = param(0.3, "The time margin grows by this many seconds per second of look-ahead "
                                             "(the other arm may speed up or slow down along its path).", unit="s/s",
                                        low=0.0, high=2.0)
+    evade_when_idle: bool = param(True, "At its reached goal the arm moves out of the way of the other arm when that "
+                                        "is predicted to hit it, and back to the goal once clear, with a WARN "
+                                        "(true); or it stays and only warns (false).")
     threat_horizon_s: float = param(1.0, "When no segment towards the goal is safe and staying put is predicted to be "
                                          "hit within this, retreat to an earlier rest state, else escape (0: never).",
                                     unit="s", low=0.0, high=10.0)
@@ -210,6 +236,13 @@ class NodeSettings:
     following_retry_s: float = param(1.0, "After a not-following hold, plan again from the measured state once the "
                                           "arm moves, the speed scaling comes back from 0, or after this long.",
                                      unit="s", low=0.05, high=60.0)
+    not_following_abort_s: float = param(2.0, "The arm has not followed the commanded segments for this long "
+                                               "(a protective stop, the controller inactive): the goal is ABORTED "
+                                               "and nothing more is sent until a new goal (0: never, it retries).",
+                                         unit="s", low=0.0, high=600.0)
+    program_running_topic: str = param("/io_and_status_controller/robot_program_running", "The std_msgs/Bool of the "
+                                       "robot program (ur_robot_driver): false aborts the goal at once, as "
+                                       "not_following_abort_s does (empty: not subscribed).", read_only=True)
     goal_frame_extra_name: str = param("", "One more frame goal poses may be given in (e.g. world; empty: only "
                                            "base_link and base).", read_only=True)
     goal_frame_extra_pose: tuple[float, ...] = param((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), "The pose of base_link in "

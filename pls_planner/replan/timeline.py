@@ -143,6 +143,8 @@ class ClockJumps:
     def update(self, est: Any, receipt: Receipt, q: Any, stamp_s: float, v: Any) -> None:
         """A state received at ``receipt`` into ``est``, unless it was received on a timeline that
         has been left since (or across a jump, which comes with fresh states next)."""
+        if receipt.epoch != self.timeline.epoch:
+            return  # its time was read on the old timeline: not a jump of its own
         if self.observe(receipt.t_s) is not None:
             return
         with self.lock:

@@ -45,7 +45,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from action_msgs.msg import GoalStatusArray
 from geometry_msgs.msg import PoseStamped
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import Trigger
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -62,6 +62,7 @@ from visualization_msgs.msg import MarkerArray
 
 import pls_msgs_py as pm
 from pls_msgs_py.attached import AttachedMarkers
+import pls_msgs_py.scene as pm_scene
 
 from ..cpu_affinity import parse_cpu_list, pin_process
 from ..config import resolve_model_dir
@@ -69,16 +70,19 @@ from ..errors import ConfigError, ModelFileError, PlsError
 from ..robot import Robot
 from ..robots import load_robot
 from ..replan.cycle import PlannerCore
-from ..replan.goal_status import STATUS_NAMES, GoalRecord
+from ..replan.goal_status import GoalRecord, goal_values
 from ..replan.inputs import Arm
+from ..replan.timeline import Receipt
 from ..replan.report import CycleOutput, DiagnosticsRate, Level
 from ..replan.segments import Command, CommandKind
 from ..replan.settings import ParamSpec, all_specs, config_from, obstacles_from, settings_from, validate
+from .polled import PolledGroup, PolledSubscription
 from .spin import spin_node
 
 NODE_NAME = "pls_planner"
 CYCLE_TOPIC = f"/{NODE_NAME}/cycle"  # node.cycle_topic's default, resolved
 GOAL_STATUS_TOPIC = f"/{NODE_NAME}/goal_status"
+KEEP_NEWEST = 4  # joint states decoded at least per take (the newest)
 
 _TYPES = {"bool": ParameterType.PARAMETER_BOOL, "integer": ParameterType.PARAMETER_INTEGER,
           "double": ParameterType.PARAMETER_DOUBLE, "string": ParameterType.PARAMETER_STRING,
@@ -88,6 +92,8 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durabil
                       history=HistoryPolicy.KEEP_LAST, depth=10)
 LATCHED = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      history=HistoryPolicy.KEEP_LAST, depth=1)
+OBSTACLES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                           history=HistoryPolicy.KEEP_LAST, depth=50)
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -103,6 +109,9 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     elif spec.kind == "double_array" and spec.low is not None:
         d.additional_constraints = f"each value in [{spec.low}, {spec.high}]"
     return d
+
+
+_MODE_NAMES = {"pls": "PLS", "line": "PLS (line proposer)", "rrtconnect": "RRTConnect fallback"}
 
 
 def load_model(cfg: Any, logger: Any, fallback: bool = True) -> Any:
@@ -163,7 +172,7 @@ class PlsPlannerNode(Node):
                               f"got {list(self.controller_joint_names)}")
         obstacles = obstacles_from(settings)
         self._injected_model = model
-        if model is None and not settings.fallback_rrtconnect:
+        if model is None and not settings.fallback_rrtconnect and settings.proposer == "model":
             model = load_model(cfg, self.get_logger(), settings.model_fallback)
         elif settings.fallback_rrtconnect:
             self.get_logger().warning("node.fallback_rrtconnect: planning straight to the goal with range-shaped "
@@ -172,6 +181,7 @@ class PlsPlannerNode(Node):
             cpus = pin_process(parse_cpu_list(settings.cpu_affinity))
             self.get_logger().info(f"pinned to CPU(s) {sorted(cpus)} (node.cpu_affinity)")
         self.core = PlannerCore(robot, cfg, settings, obstacles, model, clock=self.now_s, logger=self.get_logger())
+        self.core.state.pull_states = self.pull_states  # a hold is at the freshest state
         self.feed = pm.StateFeed(self.core, deserialize=lambda raw: deserialize_message(raw, JointState))
         self.robot = robot
         self._flat = flat
@@ -185,17 +195,19 @@ class PlsPlannerNode(Node):
         self._timer_group = MutuallyExclusiveCallbackGroup()
         s = settings
         own_topic, other_topic = s.joint_states_topic, s.other_arm_joint_states_topic
-        # joint states raw (serialized): the core reads the arm's joints in place, whatever else the
-        # message carries (pls_msgs_py.JointStateDecoder)
-        if s.other_arm_enabled and other_topic == own_topic:
-            self.create_subscription(JointState, own_topic, self._on_both, qos_profile_sensor_data,
-                                     callback_group=self._sub_group, raw=True)
-        else:
-            self.create_subscription(JointState, own_topic, self._on_joint_state, qos_profile_sensor_data,
-                                     callback_group=self._sub_group, raw=True)
-            if s.other_arm_enabled:
-                self.create_subscription(JointState, other_topic, self._on_other, qos_profile_sensor_data,
-                                         callback_group=self._sub_group, raw=True)
+        # joint states raw (serialized), read in place (pls_msgs_py.JointStateDecoder): taken from
+        # their queues when a cycle needs them (.polled), or one executor callback per message
+        self._state_lock = threading.Lock()
+        self._polls: list[tuple[tuple[Arm, ...], PolledSubscription]] = []
+        topics = [((Arm.OWN, Arm.OTHER), own_topic)] if s.other_arm_enabled and other_topic == own_topic else \
+            [((Arm.OWN,), own_topic)] + ([((Arm.OTHER,), other_topic)] if s.other_arm_enabled else [])
+        polled = PolledGroup()
+        for arms, topic in topics:
+            if s.joint_states_polled:
+                self._polls.append((arms, PolledSubscription(self, JointState, topic, polled)))
+            else:
+                self.create_subscription(JointState, topic, lambda raw, a=arms: self._deliver(a, raw, None),
+                                         qos_profile_sensor_data, callback_group=self._sub_group, raw=True)
         self.create_subscription(PoseStamped, "~/goal_pose", self._on_goal_pose, RELIABLE, callback_group=self._sub_group)
         self.create_subscription(JointState, "~/goal_joints", self._on_goal_joints, RELIABLE,
                                  callback_group=self._sub_group)
@@ -205,6 +217,13 @@ class PlsPlannerNode(Node):
         self.cycle_pub = self.create_publisher(DiagnosticArray, s.cycle_topic, RELIABLE)
         self._diagnostics_rate = DiagnosticsRate(s.diagnostics_period_s)
         self.goal_status_pub = self.create_publisher(GoalStatusArray, "~/goal_status", LATCHED)
+        self.goal_results_pub = self.create_publisher(DiagnosticArray, "~/goal_results", LATCHED)
+        # the live collision scene: obstacles in, the whole scene out (for RViz)
+        self.scene_pub = self.create_publisher(MarkerArray, "~/scene", LATCHED)
+        self.create_subscription(MarkerArray, "~/obstacles", self._on_obstacles, OBSTACLES_QOS,
+                                 callback_group=self._sub_group)
+        self._scene_version = -1
+        self._publish_scene()
         self.core.goals.sink = self._publish_goal_status
         self._publish_goal_status([])
         self._attached_markers = AttachedMarkers()
@@ -214,6 +233,9 @@ class PlsPlannerNode(Node):
         self.create_subscription(Float64, s.speed_scaling_topic, self._on_speed_scaling, qos_profile_sensor_data,
                                  callback_group=self._sub_group)
         self.create_service(Trigger, "~/cancel", self._on_cancel, callback_group=self._timer_group)
+        if s.program_running_topic:  # reliable, volatile: matches the driver's transient-local publisher
+            self.create_subscription(Bool, s.program_running_topic, self._on_program_running, RELIABLE,
+                                     callback_group=self._timer_group)
         self.timer = self.create_timer(s.cycle_period_s, self._on_timer, callback_group=self._timer_group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._bad_input_logged: dict[str, float] = {}  # kind -> when last logged
@@ -227,7 +249,7 @@ class PlsPlannerNode(Node):
                           min_backward=Duration(nanoseconds=-int(self.core.timeline.backward_tolerance_s * 1e9)),
                           on_clock_change=False), post_callback=self._on_time_jump)
         self.get_logger().info(
-            f"pls_planner ready: mode {'PLS' if self.core.pls is not None else 'RRTConnect fallback'}, "
+            f"pls_planner ready: mode {_MODE_NAMES[self.core.state.mode]}, "
             f"cycle {s.cycle_period_s:.3f} s, {len(obstacles)} static obstacle(s), other arm "
             f"{'on ' + other_topic if s.other_arm_enabled else 'off'}, commands on {s.trajectory_topic}")
 
@@ -278,26 +300,40 @@ class PlsPlannerNode(Node):
             self.get_logger().error(f"ignoring {what}: {exc}")
 
     # -- callbacks ------------------------------------------------------------------------------
-    # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized) and read in
-    # place; the core notes the clock's epoch and reads the receipt time itself
-    def _on_joint_state(self, msg: bytes) -> None:
-        try:
-            self.feed.deliver(Arm.OWN, msg)
-        except PlsError as exc:
-            self._bad_input(self.core.settings.joint_states_topic, exc)
+    # messages are converted here (pls_msgs_py.to_core): joint states raw (serialized), taken when a
+    # cycle needs them and read in place; the core notes the clock's epoch, they carry their receipt time
+    def pull_states(self) -> int:
+        """Take the queued joint states of both arms into the core: before a cycle, and when a
+        hold reads the freshest state; returns how many."""
+        n = 0
+        with self._state_lock:
+            epoch = self.core.timeline.epoch  # first the epoch, then the time (a jump between: dropped)
+            now = self.now_s()
+            for arms, poll in self._polls:
+                batch = poll.take(now)
+                n += len(batch)
+                if not batch:
+                    continue
+                # decoded: the states the estimates use (the velocity window back from the newest),
+                # at least the newest KEEP_NEWEST; older ones are only counted
+                keep_s = max(self.core.state_window_s(a) for a in arms) + 0.02
+                t_new = batch[-1][1]
+                first = next((i for i, (_r, t) in enumerate(batch) if t >= t_new - keep_s), len(batch))
+                first = max(0, min(first, len(batch) - KEEP_NEWEST))
+                for arm in arms:
+                    self.feed.skip(arm, first)
+                for raw, recv_s in batch[first:]:
+                    self._deliver(arms, raw, Receipt(epoch, recv_s))
+        return n
 
-    def _on_other(self, msg: bytes) -> None:
-        try:
-            self.feed.deliver(Arm.OTHER, msg)
-        except PlsError as exc:
-            self._bad_input(self.core.settings.other_arm_joint_states_topic, exc)
-
-    def _on_both(self, msg: bytes) -> None:
-        for arm in (Arm.OWN, Arm.OTHER):
+    def _deliver(self, arms: tuple[Arm, ...], raw: bytes, receipt: Receipt | None) -> None:
+        for arm in arms:
             try:
-                self.feed.deliver(arm, msg)
+                self.feed.deliver(arm, raw, receipt=receipt)
             except PlsError as exc:
-                self._bad_input(f"joint_states ({arm} arm)", exc)
+                s = self.core.settings
+                topic = s.joint_states_topic if arm == Arm.OWN else s.other_arm_joint_states_topic
+                self._bad_input(f"{topic} ({arm} arm)" if len(arms) > 1 else topic, exc)
 
     def _on_time_jump(self, jump: TimeJump) -> None:
         if self.core.on_time_jump(self.now_s(), jump.delta.nanoseconds * 1e-9) is not None:
@@ -329,8 +365,42 @@ class PlsPlannerNode(Node):
         except ValueError as exc:
             self._bad_input(self.core.settings.speed_scaling_topic, exc)
 
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        """An ~/obstacles MarkerArray: its edits go to the next cycle; the markers refused, with
+        their reasons, on /diagnostics at once (status ``pls_planner: scene``)."""
+        edits, errors = pm_scene.scene_edits(msg, self.core.state.frames)
+        self.core.state.live_scene.submit(edits)
+        n = len(msg.markers)
+        if errors:
+            text = f"{len(errors)} of {n} obstacle marker(s) refused: " + "; ".join(errors[:5]) + (
+                f"; and {len(errors) - 5} more" if len(errors) > 5 else "")
+            self.get_logger().warning(text)
+            level = Level.WARN
+        else:
+            text, level = f"{n} obstacle marker(s) taken", Level.OK
+        st = pm.diagnostic_status(self._factory, level, f"{NODE_NAME}: scene", text,
+                                  {"refused": len(errors), "markers": n, **{f"refused_{k}": e for k, e in enumerate(errors[:20])}},
+                                  hardware_id="ur10e")
+        self.diagnostics_pub.publish(pm.diagnostic_array(self._factory, [st], self.now_s()))
+
+    def _publish_scene(self) -> None:
+        ls = self.core.state.live_scene
+        if ls.version == self._scene_version:
+            return
+        self._scene_version = ls.version
+        self.scene_pub.publish(pm_scene.scene_markers(self._factory, self.robot.base_frame, ls.static, ls.live(),
+                                                      self.now_s()))
+
+    def _on_program_running(self, msg: Bool) -> None:
+        if msg.data:
+            return
+        with self._cycle_lock:  # between cycles
+            self.core.program_stopped(f"the robot program stopped ({self.core.settings.program_running_topic} false): "
+                                      "goal aborted, nothing more is sent until a new goal")
+
     def _on_cancel(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._cycle_lock:  # never in the middle of a cycle (goals start cycles from their callbacks)
+            self.pull_states()
             response.success, response.message = self.core.cancel(self._send_command)
         return response
 
@@ -394,6 +464,7 @@ class PlsPlannerNode(Node):
         try:
             if self._dirty:
                 self._apply_parameters()
+            self.pull_states()
             out = self.core.cycle(self._send_command)
         except Exception as exc:  # noqa: BLE001 - a bug must not leave the arm moving unsupervised
             self.cycle_errors += 1
@@ -422,20 +493,23 @@ class PlsPlannerNode(Node):
         if out.events:
             extra["events"] = " | ".join(out.events)
         extra["commands"] = ",".join(c.kind for c in out.commands) or "none"
-        goals = self.core.goals.records()
-        if goals:
-            g = goals[-1]
-            extra.update({"goal_id": g.hex, "goal_state": STATUS_NAMES[g.status]})
-            if g.reason:
-                extra["goal_reason"] = g.reason
+        extra["own_states_received"] = self.feed.received.get(Arm.OWN, 0)
+        extra["other_states_received"] = self.feed.received.get(Arm.OTHER, 0)
+        extra.update(goal_values(self.core.goals, self.core.goal is not None))
         msg = pm.planner_diagnostics(f, out.level, out.message, cycle_ms=cycle_ms, predicted_t95_s=out.predicted_t95_s,
                                      planning_time_s=out.planning_time_s, stamp_s=now, extra=extra)
         self.cycle_pub.publish(msg)
+        self._publish_scene()
         if self._diagnostics_rate.due(now, out.level):
             self.diagnostics_pub.publish(msg)
 
     def _publish_goal_status(self, goals: list[GoalRecord]) -> None:
-        self.goal_status_pub.publish(pm.goal_status_array(self._factory, [(g.uuid, g.accepted_s, g.status) for g in goals]))
+        """~/goal_status (each goal's UUID, its message's stamp, its state) and ~/goal_results
+        (each goal's result: state, reason, time to goal), on every change of a goal."""
+        f = self._factory
+        self.goal_status_pub.publish(pm.goal_status_array(f, [(g.uuid, g.stamp_ns, g.status) for g in goals]))
+        self.goal_results_pub.publish(pm.goal_results(f, [(g.hex, *g.result()) for g in goals], self.now_s(),
+                                                      NODE_NAME))
 
     def _send_command(self, cmd: Command) -> None:
         self.trajectory_pub.publish(self._command_msg(cmd))

@@ -126,7 +126,7 @@ def _runs(world, a, b, pcfg, shaping, runs):
 
 def _proposals(source: str, model, emb, state, goal, n, cfg: PlsConfig, robot, rng) -> np.ndarray:
     if source == "line":
-        from ...learning.line_baseline import LineProposer
+        from ...learning.line_proposer import LineProposer
 
         return LineProposer(None, robot.lower, robot.upper).sample(None, state, goal, n, rng)
     if source == "box":
@@ -220,7 +220,7 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
              max_shards: int | None = None) -> dict:
     """Generate (or continue) ``out`` up to ``n_requests`` requests, one shard at a time."""
     from ...learning.inference import SubgoalModel
-    from ...learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+    from ...learning.line_proposer import DistanceTimeModel, LineProposer, default_distance_model_path
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -106,7 +106,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: P
     paper's baseline ran to success (its RRTConnect success is 100%), so a short limit censors
     the slowest runs out of the baseline's path time. ``model``: the learned model (None when
     only baselines are evaluated); ``line_model``: the ``Line-S`` proposer (default: the shipped
-    distance model, :func:`pls_planner.learning.line_baseline.default_distance_model_path`);
+    distance model, :func:`pls_planner.learning.line_proposer.default_distance_model_path`);
     ``robot``: the arm (default: the configuration's, :func:`pls_planner.robots.load_robot`)."""
     if baseline_time_limit_s is not None and not (baseline_time_limit_s > 0 and math.isfinite(baseline_time_limit_s)):
         raise ConfigError(f"baseline_time_limit_s must be a positive number of seconds, got {baseline_time_limit_s!r}")
@@ -117,7 +117,7 @@ def evaluate(problems: Sequence[Problem], model: SubgoalModelLike | None, cfg: P
     planners: dict[str, PlsPlanner] = {}
     if any(v.proposer == "line" for v in parsed):
         if line_model is None:
-            from ...learning.line_baseline import DistanceTimeModel, LineProposer, default_distance_model_path
+            from ...learning.line_proposer import DistanceTimeModel, LineProposer, default_distance_model_path
 
             line_model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
         planners["line"] = PlsPlanner(robot, line_model, cfg)

@@ -1,12 +1,11 @@
-"""The no-network baseline of the PLS loop (variant ``Line-S``): subgoal candidates on and near
-the straight current->goal segment, planning-time quantiles from a distance-only model fitted to
-measured RRTConnect times. Selection, range shaping, the fallback and the shortcut are the PLS
-loop's own (:class:`~pls_planner.pls.PlsPlanner`); only the proposals and the estimates differ.
+"""The no-network proposer of the PLS loop (``Line-S`` in ``pls eval``, ``node.proposer: line`` in
+the node): subgoal candidates on and near the straight current->goal segment, planning-time
+quantiles from a distance-only model fitted to measured RRTConnect times.
 
 :class:`DistanceTimeModel`: log t = a + b log d (d: joint-space L2 distance [rad]) with the
 empirical quantiles of the residuals, failed (time-limited) runs counted as +inf residuals (so a
-quantile is conservative where many runs fail). Fitted by :func:`pls_planner.lab.training.line_fit.fit_distance_model` on a
-dataset's labels and stored as a small JSON file (``models/line_distance.json``).
+quantile is conservative where many runs fail). Stored as a small JSON file
+(``models/line_distance.json``); fitted in the lab (:mod:`pls_planner.lab.training.line_fit`).
 """
 
 from __future__ import annotations
@@ -15,11 +14,14 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..errors import ConfigError, ModelFileError
+
+__all__ = ["DISTANCE_FORMAT", "LEVELS", "DistanceTimeModel", "LineProposer", "default_distance_model_path",
+           "load_line_proposer"]
 
 DISTANCE_FORMAT = "pls-distance-time-model"
 LEVELS = tuple(round(x, 3) for x in np.linspace(0.05, 0.99, 95))  # residual quantile grid
@@ -88,25 +90,6 @@ class DistanceTimeModel:
         Path(path).write_text(json.dumps(self.to_json(), indent=1))
 
 
-def fit_distance_arrays(dist_rad: np.ndarray, times_s: np.ndarray, solved: np.ndarray, d_min_rad: float = 0.05,
-                        fitted_on: dict | None = None) -> DistanceTimeModel:
-    """Least squares of log t on log d over the solved runs; residual quantiles over all runs
-    (failed runs: +inf)."""
-    d = np.maximum(np.asarray(dist_rad, dtype=float), d_min_rad)
-    t = np.asarray(times_s, dtype=float)
-    ok = np.asarray(solved, dtype=bool) & (t > 0)
-    if ok.sum() < 10:
-        raise ConfigError(f"a distance model needs >= 10 solved runs, got {int(ok.sum())}")
-    x, y = np.log(d[ok]), np.log(t[ok])
-    b, a = np.polyfit(x, y, 1)
-    res = np.full(d.shape, np.inf)
-    res[ok] = y - (a + b * x)
-    srt = np.sort(res)  # +inf last; an order statistic, not an interpolation (inf - inf is nan)
-    rq = tuple(float(srt[min(srt.size - 1, max(0, math.ceil(q * srt.size) - 1))]) for q in LEVELS)
-    return DistanceTimeModel(float(a), float(b), float(d_min_rad), LEVELS, rq,
-                             {**(fitted_on or {}), "runs": int(d.size), "solved": int(ok.sum())})
-
-
 class LineProposer:
     """Proposals and estimates without a network (:class:`~pls_planner.pls.SubgoalModelLike`).
     ``sample``: a quarter of the batch on the straight start->goal segment (u uniform in
@@ -139,3 +122,9 @@ def default_distance_model_path() -> Path:
     from ..config import share_dir
 
     return share_dir() / "models" / "line_distance.json"
+
+
+def load_line_proposer(robot: Any, path: str | Path | None = None) -> LineProposer:
+    """The line proposer for ``robot``'s joint limits with the distance model at ``path``
+    (None: the shipped one)."""
+    return LineProposer(DistanceTimeModel.load(path or default_distance_model_path()), robot.lower, robot.upper)
