@@ -158,7 +158,7 @@ def _cmd_bench_closed_loop(args) -> int:
     file, per mode (pls_planner/lab/bench/closed_loop.py)."""
     from .scene import load_problems
     from .lab.bench.closed_loop import CORE_LOG, bench_closed_loop, format_closed_loop
-    from .sim.two_arm_bench import node_settings
+    from .lab.bench.two_arm import node_settings
 
     cfg = load_config(args.config)
     settings = node_settings(args.config)
