@@ -26,7 +26,7 @@ $(COLCON_STAMP): requirements/colcon.txt
 	touch $(COLCON_STAMP)
 
 ROS_TESTS := test/test_msgs.py test/test_node.py test/test_bags.py test/test_deployed.py test/test_node_process.py \
-             test/test_node_description.py
+             test/test_node_description.py test/test_cell.py
 RELIABILITY_TESTS := $(wildcard test/test_reliability_*.py)
 # no DDS in these two: they run in the core's lane
 CPU_ONLY_ROS_TESTS := test/test_msgs.py test/test_reliability_core.py
@@ -34,19 +34,23 @@ DDS_TESTS := $(filter-out $(CPU_ONLY_ROS_TESTS),$(ROS_TESTS))
 DDS_RELIABILITY_TESTS := $(filter-out $(CPU_ONLY_ROS_TESTS),$(RELIABILITY_TESTS))
 RERUNS := --reruns 2 --reruns-delay 1
 
-# Two lanes side by side, one per core: the core's tests (CPU-bound: planning, training, property
-# tests) and the DDS tests (mostly waiting on real-time nodes and bag replays). `-O` prints each
-# lane's output when it ends. Within a lane, each group is a pytest process of its own:
+# The groups run one after another, each a pytest process of its own:
+# - the compiled collision kernels are compiled once first (numba's disk cache), so that no test
+#   process pays for the JIT while it is timed;
 # - the DDS tests run apart from the core's, so their nodes and executors cannot slow the core's
 #   timed planning; the ROS harness pins their process to one CPU (GIL handoffs to an idle vCPU
-#   cost milliseconds on a VM: see docs/architecture.md; the core's lane keeps the other one busy);
+#   cost milliseconds on a VM: see docs/architecture.md);
 # - the message round trips and the core under random input run with the same rerun guard as
 #   the DDS tests, and the reliability tests (the node over DDS under bad input) get a process of
 #   their own.
 # A DDS test that fails is rerun up to twice (pytest-rerunfailures), as a guard for a loaded
 # machine; the reruns are listed in the summary (R), and a test that keeps failing still fails.
+# The DDS lane does not run beside the core's: its real-time tests failed when they shared the
+# two cores with the core's planning tests.
 test: $(STAMP) $(COLCON_STAMP)
-	$(MAKE) --no-print-directory -j2 -O test-core test-dds
+	$(PY) -c "from pls_planner.collision import CollisionWorld; from pls_planner.robots import load_robot; CollisionWorld(load_robot())"
+	$(MAKE) --no-print-directory test-core
+	$(MAKE) --no-print-directory test-dds
 
 test-core: $(STAMP) $(COLCON_STAMP)
 	PLS_COLCON=$(abspath $(COLCON_VENV))/bin/colcon $(PY) -m pytest -q test $(addprefix --ignore=,$(ROS_TESTS) $(RELIABILITY_TESTS))

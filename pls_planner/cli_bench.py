@@ -59,17 +59,23 @@ def _oracle(cfg, states: int, sets: str) -> dict:
     return rows
 
 
-def _cmd_bench_plan(args) -> int:
-    """``pls bench plan``: RRTConnect with and without range shaping on a problem file."""
-    from .lab.bench import collision_plan as bench
+def _problems(args) -> list:
+    """The problems of ``--problems`` (unreadable records logged and left out), the first
+    ``--limit`` of them when it is given."""
     from .scene import load_problems
 
-    cfg = load_config(args.config)
     problems, errors = load_problems(args.problems)
     for e in errors:
         log.error("%s", e)
-    if args.limit:
-        problems = problems[: args.limit]
+    return problems[: args.limit] if args.limit else problems
+
+
+def _cmd_bench_plan(args) -> int:
+    """``pls bench plan``: RRTConnect with and without range shaping on a problem file."""
+    from .lab.bench import collision_plan as bench
+
+    cfg = load_config(args.config)
+    problems = _problems(args)
     backends = _backends(args.backends) if args.backends else None
     modes = {"both": bench.PLAN_MODES, "shaped": ("range_shaped",), "full": ("full_range",)}[args.modes]
     if args.time_limit_s:
@@ -83,14 +89,9 @@ def _cmd_bench_plan(args) -> int:
 def _cmd_bench_trajectory(args) -> int:
     """``pls bench trajectory``: execution time of raw, vertex-skipped, shortened and blended paths."""
     from .lab.bench.trajectory import bench_trajectory, format_trajectory
-    from .scene import load_problems
 
     cfg = load_config(args.config)
-    problems, errors = load_problems(args.problems)
-    for e in errors:
-        log.error("%s", e)
-    if args.limit:
-        problems = problems[: args.limit]
+    problems = _problems(args)
     r = bench_trajectory(problems, cfg, plan_time_s=args.plan_time_s, shorten_time_s=args.shorten_time_s,
                          max_shortcuts=args.max_shortcuts, seed=args.seed, ompl=not args.no_ompl,
                          ompl_time_s=args.ompl_time_s, topp=not args.no_topp)

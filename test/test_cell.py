@@ -37,7 +37,7 @@ class Cell:
 
         from pls_planner.ros.node import CYCLE_TOPIC, GOAL_STATUS_TOPIC, LATCHED
         from pls_planner.ros.sim import SimDriver
-        from pls_planner.ros.testing import Collector, NodeProcess, console_script
+        from pls_planner.lab.bench.ros.testing import Collector, NodeProcess, console_script
 
         env = {**os.environ, **ros.env, "RCUTILS_COLORIZED_OUTPUT": "0"}
         env.pop("ROS_LOCALHOST_ONLY", None)
@@ -119,7 +119,7 @@ class Cell:
 
 @pytest.fixture(scope="module")
 def ros():
-    from pls_planner.ros.testing import RosHarness
+    from pls_planner.lab.bench.ros.testing import RosHarness
 
     with RosHarness(threads=3) as h:
         yield h
@@ -326,7 +326,7 @@ def test_live_obstacles_are_avoided_deleted_and_bad_ones_refused(cell, robot):
 
     from pls_planner.config import load_config
     from pls_planner.ros.node import LATCHED, OBSTACLES_QOS
-    from pls_planner.ros.testing import Collector
+    from pls_planner.lab.bench.ros.testing import Collector
     from pls_planner.scene import Obstacle
 
     cfg = load_config()

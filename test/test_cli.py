@@ -79,7 +79,7 @@ BAD_ARGS = [
     (["problems", "--count", "abc", "--out", "o"], "--count", "integer >= 1"),
     (["dataset", "generate", "--out", "o", "--requests", "0"], "--requests", "integer >= 1"),
     (["models", "evaluate", "--measured", "-1"], "--measured", "integer >= 0"),
-    (["bench", "nope"], "NAME", "'collision', 'plan', 'models', 'two-arm', 'soak', 'latency'"),
+    (["bench", "nope"], "NAME", "'collision', 'plan', 'models', 'two-arm', 'closed-loop', 'soak', 'latency'"),
     (["bench", "latency", "--events", "0"], "--events", "integer >= 1"),
     (["bench", "plan", "--runs", "0"], "--runs", "integer >= 1"),
     (["bench", "collision", "--states", "0"], "--states", "integer >= 1"),

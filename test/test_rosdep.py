@@ -104,7 +104,7 @@ def test_run_time_keys_are_the_run_time_install_and_test_packages_are_test_depen
     xml_text = (ROOT / "package.xml").read_text()
     pip_only = {n for n in runtime - exec_pip if re.search(rf"pip only[^>]*\b{re.escape(n)}\b", xml_text)}
     assert runtime - exec_pip - pip_only == set(), runtime - exec_pip - pip_only
-    assert pip_only == {"threadpoolctl"}
+    assert pip_only == {"threadpoolctl", "numba"}  # numba: Noble's apt numba is older than the pinned one
     # nothing of the test or training sets is a run-time key
     for req in ("test.txt", "training.txt"):
         others = set()
