@@ -19,7 +19,6 @@ from .following import MIN_SCALING
 from .goal_status import ABORTED
 from .goals import give_up_late_goal, goal_reached, take_goals
 from .inputs import Arm, age_s, assess_other, assess_own
-from .live_scene import apply_scene
 from .prediction import Prediction
 from .recovery import Recovery, retreat
 from .report import Level, worse
@@ -28,11 +27,36 @@ from .segments import ActiveSegment, Failure, Segment, SegmentKind
 from .state import CycleState
 from .timeline import TimeJump
 
-__all__ = ["run_cycle", "other_arm", "after_jump", "next_start", "start_from", "plan_step", "plan_ahead", "path_after",
+__all__ = ["run_cycle", "apply_scene", "other_arm", "after_jump", "next_start", "start_from", "plan_step", "plan_ahead", "path_after",
            "recover",
            "arm_not_following", "wait_after_not_following"]
 
 OK, WARN, ERROR = Level.OK, Level.WARN, Level.ERROR
+
+
+def apply_scene(st: CycleState, io: CycleIO, now: float) -> bool:
+    """The cycle step: apply the submitted edits; when the scene changed, rebuild the worlds and
+    check the running segment against the new obstacles at once (blocked: hold, the cycle plans
+    anew). True when the scene changed."""
+    edits = st.live_scene.take()
+    if not edits or not st.live_scene.apply(edits):
+        return False
+    st.worlds.set_obstacles(st.live_scene.obstacles())
+    n = len(st.live_scene.live())
+    io.out.events.append(f"scene updated: {n} live obstacle(s)")
+    io.out.values["live_obstacles"] = n
+    seg = st.segment
+    latest = st.own.latest()
+    if seg is not None and not seg.is_hold and st.running(now) and latest is not None:
+        chk = st.check_params().check(st.static_world, seg.trajectory, seg.start_s, now, None, check_static=True)
+        if not chk.ok:
+            why = f"the running segment is blocked by the new scene ({chk.describe(now)})"
+            st.log.warning(f"{why}: hold and replan")
+            hold(st, io, latest[1], why)
+    if st.goal is not None and not st.static_world.is_valid(st.goal):
+        io.notes.append((WARN, "the goal collides with the new scene: it cannot be reached while that "
+                                     "obstacle stays"))
+    return True
 
 
 def run_cycle(st: CycleState, io: CycleIO) -> None:

@@ -1,8 +1,8 @@
 """The live collision scene, without ROS: obstacles added, moved and deleted at run time beside
-the static ones, and the cycle step that applies them.
+the static ones.
 
 The node converts each ``~/obstacles`` MarkerArray into :class:`SceneEdit` (``pls_msgs_py.scene``)
-and submits them; the next cycle applies them (:func:`apply_scene`): the collision worlds are
+and submits them; the next cycle applies them (:func:`~.cycle_steps.apply_scene`): the collision worlds are
 rebuilt with the static and live obstacles (the PLS model encodes the scene of the world it plans
 in, so its encoding follows), and the running segment is checked against the new scene at once;
 when that segment is blocked the arm is held and the cycle plans anew.
@@ -13,15 +13,9 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import TYPE_CHECKING
-
 from ..scene import Obstacle
 
-if TYPE_CHECKING:
-    from .commands import CycleIO
-    from .state import CycleState
-
-__all__ = ["EditKind", "SceneEdit", "LiveScene", "apply_scene"]
+__all__ = ["EditKind", "SceneEdit", "LiveScene"]
 
 
 class EditKind(StrEnum):
@@ -87,31 +81,3 @@ class LiveScene:
         """The static obstacles, then the live ones (in the order they were first added)."""
         with self._lock:
             return self.static + tuple(self._live.values())
-
-
-def apply_scene(st: "CycleState", io: "CycleIO", now: float) -> bool:
-    """The cycle step: apply the submitted edits; when the scene changed, rebuild the worlds and
-    check the running segment against the new obstacles at once (blocked: hold, the cycle plans
-    anew). True when the scene changed."""
-    from .commands import hold
-    from .report import Level
-
-    edits = st.live_scene.take()
-    if not edits or not st.live_scene.apply(edits):
-        return False
-    st.worlds.set_obstacles(st.live_scene.obstacles())
-    n = len(st.live_scene.live())
-    io.out.events.append(f"scene updated: {n} live obstacle(s)")
-    io.out.values["live_obstacles"] = n
-    seg = st.segment
-    latest = st.own.latest()
-    if seg is not None and not seg.is_hold and st.running(now) and latest is not None:
-        chk = st.check_params().check(st.static_world, seg.trajectory, seg.start_s, now, None, check_static=True)
-        if not chk.ok:
-            why = f"the running segment is blocked by the new scene ({chk.describe(now)})"
-            st.log.warning(f"{why}: hold and replan")
-            hold(st, io, latest[1], why)
-    if st.goal is not None and not st.static_world.is_valid(st.goal):
-        io.notes.append((Level.WARN, "the goal collides with the new scene: it cannot be reached while that "
-                                     "obstacle stays"))
-    return True
