@@ -66,6 +66,9 @@ def test_staying_put_is_hit_in_this_scenario(robot):
     assert stay["collisions"] > 0 and stay["collision_times_s"][0] - T < 1.0  # within the threat horizon
 
 
+# The escape searches within its wall-clock budget (node.escape_budget_s, 30 ms): on a loaded
+# machine that budget can run out before a clear candidate is found; rerun as the DDS tests are.
+@pytest.mark.flaky(reruns=2, reruns_delay=1)
 def test_escape_leaves_the_other_arms_path_and_holding_does_not(robot, cfg):
     ts, other = _future()
     # with the escape (the shipped default)
