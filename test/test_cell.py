@@ -377,7 +377,7 @@ def test_both_arms_at_the_drivers_500_hz_arrive_and_goals_are_reached(cell):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
 
-    from pls_planner.ros.load_bench import _LoadThread, _Template
+    from pls_planner.lab.bench.ros.load import _LoadThread, _Template
 
     c = cell(other_rate_hz=0.0, driver_params={"joint_states_topic": "/cell_test/unused_joint_states"}, ready=False)
     own_pub = c.probe.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
