@@ -3,6 +3,8 @@ model's interface, ONNX export, and the proposal labels it trains on."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import math
 
 import numpy as np
@@ -99,7 +101,10 @@ def test_geometry_estimator_exports_to_onnx_and_runs_without_torch(tmp_path, rob
 def test_proposal_labels_one_request(tmp_path):
     from pls_planner.lab.data import proposal_dataset as pd
 
+    # the coal checker: a request must take full-range RRTConnect longer than min_rrt_s (wall
+    # clock), which the compiled checker's speed makes a matter of chance on these scenes
     cfg = load_config()
+    cfg = replace(cfg, collision=replace(cfg.collision, backend="coal"))
     from pls_planner.lab.data.scene_families import DETOUR_KINDS
 
     pc = pd.ProposalDatasetConfig(shard_size=1, runs=1, references=1, reference_time_limit_s=0.3, per_source=1,
