@@ -207,7 +207,12 @@ def _cmd_problems(args) -> int:
     if args.family == "detour":
         from .lab.data.problem_sets import generate_detour_problems
 
-        problems = generate_detour_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs)
+        kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip()) if args.kinds else None
+        problems = generate_detour_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
+                                            kinds=kinds, min_median_s=args.min_median_s,
+                                            min_median_checks=args.min_median_checks,
+                                            ik_cfg=replace(cfg.ik, restarts=args.ik_restarts) if args.ik_restarts
+                                            else None)
     elif args.family == "hard":
         from .lab.data.problem_sets import generate_hard_problems
 
@@ -226,13 +231,19 @@ def _cmd_dataset(args) -> int:
     from .lab.data import proposal_dataset as pd
 
     if args.action == "proposals":
-        cfg = load_config(args.config)
-        extra = {"shard_size": args.shard_size, **({"seed": args.seed} if args.seed is not None else {})}
+        from .config import config_from_mapping, default_config_path, read_parameters
+        from .params import merge
+
+        sets = _set_overrides(args.set)
+        extra = {"shard_size": args.shard_size, **({"seed": args.seed} if args.seed is not None else {}),
+                 **sets.pop("proposals", {})}
+        cfg = config_from_mapping(merge(read_parameters(args.config), sets),
+                                  where=str(args.config or default_config_path()) + (" with --set" if sets else ""))
         if args.kinds:
             extra["kinds"] = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
         pc = pd.proposal_config(extra)
         pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
-                    max_shards=args.max_shards)
+                    max_shards=args.max_shards, workers=args.workers or 1)
         print(json.dumps(pd.summary(args.out), indent=1))
         return 0
     if args.action == "generate":
@@ -373,7 +384,8 @@ def _cmd_models(args) -> int:
         cfg = load_config(args.config)
         r = train_and_save(args.data, args.out, load_robot(cfg.robot),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
-                dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on)
+                dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on,
+                exclude_families=tuple(f.strip() for f in (args.exclude_families or "").split(",") if f.strip()))
         print(json.dumps(r, indent=1))
         return 0
     if args.what == "fit-distance":
@@ -476,6 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "places where the straight line collides, full-range RRTConnect median 0.3-3 s over --runs runs")
     p.add_argument("--runs", type=COUNT, default=5, help="hard, detour: RRTConnect runs per problem")
     p.add_argument("--min-time-s", type=positive_float, default=0.05, help="hard: the slowness threshold")
+    p.add_argument("--kinds", help="detour: the kinds drawn, comma-separated (default deep_shelves, window, "
+                                   "arm_between; all: scene_families.ALL_DETOUR_KINDS)")
+    p.add_argument("--min-median-s", type=float, default=0.3, help="detour: least median RRTConnect time")
+    p.add_argument("--min-median-checks", type=int, default=0, help="detour: least median of the runs' collision "
+                                                                    "checks (backend- and load-independent)")
+    p.add_argument("--ik-restarts", type=int, default=0, help="detour: IK restarts per drawn pose (0: ik.restarts)")
     p.add_argument("--count", type=COUNT, default=50)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--prefix", default="p")
@@ -491,17 +509,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("dataset", help="generate a dataset or print its statistics")
     p.add_argument("action", choices=["generate", "stats", "proposals"],
                    help="proposals: label the deployed proposals on hard (detour) scenes into --out, resumable "
-                   "(pls_planner/lab/data/proposal_dataset.py); one process")
+                   "(pls_planner/lab/data/proposal_dataset.py); --workers processes, one writer")
     p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default models/pls_v0)")
     p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
     p.add_argument("--kinds", help="proposals: detour kinds drawn, comma-separated (default: all of "
                                    "scene_families.ALL_DETOUR_KINDS)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="proposals: override a proposals.* field or a parameter of --config, e.g. "
+                        "--set proposals.min_rrt_checks=10000 (repeatable)")
     p.add_argument("out", nargs="?", help="dataset directory (stats)")
     p.add_argument("--out", dest="out_opt", help="dataset directory (generate)")
     p.add_argument("--requests", type=COUNT, default=100)
     p.add_argument("--dataset-config", default=None, help="default config/dataset.yaml")
     p.add_argument("--seed", type=int, help="override the dataset seed")
-    p.add_argument("--workers", type=COUNT, default=None, help="local processes (default: all cores)")
+    p.add_argument("--workers", type=COUNT, default=None, help="local processes (generate: default all cores; proposals: default 1)")
     p.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local': start one here)")
     p.add_argument("--max-shards", type=COUNT, default=None, help="stop after this many new shards")
     p.add_argument("--png", help="histogram path (stats; default DIR/planning_times.png)")
@@ -530,6 +551,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-requests", type=int, action="append", help="train-geometry: requests per --data directory "
                    "(repeatable, in order; omitted: all)")
     p.add_argument("--cvae-from", help="train-geometry: a model directory whose CVAE joins the proposal mixture")
+    p.add_argument("--exclude-families", help="train-geometry: request families left out of training, comma-separated "
+                                              "(e.g. detour/pillar,detour/fence: a family-level held-out split)")
     p.add_argument("--epochs", type=COUNT, default=60)
     p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "
                    "labels (proposal labels carry their own)")

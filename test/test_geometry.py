@@ -3,8 +3,6 @@ model's interface, ONNX export, and the proposal labels it trains on."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import math
 
 import numpy as np
@@ -98,27 +96,27 @@ def test_geometry_estimator_exports_to_onnx_and_runs_without_torch(tmp_path, rob
     assert np.allclose(mu, mu_t.numpy(), atol=1e-4) and np.allclose(sigma, sigma_t.numpy(), atol=1e-4)
 
 
-def test_proposal_labels_one_request(tmp_path):
+def test_proposal_labels_in_two_processes(tmp_path):
+    """Two requests, one shard each, made by two worker processes and written by this one; the
+    hardness filter counts collision checks, so it holds with either backend and any load."""
     from pls_planner.lab.data import proposal_dataset as pd
-
-    # the coal checker: a request must take full-range RRTConnect longer than min_rrt_s (wall
-    # clock), which the compiled checker's speed makes a matter of chance on these scenes
-    cfg = load_config()
-    cfg = replace(cfg, collision=replace(cfg.collision, backend="coal"))
     from pls_planner.lab.data.scene_families import DETOUR_KINDS
 
+    cfg = load_config()
     pc = pd.ProposalDatasetConfig(shard_size=1, runs=1, references=1, reference_time_limit_s=0.3, per_source=1,
-                                  candidates_per_source=8, rollout_states=1, kinds=DETOUR_KINDS)
+                                  candidates_per_source=8, rollout_states=1, kinds=DETOUR_KINDS, min_rrt_s=0.0,
+                                  min_rrt_checks=2000, ik_restarts=8)
     out = tmp_path / "prop"
-    m = pd.generate(out, 1, pc, cfg, "models/pls_v0")
-    assert m["shards"]["0"]["requests"] == 1
+    m = pd.generate(out, 2, pc, cfg, "models/pls_v0", workers=2)
+    assert {k: v["requests"] for k, v in m["shards"].items()} == {"0": 1, "1": 1}
+    assert {v["collision_backend"] for v in m["shards"].values()} == {cfg.collision.backend}
     req, lab = pd.read_proposals(out)
-    assert req.num_rows == 1 and lab.num_rows >= 4
+    assert req.num_rows == 2 and lab.num_rows >= 8
     rows = lab.to_pylist()
     assert {r["kind"] for r in rows} == {"start", "goal"} and {"line", "box"} <= {r["source"] for r in rows}
     assert all(r["weight"] == (pc.line_free_weight if r["line_free"] else 1.0) for r in rows)
     assert all(len(r["times_s"]) == 1 for r in rows)
-    assert pd.generate(out, 1, pc, cfg, "models/pls_v0")["shards"].keys() == {"0"}  # resumes: nothing to do
+    assert pd.generate(out, 2, pc, cfg, "models/pls_v0", workers=2)["shards"].keys() == {"0", "1"}  # nothing to do
     from pls_planner.cli import main
 
     assert main(["dataset", "stats", str(out)]) == 0  # the proposal-label summary
@@ -234,3 +232,21 @@ def test_train_geometry_on_the_first_shards_of_a_proposal_directory(tmp_path):
     m = load_any(out)
     q = np.zeros((1, 6))
     assert np.isfinite(m.t95(m.encode(_scene()), q, q + 0.3)).all()
+
+
+def test_training_pairs_leave_out_whole_families(robot):
+    """A family-level split: every request of an excluded family is left out of the pairs."""
+    from pls_planner.config import share_dir
+    from pls_planner.lab.data.proposal_dataset import read_proposals
+    from pls_planner.lab.training.train_geometry import build_pairs
+
+    d = share_dir() / "data" / "dataset" / "proposals"
+    req, _ = read_proposals(d, "train", max_shards=3)
+    fams = req.column("family").to_pylist()
+    left_out = fams[0]
+    net = GeometryEstimator(robot, hidden=(8,))
+    every = build_pairs(net, [f"{d}:3"], "train", robot)
+    kept = build_pairs(net, [f"{d}:3"], "train", robot, exclude_families=(left_out,))
+    assert len(set(every.request)) == len(fams)
+    assert len(set(kept.request)) == sum(f != left_out for f in fams) < len(fams)
+    assert 0 < len(kept.feat) < len(every.feat)

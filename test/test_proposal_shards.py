@@ -1,6 +1,6 @@
 """The proposal-label generator's storage: a crash loses no complete shard, a rerun continues
-with the missing ones, and the detour kinds may change between runs (each shard records its
-own). The requests themselves are stubbed (one costs seconds of planning); everything else is
+with the missing ones, the detour kinds may change between runs (each shard records its own),
+and a parameter added later reads as its default in an older manifest. The requests themselves are stubbed (one costs seconds of planning); everything else is
 the real generator."""
 
 import json
@@ -53,6 +53,9 @@ def test_crash_keeps_complete_shards_and_rerun_continues(stubbed, tmp_path, monk
     assert list(manifest["shards"]) == ["0"]
     assert list(out.glob("*.tmp"))  # the interrupted shard left only a temporary file
     monkeypatch.setattr(pq, "write_table", real_write)
+    # a manifest written before a parameter existed reads it as its default
+    del manifest["config"]["min_rrt_checks"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
     # a rerun with other kinds continues; each shard records its own
     pd.generate(out, 6, pd.ProposalDatasetConfig(shard_size=2), cfg, model)
     manifest = json.loads((out / "manifest.json").read_text())

@@ -259,8 +259,9 @@ def collisions_over_time(robot: Robot, obstacles: Sequence[Obstacle], times: np.
     ``times`` (T,). Returns {'collisions': colliding samples, 'collision_times_s': [...] (first
     10), 'min_clearance_m', 'min_clearance_other_m'}."""
     arms = (OtherArm(tuple(other_base), tuple(other_q[0])),) if other_q is not None else ()
-    world = CollisionWorld(robot, Scene(tuple(obstacles), arms), CollisionConfig(padding_m=padding_m))
-    other_only = CollisionWorld(robot, Scene((), arms), CollisionConfig(padding_m=padding_m)) if arms else None
+    judge = CollisionConfig(padding_m=padding_m, backend="coal")  # contacts are judged by the reference checker
+    world = CollisionWorld(robot, Scene(tuple(obstacles), arms), judge)
+    other_only = CollisionWorld(robot, Scene((), arms), judge) if arms else None
     hits = []
     clear = math.inf
     clear_other = math.inf
@@ -288,7 +289,7 @@ def check_segments_against(robot: Robot, cfg: PlsConfig, obstacles: Sequence[Obs
     segment: {'start_s', 'end_s', 'collision_free', 'first_hit_s', 'states'}."""
     pad = cfg.collision.padding_m if padding_m is None else padding_m
     world = CollisionWorld(robot, Scene(tuple(obstacles), (OtherArm(tuple(other_base), tuple(other_q[0])),)),
-                           CollisionConfig(padding_m=pad))
+                           CollisionConfig(padding_m=pad, backend="coal"))  # judged by the reference checker
     out = []
     starts = [s[0] for s in segments]
     for i, (t0, times, pos) in enumerate(segments):

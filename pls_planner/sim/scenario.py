@@ -147,7 +147,7 @@ def random_scenario(seed: int, robot: Robot | None = None, *, min_clearance_m: f
     tcfg = trajectory_cfg or TrajectoryConfig()
     rng = np.random.default_rng(seed)
     base = pose_to_se3(OTHER_BASE_POSE)
-    world = CollisionWorld(robot, scene(P_RIGHT), CollisionConfig(padding_m=0.0))
+    world = CollisionWorld(robot, scene(P_RIGHT), CollisionConfig(padding_m=0.0, backend="coal"))
     for k in range(1, max_tries + 1):
         direction = rng.choice([-1.0, 1.0])
         q_from = np.array([direction * rng.uniform(0.9, 1.4), rng.uniform(-1.45, -1.1), rng.uniform(1.6, 2.2),

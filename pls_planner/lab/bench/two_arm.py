@@ -113,7 +113,7 @@ def _events(robot: Robot, times: np.ndarray, own: np.ndarray, other: np.ndarray)
     from ...scene import OtherArm, Scene
 
     w = CollisionWorld(robot, Scene((sc.TABLE,), (OtherArm(sc.OTHER_BASE_POSE, tuple(other[0])),)),
-                       CollisionConfig(padding_m=0.0))
+                       CollisionConfig(padding_m=0.0, backend="coal"))
     hits = np.zeros(len(times), dtype=bool)
     for k, (qa, qb) in enumerate(zip(own, other)):
         w.set_other_arm_q(0, qb)

@@ -150,14 +150,22 @@ def stored_reference_length(prob: Problem) -> float | None:
 def generate_detour_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: str = "d", runs: int = 3,
                              min_median_s: float = 0.3, max_median_s: float = 3.0, solve_time_limit_s: float = 6.0,
                              min_line_blocked: float = 0.2, progress: bool = True,
-                             max_attempts: int = 100000) -> list[Problem]:
+                             max_attempts: int = 100000, kinds: tuple[str, ...] | None = None,
+                             min_median_checks: int = 0, ik_cfg=None) -> list[Problem]:
     """Problems of the ``detour`` family (:func:`scene_families.detour_scene`): start and goal
     reach into enclosed places (deep shelf compartments, behind a narrow window), the straight
     start-goal segment collides on at least ``min_line_blocked`` of its middle 60%, and the median
     of ``runs`` full-range RRTConnect runs lies in [``min_median_s``, ``max_median_s``] with every
     run solved within ``solve_time_limit_s``. Different seeds give disjoint scenes (held-out and
-    training splits)."""
-    from .scene_families import sample_detour_pair
+    training splits). ``kinds``: the detour kinds drawn (default ``DETOUR_KINDS``);
+    ``min_median_checks``: also the median of the runs' collision checks must reach it (a hardness
+    independent of the collision backend and the machine's load); ``ik_cfg``: the IK of the draws
+    (default ``cfg.ik``)."""
+    from .scene_families import ALL_DETOUR_KINDS, DETOUR_KINDS, sample_detour_pair
+
+    bad = [k for k in kinds or () if k not in ALL_DETOUR_KINDS]
+    if bad:
+        raise ConfigError(f"detour kinds {bad} unknown; known: {list(ALL_DETOUR_KINDS)}")
 
     robot = load_robot(cfg.robot)
     pcfg = replace(cfg.planning, time_limit_s=solve_time_limit_s)
@@ -167,23 +175,28 @@ def generate_detour_problems(count: int, seed: int, cfg: PlsConfig, *, prefix: s
     while len(out) < count and attempts < max_attempts:
         scene_seed = seed * 1_000_003 + attempts
         attempts += 1
-        drawn = sample_detour_pair(np.random.default_rng(scene_seed), robot, cfg.collision, cfg.ik)
+        drawn = sample_detour_pair(np.random.default_rng(scene_seed), robot, cfg.collision, ik_cfg or cfg.ik,
+                                   tuple(kinds or DETOUR_KINDS))
         if drawn is None:
             continue
         scene, world, start, goal, kind, blocked = drawn
         if blocked < min_line_blocked:
             continue
-        times = []
+        times, checks = [], []
         for k in range(runs):
             res = plan(world, start, goal, pcfg)
-            if not res.solved or (k == 0 and res.time_s < 0.5 * min_median_s):
+            if not res.solved or (k == 0 and (res.time_s < 0.5 * min_median_s or res.checks < 0.5 * min_median_checks)):
                 break
             times.append(res.time_s)
+            checks.append(res.checks)
         if len(times) < runs or not (min_median_s <= float(np.median(times)) <= max_median_s):
+            continue
+        if float(np.median(checks)) < min_median_checks:
             continue
         out.append(Problem(f"{prefix}{len(out):03d}", scene, tuple(map(float, start)), tuple(map(float, goal)),
                            meta={"family": "detour", "kind": kind, "scene_seed": scene_seed,
-                                 "line_blocked": round(blocked, 3), "rrt_times_s": [round(t, 4) for t in times]}))
+                                 "line_blocked": round(blocked, 3), "rrt_times_s": [round(t, 4) for t in times],
+                                 "rrt_checks": [int(c) for c in checks], "collision_backend": cfg.collision.backend}))
         bar.update(1)
     bar.close()
     log.info("%d detour problems from %d attempts", len(out), attempts)

@@ -23,7 +23,8 @@ or absent: each file is written to a temporary name and renamed, then the manife
 with the missing shards, and each shard records the detour kinds it drew from and the collision
 backend that timed its labels); the label table has the dataset's columns
 plus ``source``, ``line_free`` and ``weight``, the request table the dataset's plus ``references``.
-One process, one core: run it with ``nice`` in the background and resume it with the same command.
+One process per core (``--workers``, one by default; the parent process alone writes): run it with ``nice`` in
+the background and resume it with the same command.
 """
 
 from __future__ import annotations
@@ -91,8 +92,13 @@ class ProposalDatasetConfig:
                                     low=0.0, high=1.0)
     min_rrt_s: float = param(0.1, "A request's full-range RRTConnect run must take longer than this (a hard "
                                   "request).", unit="s", low=0.0)
+    min_rrt_checks: int = param(0, "A request's full-range RRTConnect run must make more collision checks than this "
+                                   "(a hardness filter independent of the backend and the machine's load; 0: off).",
+                                low=0)
     feasibility_time_limit_s: float = param(3.0, "Budget of that run; a request it does not solve is drawn again.",
                                             unit="s", low=1e-9)
+    ik_restarts: int = param(0, "IK restarts per slot pose when a start and a goal are drawn (0: ik.restarts).",
+                             low=0)
     max_attempts: int = param(400, "Scene, start and goal draws per request before it is given up.", low=1)
     split_val: float = param(0.1, "Share of the scenes in the validation split.", low=0.0, high=1.0)
     split_test: float = param(0.1, "Share of the scenes in the test split.", low=0.0, high=1.0)
@@ -152,17 +158,18 @@ def make_request(index: int, pc: ProposalDatasetConfig, cfg: PlsConfig, robot: R
                  ) -> tuple[dict, list[dict]] | None:
     label_cfg = replace(cfg.planning, planner="rrtconnect", time_limit_s=pc.label_time_limit_s)
     shaping = cfg.range_shaping
+    ik_cfg = replace(cfg.ik, restarts=pc.ik_restarts) if pc.ik_restarts else cfg.ik
     for attempt in range(pc.max_attempts):
         scene_seed = pc.seed * 1_000_003 + index * 1000 + attempt
         rng = np.random.default_rng(scene_seed)
-        drawn = sample_detour_pair(rng, robot, cfg.collision, cfg.ik, tuple(pc.kinds))
+        drawn = sample_detour_pair(rng, robot, cfg.collision, ik_cfg, tuple(pc.kinds))
         if drawn is None:
             continue
         scene, world, start, goal, kind, blocked = drawn
         if blocked < pc.min_line_blocked:
             continue
         feas = plan(world, start, goal, replace(label_cfg, time_limit_s=pc.feasibility_time_limit_s))
-        if not feas.solved or feas.time_s < pc.min_rrt_s:
+        if not feas.solved or feas.time_s < pc.min_rrt_s or feas.checks < pc.min_rrt_checks:
             continue
         refs = []
         for _ in range(pc.references):
@@ -216,43 +223,36 @@ def _paths(out: Path, shard: int) -> tuple[Path, Path]:
     return out / f"shard-{shard:05d}.requests.parquet", out / f"shard-{shard:05d}.labels.parquet"
 
 
-def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: PlsConfig, model_dir: str | Path,
-             max_shards: int | None = None) -> dict:
-    """Generate (or continue) ``out`` up to ``n_requests`` requests, one shard at a time."""
+_WORKER: dict[str, Any] = {}  # one process's robot, models and configs (see _worker_init)
+
+
+def _worker_init(pc: ProposalDatasetConfig, cfg: PlsConfig, model_dir: str) -> None:
     from ...learning.inference import SubgoalModel
     from ...learning.line_proposer import DistanceTimeModel, LineProposer, default_distance_model_path
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    manifest = read_manifest(out)
-    rec = {**asdict(pc), "model": str(model_dir)}
-    # the kinds and the collision backend may change between runs: each shard records its own
-    fixed = {k: v for k, v in json.loads(json.dumps(rec)).items() if k not in VARYING}
-    if manifest:
-        if {k: v for k, v in manifest.get("config", {}).items() if k not in VARYING} != fixed:
-            raise ConfigError(f"{out}: was generated with another config; use a new directory")
-    else:
-        manifest = {"schema_version": SCHEMA_VERSION, "format": FORMAT, "config": rec, "shards": {},
-                    "machine": {"cores": os.cpu_count(), "platform": platform.platform()}}
-        _write_json_atomic(out / MANIFEST, manifest)
     robot = load_robot(cfg.robot)
     model = SubgoalModel.load(model_dir, robot)
     model.set_threads(1)
     line_model = LineProposer(DistanceTimeModel.load(default_distance_model_path()), robot.lower, robot.upper)
-    n_shards = math.ceil(n_requests / pc.shard_size)
-    todo = [k for k in range(n_shards) if str(k) not in manifest["shards"]]
-    if max_shards is not None:
-        todo = todo[:max_shards]
-    for stale in out.glob("*.tmp"):
-        stale.unlink()
-    for shard in todo:
-        t0 = time.perf_counter()
-        rows, labels = [], []
-        for index in range(shard * pc.shard_size, (shard + 1) * pc.shard_size):
-            r = make_request(index, pc, cfg, robot, model, line_model)
-            if r is not None:
-                rows.append(r[0])
-                labels.extend(r[1])
+    _WORKER.update(pc=pc, cfg=cfg, robot=robot, model=model, line_model=line_model)
+
+
+def _make_shard(shard: int) -> tuple[int, list[dict], list[dict], float]:
+    """(shard, request rows, label rows, seconds) of one shard, in the process :func:`_worker_init` set up."""
+    w = _WORKER
+    pc = w["pc"]
+    t0 = time.perf_counter()
+    rows, labels = [], []
+    for index in range(shard * pc.shard_size, (shard + 1) * pc.shard_size):
+        r = make_request(index, pc, w["cfg"], w["robot"], w["model"], w["line_model"])
+        if r is not None:
+            rows.append(r[0])
+            labels.extend(r[1])
+    return shard, rows, labels, time.perf_counter() - t0
+
+
+def _write_shards(out: Path, manifest: dict, done, pc: ProposalDatasetConfig, cfg: PlsConfig) -> None:
+    for shard, rows, labels, seconds in done:
         req = pa.Table.from_pylist(rows, schema=PROPOSAL_REQUEST_SCHEMA)
         lab = pa.Table.from_pylist(labels, schema=PROPOSAL_LABEL_SCHEMA)
         paths = _paths(out, shard)
@@ -262,13 +262,52 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
             with open(tmp, "rb") as fh:
                 os.fsync(fh.fileno())
             os.replace(tmp, path)
-        manifest["shards"][str(shard)] = {"requests": req.num_rows, "labels": lab.num_rows,
-                                          "seconds": round(time.perf_counter() - t0, 2),
+        manifest["shards"][str(shard)] = {"requests": req.num_rows, "labels": lab.num_rows, "seconds": round(seconds, 2),
                                           "kinds": list(pc.kinds), "collision_backend": cfg.collision.backend,
                                           "files": {p.name: file_sha256(p) for p in paths}}
         _write_json_atomic(out / MANIFEST, manifest)
-        log.info("shard %d: %d requests, %d labels in %.0f s", shard, req.num_rows, lab.num_rows,
-                 time.perf_counter() - t0)
+        log.info("shard %d: %d requests, %d labels in %.0f s", shard, req.num_rows, lab.num_rows, seconds)
+
+
+def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: PlsConfig, model_dir: str | Path,
+             max_shards: int | None = None, workers: int = 1) -> dict:
+    """Generate (or continue) ``out`` up to ``n_requests`` requests, one shard at a time, in ``workers``
+    processes (each shard made by one of them, written here as it completes)."""
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = read_manifest(out)
+    rec = {**asdict(pc), "model": str(model_dir)}
+    # the kinds and the collision backend may change between runs: each shard records its own
+    fixed = {k: v for k, v in json.loads(json.dumps(rec)).items() if k not in VARYING}
+    if manifest:
+        # a key the manifest lacks reads as its default: a directory stays resumable as parameters are added
+        defaults = json.loads(json.dumps(asdict(ProposalDatasetConfig())))
+        recorded = {**defaults, **manifest.get("config", {})}
+        if {k: v for k, v in recorded.items() if k not in VARYING} != fixed:
+            raise ConfigError(f"{out}: was generated with another config; use a new directory")
+    else:
+        manifest = {"schema_version": SCHEMA_VERSION, "format": FORMAT, "config": rec, "shards": {},
+                    "machine": {"cores": os.cpu_count(), "platform": platform.platform()}}
+        _write_json_atomic(out / MANIFEST, manifest)
+    n_shards = math.ceil(n_requests / pc.shard_size)
+    todo = [k for k in range(n_shards) if str(k) not in manifest["shards"]]
+    if max_shards is not None:
+        todo = todo[:max_shards]
+    for stale in out.glob("*.tmp"):
+        stale.unlink()
+    if workers <= 1 or len(todo) <= 1:
+        _worker_init(pc, cfg, str(model_dir))
+        done = map(_make_shard, todo)
+        _write_shards(out, manifest, done, pc, cfg)
+    else:  # shards in parallel processes; this process alone writes the shards and the manifest
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                 initargs=(pc, cfg, str(model_dir))) as pool:
+            futures = [pool.submit(_make_shard, k) for k in todo]
+            _write_shards(out, manifest, (f.result() for f in as_completed(futures)), pc, cfg)
     return manifest
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import pyarrow as pa
 import torch
 
 from ..data.dataset import read_manifest
@@ -62,8 +63,9 @@ def _read(d: Path, split: str, max_shards: int | None = None):
 
 def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, robot, *,
                 max_requests: Sequence[int | None] | None = None, dataset_weight: float = 0.5,
-                seed: int = 0) -> PairData:
-    """The labelled pairs of ``split`` of every directory (``DIR`` or ``DIR:N``, its first N shards)."""
+                seed: int = 0, exclude_families: Sequence[str] = ()) -> PairData:
+    """The labelled pairs of ``split`` of every directory (``DIR`` or ``DIR:N``, its first N shards),
+    without the requests of ``exclude_families`` (e.g. ``detour/pillar``: a family-level held-out split)."""
     grid = DistanceGrid(FINE_GRID, robot.copy())
     feats, lts, sol, msk, lim, wts, rq, prop = [], [], [], [], [], [], [], []
     rng = np.random.default_rng(seed)
@@ -72,6 +74,9 @@ def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, 
         req, lab, limit, proposals = _read(d, split, n_shards)
         if req.num_rows == 0:
             continue
+        if exclude_families:
+            fam = req.column("family").to_pylist()
+            req = req.filter(pa.array([f not in set(exclude_families) for f in fam]))
         ids = req.column("request_id").to_pylist()
         caps = list(max_requests or [])
         cap = caps[di] if di < len(caps) else None
@@ -203,15 +208,17 @@ def save(out: str | Path, net: GeometryEstimator, architecture: dict, calibratio
 
 def train_and_save(dirs: Sequence[str], out: str | Path, robot, *, max_requests: Sequence[int | None] | None = None,
         cvae_from: str | None = None, mixture: dict | None = None, epochs: int = 60, seed: int = 0,
-        hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5, calibrate_on: str = "all") -> dict:
+        hidden: Sequence[int] = (256, 256), dataset_weight: float = 0.5, calibrate_on: str = "all",
+        exclude_families: Sequence[str] = ()) -> dict:
     """Build the pairs of every directory (train and val splits), train, calibrate, save."""
     torch.manual_seed(seed)
     architecture = {"hidden": list(hidden), "sigma_min": 0.05}
     net = GeometryEstimator(robot, **architecture)
     t0 = time.perf_counter()
-    tr = build_pairs(net, dirs, "train", robot, max_requests=max_requests, seed=seed, dataset_weight=dataset_weight)
+    tr = build_pairs(net, dirs, "train", robot, max_requests=max_requests, seed=seed, dataset_weight=dataset_weight,
+                     exclude_families=exclude_families)
     va = build_pairs(net, dirs, "val", robot, max_requests=max_requests, seed=seed + 1,
-                     dataset_weight=dataset_weight)
+                     dataset_weight=dataset_weight, exclude_families=exclude_families)
     t_feat = time.perf_counter() - t0
     log.info("pairs: %d train, %d val (features %.0f s)", len(tr.feat), len(va.feat), t_feat)
     res = train_geometry(tr, va, net, epochs=epochs, seed=seed)
@@ -219,7 +226,7 @@ def train_and_save(dirs: Sequence[str], out: str | Path, robot, *, max_requests:
     extra = {"cvae_from": cvae_from, "mixture": mixture or ({"line": 0.34, "box": 0.33, "cvae": 0.33} if cvae_from
                                                             else {"line": 0.5, "box": 0.5}),
              "data": {"dirs": list(map(str, dirs)), "max_requests": list(max_requests or []),
-                      "dataset_weight": dataset_weight,
+                      "dataset_weight": dataset_weight, "exclude_families": list(exclude_families),
                       "proposal_requests": _proposal_requests(dirs),
                       "train_pairs": int(len(tr.feat)), "val_pairs": int(len(va.feat)),
                       "feature_seconds": round(t_feat, 1)}}

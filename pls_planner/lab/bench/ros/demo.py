@@ -189,7 +189,8 @@ def analyze(bag: Path, png: Path | None = None) -> dict[str, Any]:
         from pls_planner.config import CollisionConfig
         from pls_planner.scene import OtherArm, Scene
 
-        w = CollisionWorld(robot, Scene((), (OtherArm(sc.OTHER_BASE_POSE, tuple(q_oth_at[0])),)), CollisionConfig(padding_m=0.0))
+        w = CollisionWorld(robot, Scene((), (OtherArm(sc.OTHER_BASE_POSE, tuple(q_oth_at[0])),)),
+                           CollisionConfig(padding_m=0.0, backend="coal"))  # contacts: the reference checker
         for k, (qa, qb) in enumerate(zip(q_own[sel], q_oth_at)):
             w.set_other_arm_q(0, qb)
             hits[k] = w.collides(qa)

@@ -152,7 +152,7 @@ def run_soak(duration_s: float = 600.0, *, fallback: bool = False, config: str |
         probe.create_subscription(JointState, sc.OTHER_TOPIC, on_other, qos_profile_sensor_data)
         goal_pub = probe.create_publisher(JointState, "/pls_planner/goal_joints", RELIABLE)
         robot = load_robot()
-        world = CollisionWorld(robot, sc.scene(), CollisionConfig(padding_m=0.0))
+        world = CollisionWorld(robot, sc.scene(), CollisionConfig(padding_m=0.0, backend="coal"))
 
         def contact_check() -> None:
             if "own" in latest and "other" in latest:
