@@ -280,7 +280,8 @@ def add_bench(sub) -> None:
               "problem file (the scene static, its second arm standing), per mode")
     p.add_argument("--problems", required=True, help="problem file (JSONL)")
     p.add_argument("--modes", default="pls,line,rrtconnect", help="comma-separated: pls, line, rrtconnect, each "
-                   "also with -stop (the cycle that stops at every corner); default pls,line,rrtconnect")
+                   "also with -stop (the cycle that stops at every corner), and pls@MODEL_DIR (PLS with that model); "
+                   "default pls,line,rrtconnect")
     p.add_argument("--runs", type=COUNT, default=3, help="runs per problem and mode (3)")
     p.add_argument("--duration-s", type=positive_float, default=30.0, help="give up a run after this, simulated (30)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run (run k: seed + k)")

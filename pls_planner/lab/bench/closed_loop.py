@@ -5,7 +5,8 @@ joint states fed as the other arm's), the goal is given at once.
 
 Modes: ``pls`` (the shipped model), ``line`` (the no-network Line proposer, as ``Line-S`` in
 ``pls eval``), ``rrtconnect`` (the node's fallback); each also with ``-stop`` (the cycle that
-stops at every corner and plans each step from rest, :func:`two_arm_bench.stop_and_go`).
+stops at every corner and plans each step from rest, :func:`two_arm_bench.stop_and_go`), and
+``pls@MODEL_DIR`` (PLS with that model: several models side by side in one run).
 Every mode runs the same problems and runs, interleaved, so that they see the same load.
 
 Per run: reached within ``duration_s``; time to goal (from the goal to the first recorded state
@@ -46,6 +47,7 @@ __all__ = ["MODES", "bench_closed_loop", "run_problem", "reference_time", "forma
 log = logging.getLogger(__name__)
 CORE_LOG = logging.getLogger("pls_planner.closed_loop.core")
 MODES = ("pls", "line", "rrtconnect")
+MODEL_SEP = "@"  # pls@MODEL_DIR: PLS with that model instead of pls.model_dir
 GOAL_TOL_RAD = 0.011  # goal_tolerance_rad plus the follower's interpolation (as pls bench two-arm)
 MOVING_RAD_S = 0.02  # joint speed (L2) above which the arm counts as moving
 REFERENCE_PLAN_S = 2.0  # each of REFERENCE_TRIES RRTConnect plans (full range), shortened for REFERENCE_SHORTEN_S
@@ -84,8 +86,13 @@ def reference_time(robot: Robot, cfg: PlsConfig, prob: Problem, seed: int = 0) -
     return best
 
 
+def _base(mode: str) -> str:
+    """The mode without its ``-stop`` and its ``@MODEL_DIR``: one of :data:`MODES`."""
+    return mode.removesuffix(STOP).split(MODEL_SEP)[0]
+
+
 def _settings_for(prob: Problem, settings: NodeSettings, mode: str, seed: int) -> NodeSettings:
-    base = mode.removesuffix(STOP)
+    base = _base(mode)
     arms = prob.scene.other_arms
     s = replace(settings, fallback_rrtconnect=(base == "rrtconnect"), proposer="line" if base == "line" else "model",
                 other_arm_enabled=bool(arms), goal_timeout_s=0.0, seed=seed % (2**31 - 1))
@@ -97,14 +104,16 @@ def _settings_for(prob: Problem, settings: NodeSettings, mode: str, seed: int) -
 def run_problem(prob: Problem, robot: Robot, cfg: PlsConfig, settings: NodeSettings, models: dict[str, Any],
                 mode: str, seed: int, duration_s: float = 30.0) -> dict[str, Any]:
     """One closed-loop run of ``prob`` in ``mode``; returns its row."""
-    base = mode.removesuffix(STOP)
+    base = _base(mode)
     if base not in MODES:
-        raise ValueError(f"mode must be one of {MODES} (each also with {STOP!r}), got {mode!r}")
+        raise ValueError(f"mode must be one of {MODES} (each also with {STOP!r}; pls also as pls@MODEL_DIR), "
+                         f"got {mode!r}")
     s = _settings_for(prob, settings, mode, seed)
     static = Scene(prob.scene.obstacles, ())
     # the standing arm is the core's other arm (from its joint states), not part of the static scene
     clock = SimClock()
-    core = PlannerCore(robot, cfg, s, tuple(static.obstacles), model=models.get(base), clock=clock, logger=CORE_LOG)
+    model = models.get(mode.removesuffix(STOP))
+    core = PlannerCore(robot, cfg, s, tuple(static.obstacles), model=model, clock=clock, logger=CORE_LOG)
     script = StandingArm(prob.scene.other_arms[0].q) if prob.scene.other_arms else None
     start, goal = np.asarray(prob.start, dtype=float), np.asarray(prob.goal, dtype=float)
     t_wall = time.perf_counter()
@@ -209,6 +218,9 @@ def bench_closed_loop(problems: Sequence[Problem], cfg: PlsConfig, settings: Nod
     models: dict[str, Any] = {}
     if "pls" in bases:
         models["pls"] = front.model
+    for b in sorted(bases):  # pls@DIR: that model directory
+        if _base(b) == "pls" and MODEL_SEP in b:
+            models[b] = Planner.from_config(cfg, model=b.split(MODEL_SEP, 1)[1]).model
     t0 = time.perf_counter()
     refs = {p.id: reference_time(robot, cfg, p, seed) for p in tqdm(problems, desc="references", disable=not progress)}
     rows: dict[str, list[dict]] = {m: [] for m in modes}
