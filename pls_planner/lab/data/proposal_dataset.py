@@ -272,8 +272,8 @@ def _write_shards(out: Path, manifest: dict, done, pc: ProposalDatasetConfig, cf
 def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: PlsConfig, model_dir: str | Path,
              max_shards: int | None = None, workers: int = 1) -> dict:
     """Generate (or continue) ``out`` up to ``n_requests`` requests, one shard at a time, in ``workers``
-    processes (each shard made by one of them, written here as it completes)."""
-
+    processes (each shard made by one of them, written here as it completes; an interrupt stops them
+    all, and the shards already written stay)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest = read_manifest(out)
@@ -302,12 +302,16 @@ def generate(out: str | Path, n_requests: int, pc: ProposalDatasetConfig, cfg: P
         _write_shards(out, manifest, done, pc, cfg)
     else:  # shards in parallel processes; this process alone writes the shards and the manifest
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                 initargs=(pc, cfg, str(model_dir))) as pool:
-            futures = [pool.submit(_make_shard, k) for k in todo]
-            _write_shards(out, manifest, (f.result() for f in as_completed(futures)), pc, cfg)
+        pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init, initargs=(pc, cfg, str(model_dir)))
+        try:
+            _write_shards(out, manifest, pool.imap_unordered(_make_shard, todo), pc, cfg)
+            pool.close()
+        except BaseException:  # an interrupt or a failed shard: stop the workers; the shards written stay
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
     return manifest
 
 
