@@ -47,7 +47,7 @@
       rotation_tolerance_rad: 0.001  # An IK solution's largest rotation error. [rad]
       damping: 1.0e-06  # Damping of the least-squares IK step.
     pls:
-      model_dir: "models/pls_geo2"  # The PLS model directory (a geometry model or a CVAE with its estimators); a relative path resolves against the package's share directory. Loaded at start.
+      model_dir: "models/pls_geo3"  # The PLS model directory (a geometry model or a CVAE with its estimators); a relative path resolves against the package's share directory. Loaded at start.
       selection: "total_time"  # How a subgoal is chosen among the candidates whose t95 fits t_d (paper III-D; total_time: the least predicted time to the subgoal and on to the goal).
       distribution: "lognormal"  # The distribution family of the learned planning-time estimate.
       t_d_s: 0.05  # The time budget t_d that a subgoal plan's predicted t95 must fit (paper III-D). [s]

@@ -180,7 +180,7 @@ class IkConfig:
 class SubgoalConfig:
     """The PLS loop (paper III-D, III-E, IV-A)."""
 
-    model_dir: str = param("models/pls_geo2", "The PLS model directory (a geometry model or a CVAE with its "
+    model_dir: str = param("models/pls_geo3", "The PLS model directory (a geometry model or a CVAE with its "
                                               "estimators); a relative path resolves against the package's share "
                                               "directory. Loaded at start.", read_only=True)
     selection: str = param("total_time", "How a subgoal is chosen among the candidates whose t95 fits t_d "

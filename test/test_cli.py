@@ -66,7 +66,7 @@ def test_demo_plans_the_bundled_problem(capsys):
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
     assert "example [full range]: solved" in out and "trajectory:" in out
-    assert "example [PLS T-L-S-D, models/pls_geo2]: reached" in out  # PLS itself, with the shipped model
+    assert "example [PLS T-L-S-D, models/pls_geo3]: reached" in out  # PLS itself, with the shipped model
 
 
 BAD_ARGS = [

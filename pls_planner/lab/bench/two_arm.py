@@ -44,8 +44,8 @@ STOP = "-stop"  # a mode's suffix: the cycle that stops at every corner and subg
 
 
 def stop_and_go(settings: NodeSettings) -> NodeSettings:
-    """``settings`` with the cycle as it moved before corner blending: no shortening, a stop at
-    every corner, each step planned only once the arm rests, one plan budget per cycle."""
+    """``settings`` with the stop-and-go cycle: no shortening, a stop at every corner, each step
+    planned only once the arm rests, one plan budget per cycle."""
     return replace(settings, shorten_segments=False, blend_corners=False, plan_ahead_s=0.0,
                    wait_budget_max_s=settings.plan_budget_s)
 GOAL_TOL_RAD = 0.011  # the demo's: goal_tolerance_rad plus the follower's interpolation
