@@ -92,9 +92,9 @@ class ProposalDatasetConfig:
                                     low=0.0, high=1.0)
     min_rrt_s: float = param(0.1, "A request's full-range RRTConnect run must take longer than this (a hard "
                                   "request).", unit="s", low=0.0)
-    min_rrt_checks: int = param(0, "A request's full-range RRTConnect run must make more collision checks than this "
-                                   "(a hardness filter independent of the backend and the machine's load; 0: off).",
-                                low=0)
+    min_rrt_checks: int = param(0, "A request's full-range RRTConnect run must make at least this many collision "
+                                   "checks (a hardness filter independent of the backend and the machine's load; "
+                                   "0: off).", low=0)
     feasibility_time_limit_s: float = param(3.0, "Budget of that run; a request it does not solve is drawn again.",
                                             unit="s", low=1e-9)
     ik_restarts: int = param(0, "IK restarts per slot pose when a start and a goal are drawn (0: ik.restarts).",
