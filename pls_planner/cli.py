@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .config import default_config_path, load_config, resolve_model_dir, share_dir
-from .cli_args import COUNT, COUNT0, Parser, add_config, family, positive_float, variant_list, variant_name
+from .cli_args import COUNT, COUNT0, Parser, add_config, family, names, positive_float, variant_list, variant_name
 from .cli_bench import add_bench
 from .errors import PlsError
 
@@ -207,9 +207,8 @@ def _cmd_problems(args) -> int:
     if args.family == "detour":
         from .lab.data.problem_sets import generate_detour_problems
 
-        kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip()) if args.kinds else None
         problems = generate_detour_problems(args.count, args.seed, cfg, prefix=args.prefix, runs=args.runs,
-                                            kinds=kinds, min_median_s=args.min_median_s,
+                                            kinds=args.kinds, min_median_s=args.min_median_s,
                                             min_median_checks=args.min_median_checks,
                                             ik_cfg=replace(cfg.ik, restarts=args.ik_restarts) if args.ik_restarts
                                             else None)
@@ -231,16 +230,12 @@ def _cmd_dataset(args) -> int:
     from .lab.data import proposal_dataset as pd
 
     if args.action == "proposals":
-        from .config import config_from_mapping, default_config_path, read_parameters
-        from .params import merge
-
         sets = _set_overrides(args.set)
         extra = {"shard_size": args.shard_size, **({"seed": args.seed} if args.seed is not None else {}),
                  **sets.pop("proposals", {})}
-        cfg = config_from_mapping(merge(read_parameters(args.config), sets),
-                                  where=str(args.config or default_config_path()) + (" with --set" if sets else ""))
+        cfg = _config_with(args.config, sets)
         if args.kinds:
-            extra["kinds"] = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+            extra["kinds"] = args.kinds
         pc = pd.proposal_config(extra)
         pd.generate(args.out, args.requests, pc, cfg, resolve_model_dir(args.model or pd.LABELLED_CVAE),
                     max_shards=args.max_shards, workers=args.workers or 1)
@@ -265,6 +260,16 @@ def _cmd_dataset(args) -> int:
     return 0
 
 
+def _config_with(config: str | None, overrides: dict):
+    """The parameter file ``config`` (None: the shipped one) with ``overrides`` (``--set`` values)
+    on top, validated like the file itself."""
+    from .config import config_from_mapping, read_parameters
+    from .params import merge
+
+    return config_from_mapping(merge(read_parameters(config), overrides),
+                               where=str(config or default_config_path()) + (" with --set" if overrides else ""))
+
+
 def _set_overrides(items: list[str] | None) -> dict:
     """``--set SECTION.KEY=VALUE`` options as a nested mapping (values parsed as YAML)."""
     import yaml
@@ -285,15 +290,11 @@ def _set_overrides(items: list[str] | None) -> dict:
 
 
 def _cmd_eval(args) -> int:
-    from .config import config_from_mapping, default_config_path, read_parameters
     from .lab.evaluation.variants import DEFAULT_VARIANTS, evaluate
-    from .params import merge
     from .planner import Planner
     from .scene import load_problems
 
-    # the parameter file with --set values on top, validated like the file itself
-    cfg = config_from_mapping(merge(read_parameters(args.config), _set_overrides(args.set)),
-                              where=str(args.config or default_config_path()) + (" with --set" if args.set else ""))
+    cfg = _config_with(args.config, _set_overrides(args.set))
     problems, errors = load_problems(args.problems)
     for e in errors:
         log.error("%s", e)
@@ -385,7 +386,7 @@ def _cmd_models(args) -> int:
         r = train_and_save(args.data, args.out, load_robot(cfg.robot),
                 max_requests=args.max_requests, cvae_from=args.cvae_from, epochs=args.epochs, seed=args.seed,
                 dataset_weight=args.dataset_weight, calibrate_on=args.calibrate_on,
-                exclude_families=tuple(f.strip() for f in (args.exclude_families or "").split(",") if f.strip()))
+                exclude_families=args.exclude_families)
         print(json.dumps(r, indent=1))
         return 0
     if args.what == "fit-distance":
@@ -488,7 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "places where the straight line collides, full-range RRTConnect median 0.3-3 s over --runs runs")
     p.add_argument("--runs", type=COUNT, default=5, help="hard, detour: RRTConnect runs per problem")
     p.add_argument("--min-time-s", type=positive_float, default=0.05, help="hard: the slowness threshold")
-    p.add_argument("--kinds", help="detour: the kinds drawn, comma-separated (default deep_shelves, window, "
+    p.add_argument("--kinds", type=names, help="detour: the kinds drawn, comma-separated (default deep_shelves, window, "
                                    "arm_between; all: scene_families.ALL_DETOUR_KINDS)")
     p.add_argument("--min-median-s", type=float, default=0.3, help="detour: least median RRTConnect time")
     p.add_argument("--min-median-checks", type=int, default=0, help="detour: least median of the runs' collision "
@@ -512,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(pls_planner/lab/data/proposal_dataset.py); --workers processes, one writer")
     p.add_argument("--model", help="proposals: the model whose CVAE samples are labelled (default models/pls_v0)")
     p.add_argument("--shard-size", type=int, default=4, help="proposals: requests per shard")
-    p.add_argument("--kinds", help="proposals: detour kinds drawn, comma-separated (default: all of "
+    p.add_argument("--kinds", type=names, help="proposals: detour kinds drawn, comma-separated (default: all of "
                                    "scene_families.ALL_DETOUR_KINDS)")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="proposals: override a proposals.* field or a parameter of --config, e.g. "
@@ -551,7 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-requests", type=int, action="append", help="train-geometry: requests per --data directory "
                    "(repeatable, in order; omitted: all)")
     p.add_argument("--cvae-from", help="train-geometry: a model directory whose CVAE joins the proposal mixture")
-    p.add_argument("--exclude-families", help="train-geometry: request families left out of training, comma-separated "
+    p.add_argument("--exclude-families", type=names, default=(), help="train-geometry: request families left out of training, comma-separated "
                                               "(e.g. detour/pillar,detour/fence: a family-level held-out split)")
     p.add_argument("--epochs", type=COUNT, default=60)
     p.add_argument("--dataset-weight", type=float, default=0.5, help="train-geometry: weight of path-waypoint "

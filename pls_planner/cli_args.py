@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .config import default_config_path
 
-__all__ = ["Parser", "int_at_least", "positive_float", "variant_list", "variant_name", "family", "COUNT", "COUNT0", "add_config",
+__all__ = ["Parser", "int_at_least", "positive_float", "names", "variant_list", "variant_name", "family", "COUNT", "COUNT0", "add_config",
            "write_json"]
 
 
@@ -45,17 +45,22 @@ def positive_float(text: str) -> float:
     return v
 
 
+def names(text: str) -> tuple[str, ...]:
+    """A comma-separated list of names, blanks dropped (``--kinds``, ``--exclude-families``)."""
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
 def variant_list(text: str) -> list[str]:
     """``--variants``: comma-separated variant names, each checked by :meth:`Variant.parse`."""
     from .pls import Variant
 
-    names = [v.strip() for v in text.split(",") if v.strip()]
-    for n in names:
+    names_ = list(names(text))
+    for n in names_:
         try:
             Variant.parse(n)
         except ValueError as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
-    return names
+    return names_
 
 
 def variant_name(text: str) -> str:

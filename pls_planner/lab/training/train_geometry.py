@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import torch
 
 from ..data.dataset import read_manifest
@@ -75,8 +76,7 @@ def build_pairs(net: GeometryEstimator, dirs: Sequence[str | Path], split: str, 
         if req.num_rows == 0:
             continue
         if exclude_families:
-            fam = req.column("family").to_pylist()
-            req = req.filter(pa.array([f not in set(exclude_families) for f in fam]))
+            req = req.filter(pc.invert(pc.is_in(req.column("family"), value_set=pa.array(list(exclude_families)))))
         ids = req.column("request_id").to_pylist()
         caps = list(max_requests or [])
         cap = caps[di] if di < len(caps) else None
